@@ -1,0 +1,102 @@
+"""Renders the Reacher environment: a still picture of the 8 goals and/or a GIF of a scripted reach.
+
+Usage::
+
+    python examples/render_reacher.py --out docs/images/reacher.png
+    python examples/render_reacher.py --gif docs/images/reacher_reach.gif --goal 1
+    python examples/render_reacher.py --out a.png --camera corner   # a Metaworld camera
+
+Train goals are green balls, test goals red; the current goal also carries a translucent
+sphere of radius ``goal_tolerance`` (7 cm). The GIF follows the scripted greedy policy
+(:meth:`ReacherEnv.greedy_action`: step along the axis of largest error) until the episode
+ends. Headless machines: ``MUJOCO_GL=egl`` is set by default (before mujoco is imported).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", default=None, help="PNG path for the still picture")
+    parser.add_argument("--gif", default=None, help="GIF path for a scripted reach")
+    parser.add_argument("--goal", type=int, default=1, help="goal id (0-7) for the GIF / picture")
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--gif-width", type=int, default=320)
+    parser.add_argument("--gif-height", type=int, default=240)
+    parser.add_argument(
+        "--every", type=int, default=2, help="GIF: keep one frame in this many steps"
+    )
+    parser.add_argument("--fps", type=int, default=15)
+    parser.add_argument(
+        "--camera", default=None, help="Metaworld camera name (default: free camera)"
+    )
+    args = parser.parse_args(argv)
+    if args.out is None and args.gif is None:
+        args.out = "docs/images/reacher.png"
+    if not 0 <= args.goal < 8:
+        parser.error(f"--goal must be in 0..7, got {args.goal}")
+
+    import numpy as np
+    import torch
+    from PIL import Image
+
+    from torchrl_sosf.envs.reacher import ReacherEnv
+
+    torch.set_num_threads(1)
+    env = ReacherEnv((), "hard", seed=0)
+
+    if args.out:
+        td = env.reset(goal_id=args.goal)
+        for _ in range(12):  # a few greedy steps so the arm is caught in motion
+            td["action"] = env.greedy_action()
+            td = env.step(td)["next"]
+        img = env.render(width=args.width, height=args.height, camera=args.camera)
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        Image.fromarray(img).save(args.out)
+        print(f"wrote {args.out} ({img.shape[1]}x{img.shape[0]})")
+
+    if args.gif:
+        td = env.reset(goal_id=args.goal)
+        frames = [env.render(width=args.gif_width, height=args.gif_height, camera=args.camera)]
+        t = 0
+        for t in range(1, env.max_steps + 1):
+            td["action"] = env.greedy_action()
+            nxt = env.step(td)["next"]
+            if t % args.every == 0 or nxt["done"].item():
+                frames.append(
+                    env.render(width=args.gif_width, height=args.gif_height, camera=args.camera)
+                )
+            if nxt["done"].item():
+                break
+            td = nxt
+        frames += [frames[-1]] * args.fps  # hold the last frame for a second
+        images = [
+            Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT) for f in frames
+        ]
+        os.makedirs(os.path.dirname(os.path.abspath(args.gif)), exist_ok=True)
+        images[0].save(
+            args.gif,
+            save_all=True,
+            append_images=images[1:],
+            duration=int(1000 / args.fps),
+            loop=0,
+            optimize=True,
+        )
+        reached = "reached" if nxt["terminated"].item() else "did not reach"
+        size = os.path.getsize(args.gif) / 1e6
+        print(
+            f"wrote {args.gif}: {len(frames)} frames, {size:.2f} MB; {reached} goal {args.goal} in {t} steps"
+        )
+    env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

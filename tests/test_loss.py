@@ -1,0 +1,269 @@
+"""SecondOrderSFLoss: targets, gradient routing, target networks, keys, beta=0, transfer."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.objectives import HardUpdate, SoftUpdate
+
+from torchrl_sosf.modules import make_sf_mlp, packed_outer
+from torchrl_sosf.objectives import SecondOrderSFLoss
+
+N_OBS, N_ACT = 5, 3
+
+
+def batch(n=16, terminated=None, truncated=None, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    term = torch.zeros(n, 1, dtype=torch.bool) if terminated is None else terminated
+    trunc = torch.zeros(n, 1, dtype=torch.bool) if truncated is None else truncated
+    return TensorDict(
+        {
+            "observation": torch.randn(n, N_OBS, generator=g),
+            "action": nn.functional.one_hot(torch.randint(N_ACT, (n,), generator=g), N_ACT),
+            ("next", "observation"): torch.randn(n, N_OBS, generator=g),
+            ("next", "reward"): torch.randn(n, 1, generator=g),
+            ("next", "terminated"): term,
+            ("next", "truncated"): trunc,
+            ("next", "done"): term | trunc,
+        },
+        [n],
+    )
+
+
+def model(beta=1.0, z=4, seed=0):
+    torch.manual_seed(seed)
+    return make_sf_mlp(N_OBS, N_ACT, feature_dim=z, beta=beta, z_factor=2)
+
+
+def manual_targets(op, data, gamma, beta):
+    """Reference Bellman targets computed from the operator directly."""
+    with torch.no_grad():
+        phi_next = op.features(data["next", "observation"])
+        psi_next = op.successor_features(phi_next)
+        lam_next = op.second_moments(phi_next) if beta else None
+        q_next = op.reward.value(psi_next, lam_next, beta)
+        best = q_next.argmax(-1)
+        idx = torch.arange(len(best))
+        cont = (~data["next", "terminated"]).float()
+        psi_t = phi_next + gamma * cont * psi_next[idx, best]
+        lam_t = packed_outer(phi_next) + gamma * cont * lam_next[idx, best] if beta else None
+    return psi_t, lam_t
+
+
+@pytest.mark.parametrize("beta", [1.0, 0.0])
+def test_loss_values_match_manual_computation(beta):
+    op = model(beta)
+    loss = SecondOrderSFLoss(op, gamma=0.9)
+    data = batch(terminated=torch.rand(16, 1, generator=torch.Generator().manual_seed(1)) < 0.3)
+    out = loss(data)
+    psi_t, lam_t = manual_targets(op, data, 0.9, beta)
+    a = data["action"].argmax(-1)
+    idx = torch.arange(16)
+    phi = op.features(data["observation"])
+    psi = op.successor_features(phi)[idx, a]
+    torch.testing.assert_close(out["loss_psi"], (psi - psi_t).pow(2).mean())
+    phi_next = op.features(data["next", "observation"])
+    r = data["next", "reward"].squeeze(-1)
+    torch.testing.assert_close(out["loss_reward"], (op.reward(phi_next, beta) - r).pow(2).mean())
+    torch.testing.assert_close(
+        out["loss_reconstruction"], (op.decoder(phi) - data["observation"]).pow(2).mean()
+    )
+    if beta:
+        lam = op.second_moments(phi)[idx, a]
+        torch.testing.assert_close(out["loss_lambda"], (lam - lam_t).pow(2).mean())
+    else:
+        assert "loss_lambda" not in out.keys()
+
+
+def test_beta_zero_is_linear_successor_features():
+    """beta=0 equals a hand-written linear SF (Kulkarni et al.) loss: Q = psi^T w."""
+    op = model(beta=0.0)
+    loss = SecondOrderSFLoss(op, gamma=0.95)
+    data = batch()
+    out = loss(data)
+    w = op.reward.o
+    with torch.no_grad():
+        phi_next = op.features(data["next", "observation"])
+        psi_next = op.successor_features(phi_next)
+        best = (psi_next @ w).argmax(-1)  # greedy on psi^T w only
+        target = phi_next + 0.95 * psi_next[torch.arange(16), best]
+    phi = op.features(data["observation"])
+    psi = op.successor_features(phi)[torch.arange(16), data["action"].argmax(-1)]
+    torch.testing.assert_close(out["loss_psi"], (psi - target).pow(2).mean())
+    torch.testing.assert_close(
+        out["loss_reward"], (phi_next @ w - data["next", "reward"].squeeze(-1)).pow(2).mean()
+    )
+    # the second-order parameters play no part: changing A changes nothing
+    with torch.no_grad():
+        op.reward.L.add_(1.0)
+    out2 = loss(data)
+    for key in ("loss_psi", "loss_reward", "loss_reconstruction"):
+        torch.testing.assert_close(out[key], out2[key])
+    # a beta=1 loss on the same weights differs (A now matters)
+    assert not torch.allclose(SecondOrderSFLoss(model(1.0), gamma=0.95)(data)["loss_reward"], out["loss_reward"])
+
+
+def test_termination_stops_bootstrap_truncation_does_not():
+    op = model()
+    loss = SecondOrderSFLoss(op, gamma=0.9)
+    n = 6
+    term = torch.tensor([[True], [False], [False], [True], [False], [False]])
+    trunc = torch.tensor([[False], [True], [False], [False], [True], [False]])
+    data = batch(n, terminated=term, truncated=trunc)
+    psi_t, lam_t = manual_targets(op, data, 0.9, 1.0)
+    phi_next = op.features(data["next", "observation"]).detach()
+    # terminated rows: target is the cumulant alone
+    torch.testing.assert_close(psi_t[term.squeeze(-1)], phi_next[term.squeeze(-1)])
+    torch.testing.assert_close(lam_t[term.squeeze(-1)], packed_outer(phi_next)[term.squeeze(-1)])
+    # truncated rows bootstrap
+    assert not torch.allclose(psi_t[trunc.squeeze(-1)], phi_next[trunc.squeeze(-1)])
+    loss.reduction = "none"
+    out = loss(data)
+    a = data["action"].argmax(-1)
+    psi = op.successor_features(op.features(data["observation"]))[torch.arange(n), a]
+    torch.testing.assert_close(out["loss_psi"], (psi - psi_t).pow(2).mean(-1))
+
+
+def _grads(loss, out_key, data):
+    loss.zero_grad(set_to_none=True)
+    out = loss(data)
+    out[out_key].backward()
+    op = loss.value_operator
+    parts = {
+        "encoder": op.encoder,
+        "psi": op.psi_head,
+        "lambda": op.lambda_head,
+        "decoder": op.decoder,
+        "reward": op.reward,
+    }
+    return {
+        name: any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.parameters())
+        for name, m in parts.items()
+    }
+
+
+@pytest.mark.parametrize(
+    "key, expected",
+    [
+        ("loss_psi", {"psi"}),
+        ("loss_lambda", {"lambda"}),
+        ("loss_reward", {"encoder", "reward"}),
+        ("loss_reconstruction", {"encoder", "decoder"}),
+    ],
+)
+def test_gradient_routing(key, expected):
+    loss = SecondOrderSFLoss(model(), gamma=0.9)
+    got = _grads(loss, key, batch())
+    assert {k for k, v in got.items() if v} == expected
+
+
+def test_parameter_groups_are_disjoint_and_complete():
+    loss = SecondOrderSFLoss(model(), gamma=0.9)
+    groups = loss.parameter_groups()
+    feats = {id(p) for p in groups["features"]}
+    succ = {id(p) for p in groups["successor"]}
+    assert not feats & succ
+    assert feats | succ == {id(p) for p in loss.parameters()}
+    op = loss.value_operator
+    assert {id(p) for p in op.psi_head.parameters()} | {id(p) for p in op.lambda_head.parameters()} == succ
+
+
+def _flat(params):
+    return torch.cat([v.detach().flatten() for v in params.values(True, True)])
+
+
+def test_target_parameters_unchanged_by_gradient_step_and_moved_by_updater():
+    loss = SecondOrderSFLoss(model(), gamma=0.9)
+    updater = SoftUpdate(loss, tau=0.5)
+    names = ("encoder", "psi", "lambda")
+    targets = {n: _flat(getattr(loss, f"target_{n}_network_params")).clone() for n in names}
+    online_before = {n: _flat(getattr(loss, f"{n}_network_params")).clone() for n in names}
+    optim = torch.optim.SGD(loss.parameters(), lr=0.1)
+    out = loss(batch())
+    sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+    optim.step()
+    for n in names:
+        assert torch.equal(_flat(getattr(loss, f"target_{n}_network_params")), targets[n]), n
+        assert not torch.equal(_flat(getattr(loss, f"{n}_network_params")), online_before[n]), n
+    updater.step()
+    for n in names:
+        online = _flat(getattr(loss, f"{n}_network_params"))
+        # SoftUpdate(tau): target <- tau * target + (1 - tau) * online
+        expected = 0.5 * targets[n] + 0.5 * online
+        torch.testing.assert_close(_flat(getattr(loss, f"target_{n}_network_params")), expected)
+
+
+def test_lagged_targets_are_used():
+    """With delay_value the targets come from the lagged copies, not the online nets."""
+    op = model()
+    loss = SecondOrderSFLoss(op, gamma=0.9)
+    HardUpdate(loss, value_network_update_interval=1000)
+    data = batch()
+    psi_target_before, _ = manual_targets(op, data, 0.9, 1.0)
+    # perturb only the online psi head; the lagged copy keeps the old weights
+    with torch.no_grad():
+        for p in op.psi_head.parameters():
+            p.add_(0.5)
+    a = data["action"].argmax(-1)
+    psi_now = op.successor_features(op.features(data["observation"]))[torch.arange(16), a]
+    delayed = loss(data.clone())["loss_psi"]
+    torch.testing.assert_close(delayed, (psi_now - psi_target_before).pow(2).mean())
+    psi_target_online, _ = manual_targets(op, data, 0.9, 1.0)
+    undelayed = SecondOrderSFLoss(op, gamma=0.9, delay_value=False)(data.clone())["loss_psi"]
+    torch.testing.assert_close(undelayed, (psi_now - psi_target_online).pow(2).mean())
+    assert not torch.allclose(delayed, undelayed)
+
+
+def test_set_keys():
+    op = model()
+    loss = SecondOrderSFLoss(op, gamma=0.9)
+    data = batch()
+    expected = loss(data.clone())
+    renamed = data.clone()
+    renamed.rename_key_(("next", "reward"), ("next", "r"))
+    renamed.rename_key_(("next", "terminated"), ("next", "term"))
+    renamed.rename_key_("action", "act")
+    loss.set_keys(reward="r", terminated="term", action="act", priority="prio")
+    assert ("next", "r") in loss.in_keys and "act" in loss.in_keys
+    out = loss(renamed)
+    for key in ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction"):
+        torch.testing.assert_close(out[key], expected[key])
+    assert "prio" in renamed.keys()
+    with pytest.raises(ValueError):
+        loss.set_keys(not_a_key="x")
+
+
+def test_transfer_mode_freezes_everything_but_o_and_A():
+    op = model()
+    loss = SecondOrderSFLoss(op, gamma=0.9)
+    loss.transfer_mode(init_value=0.1)
+    trainable = {n for n, p in op.named_parameters() if p.requires_grad}
+    assert trainable == {"reward.o", "reward.L", "reward.R"}
+    for p in op.reward.parameters():
+        assert torch.all(p == 0.1)
+    assert set(loss.parameter_groups()) == {"reward"}
+    before = {n: p.detach().clone() for n, p in op.named_parameters()}
+    out = loss(batch())
+    assert set(k for k in out.keys() if k.startswith("loss_")) == {"loss_reward"}
+    optim = torch.optim.Adam([p for p in loss.parameters() if p.requires_grad], lr=0.1)
+    out["loss_reward"].backward()
+    optim.step()
+    changed = {n for n, p in op.named_parameters() if not torch.equal(p, before[n])}
+    assert changed == {"reward.o", "reward.L", "reward.R"}
+
+
+def test_bad_arguments():
+    op = model()
+    for gamma in (1.0, -0.1, 1.5):
+        with pytest.raises(ValueError, match=r"gamma must be in \[0, 1\)"):
+            SecondOrderSFLoss(op, gamma=gamma)
+    with pytest.raises(ValueError, match="loss_function must be one of"):
+        SecondOrderSFLoss(op, loss_function="huber")
+    with pytest.raises(ValueError, match="reduction"):
+        SecondOrderSFLoss(op, reduction="max")
+    with pytest.raises(ValueError, match="lambda_head"):
+        SecondOrderSFLoss(model(beta=0.0), beta=1.0)
+    with pytest.raises(TypeError, match="SFValueOperator"):
+        SecondOrderSFLoss(nn.Linear(2, 2))

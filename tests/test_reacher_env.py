@@ -1,0 +1,445 @@
+"""ReacherEnv: specs, goals, termination/truncation, observations, resets, seeding, physics, rendering."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; only effective before mujoco loads
+
+import pytest
+
+pytest.importorskip("metaworld", reason="needs the reacher extra")
+pytest.importorskip("mujoco", reason="needs the reacher extra")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torchrl.envs import EnvBase  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+from torchrl_sosf.envs.reacher import (  # noqa: E402
+    ACTIONS,
+    GOAL_POSITIONS,
+    TEST_GOAL_IDS,
+    TRAIN_GOAL_IDS,
+    ReacherEnv,
+)
+
+N_ACT = 9
+NOOP = 8
+
+
+def onehot(idx, batch=()):
+    a = torch.zeros(*batch, N_ACT, dtype=torch.int64)
+    a[..., idx] = 1
+    return a
+
+
+def step(env, td, action):
+    td["action"] = action
+    out = env.step(td)
+    return out, out["next"].clone()
+
+
+# ----------------------------------------------------------------------------- specs, tables
+
+
+@pytest.mark.parametrize("batch_size", [(), (4,)])
+@pytest.mark.parametrize("variant", ["easy", "hard"])
+def test_check_env_specs(batch_size, variant):
+    env = ReacherEnv(batch_size, variant, seed=0)
+    check_env_specs(env, seed=0)
+    obs_dim = 8 if variant == "easy" else 6
+    assert env.observation_spec["observation"].shape == (*batch_size, obs_dim)
+    assert env.observation_spec["observation"].dtype == torch.float32
+    assert env.observation_spec["position"].shape == (*batch_size, 3)
+    assert env.observation_spec["goal_id"].shape == batch_size
+    assert env.action_spec.shape == (*batch_size, N_ACT)
+    assert env.reward_spec.shape == (*batch_size, 1)
+    assert set(env.full_done_spec.keys()) == {"done", "terminated", "truncated"}
+
+
+def test_check_env_specs_full_metaworld_step():
+    check_env_specs(ReacherEnv((2,), "hard", lean_step=False, seed=0), seed=0)
+
+
+def test_lazy_package_import():
+    from torchrl_sosf.envs import ReacherEnv as Lazy
+
+    assert Lazy is ReacherEnv
+
+
+def test_goal_table():
+    g = ReacherEnv.goal_positions
+    assert g.shape == (8, 3) and g.dtype == torch.float32
+    np.testing.assert_allclose(g.numpy(), GOAL_POSITIONS, atol=1e-6)
+    assert ReacherEnv.train_goal_ids == TRAIN_GOAL_IDS == (0, 1, 2, 3)
+    assert ReacherEnv.test_goal_ids == TEST_GOAL_IDS == (4, 5, 6, 7)
+    assert sorted(TRAIN_GOAL_IDS + TEST_GOAL_IDS) == list(range(8))
+    # the 8 corners of one box, split into its two interleaved tetrahedra
+    assert len({tuple(p) for p in GOAL_POSITIONS.round(6)}) == 8
+    lows, highs = GOAL_POSITIONS.min(0), GOAL_POSITIONS.max(0)
+    parity = (np.isclose(GOAL_POSITIONS, highs)).sum(1) % 2
+    assert set(parity[list(TRAIN_GOAL_IDS)]) == {0} and set(parity[list(TEST_GOAL_IDS)]) == {1}
+    for ids in (TRAIN_GOAL_IDS, TEST_GOAL_IDS):  # any two goals of a set differ in 2 coordinates
+        p = GOAL_POSITIONS[list(ids)]
+        n_diff = (~np.isclose(p[:, None], p[None])).sum(-1)[np.triu_indices(4, 1)]
+        assert (n_diff == 2).all()
+    assert (lows >= [-0.3, 0.4, 0.05]).all() and (highs <= [0.3, 0.8, 0.5]).all()
+
+
+def test_action_table():
+    assert len(ACTIONS) == len(ReacherEnv.ACTIONS) == ReacherEnv.NUM_ACTIONS == N_ACT
+    vecs = np.array([v for _, v in ACTIONS])
+    expected = np.zeros((9, 4))
+    for dim in range(4):
+        expected[2 * dim, dim], expected[2 * dim + 1, dim] = 1.0, -1.0
+    np.testing.assert_array_equal(vecs, expected)
+    assert ACTIONS[NOOP][0] == "noop"
+
+
+def test_actions_move_the_hand():
+    env = ReacherEnv((9,), "hard", seed=0)
+    td = env.reset()
+    p0 = td["position"].clone()
+    for _ in range(10):
+        td, nxt = step(env, td, torch.eye(N_ACT, dtype=torch.int64))
+        td = nxt
+    delta = (td["position"] - p0).numpy()
+    for a in range(6):  # +-x, +-y, +-z: the mocap target moves 1 cm/step, the hand lags behind
+        axis, sign = a // 2, (1 if a % 2 == 0 else -1)
+        assert 0.05 < sign * delta[a, axis] < 0.101, (a, delta[a])
+        assert np.abs(np.delete(delta[a], axis)).max() < 0.02, (a, delta[a])
+    for a in (6, 7, 8):  # gripper and no-op: the hand stays (nearly) put
+        assert np.abs(delta[a]).max() < 0.01, (a, delta[a])
+
+
+# ----------------------------------------------------------------------------- goals, episodes
+
+
+def greedy_episode(env, td, max_steps=150):
+    """Runs the scripted greedy policy; returns the first step at which each element was done."""
+    first_done = torch.full(env.batch_size, -1, dtype=torch.int64)
+    last = [None] * env.batch_size.numel()
+    for t in range(1, max_steps + 1):
+        td, nxt = step(env, td, env.greedy_action())
+        done = nxt["done"].squeeze(-1)
+        for i in torch.nonzero(done & (first_done < 0)).flatten().tolist():
+            first_done[i] = t
+            last[i] = nxt[i]
+        if (first_done >= 0).all():
+            break
+        td = nxt
+    return first_done, last
+
+
+def test_greedy_policy_reaches_every_goal():
+    env = ReacherEnv((8,), "hard", "train", seed=0)
+    td = env.reset(goal_id=torch.arange(8))
+    assert td["goal_id"].tolist() == list(range(8))
+    first_done, last = greedy_episode(env, td)
+    assert (first_done <= 45).all(), first_done
+    assert (first_done > 0).all(), first_done
+    for i, nxt in enumerate(last):
+        assert nxt["terminated"].item() and not nxt["truncated"].item(), i
+        dist = (nxt["position"] - GOAL_POSITIONS[i].astype(np.float32)).norm()
+        assert dist <= 0.07
+        assert nxt["reward"].item() == pytest.approx(-dist.item(), abs=1e-6)
+
+
+def test_greedy_action_from_tensordict_matches_state():
+    env = ReacherEnv((8,), "easy", seed=0)
+    td = env.reset(goal_id=torch.arange(8))
+    assert torch.equal(env.greedy_action(td), env.greedy_action())
+    policy = lambda td: td.set("action", env.greedy_action(td))  # noqa: E731
+    out = env.rollout(45, policy, auto_reset=False, tensordict=td, break_when_any_done=False)
+    assert out["next", "terminated"].any(-2).all()  # every goal reached within 45 steps
+
+
+def test_terminates_exactly_when_within_tolerance():
+    for tol in (0.07, 0.15):
+        env = ReacherEnv((), "easy", goal_tolerance=tol, seed=0)
+        td = env.reset(goal_id=3)
+        dists = []
+        for t in range(150):
+            td, nxt = step(env, td, env.greedy_action())
+            dists.append(-nxt["reward"].item())
+            if nxt["done"].item():
+                break
+            td = nxt
+        assert nxt["terminated"].item() and not nxt["truncated"].item()
+        assert dists[-1] <= tol < min(dists[:-1])
+
+
+def test_truncates_at_max_steps():
+    env = ReacherEnv((2,), "easy", seed=0)
+    td = env.reset()
+    for t in range(1, 151):
+        td, nxt = step(env, td, onehot(NOOP, (2,)))
+        assert not nxt["terminated"].any()
+        assert nxt["truncated"].all() == (t == 150) and nxt["done"].all() == (t == 150), t
+        td = nxt
+    env = ReacherEnv((), "easy", max_steps=7, seed=0)
+    out = env.rollout(100, lambda td: td.set("action", onehot(NOOP)))
+    assert out.shape == (7,) and out["next", "truncated"][-1].item()
+
+
+# ----------------------------------------------------------------------------- observations
+
+
+@pytest.mark.parametrize("variant", ["easy", "hard"])
+def test_observations_and_reward(variant):
+    env = ReacherEnv((3,), variant, "test", seed=1)
+    td = env.reset()
+    np.testing.assert_allclose(td["position"].numpy(), np.tile([0.0, 0.6, 0.2], (3, 1)), atol=0.01)
+    goals = torch.as_tensor(GOAL_POSITIONS, dtype=torch.float32)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(40):
+        a = torch.nn.functional.one_hot(torch.randint(9, (3,), generator=gen), 9)
+        td, nxt = step(env, td, a)
+        pos, gid = nxt["position"], nxt["goal_id"]
+        assert set(gid.tolist()) <= set(TEST_GOAL_IDS)
+        if variant == "easy":
+            expected = (pos[:, None, :] - goals[None]).norm(dim=-1)
+        else:
+            expected = torch.cat([pos, goals[gid]], -1)
+        torch.testing.assert_close(nxt["observation"], expected, atol=1e-5, rtol=0)
+        torch.testing.assert_close(
+            nxt["reward"], -(pos - goals[gid]).norm(dim=-1, keepdim=True), atol=1e-5, rtol=0
+        )
+        td = nxt
+
+
+# ----------------------------------------------------------------------------- resets, seeding
+
+
+def test_partial_reset_mask():
+    env = ReacherEnv((3,), "hard", seed=0, max_steps=1000)
+    td = env.reset()
+    for _ in range(20):
+        _, td = step(env, td, onehot(0, (3,)))  # +x
+    moved = td["position"].clone()
+    assert (moved[:, 0] > 0.1).all() and (env.step_counts == 20).all()
+    td["_reset"] = torch.tensor([[True], [False], [True]])
+    out = env.reset(td)
+    init = torch.tensor([0.0, 0.6, 0.2])
+    assert (out["position"][[0, 2]] - init).abs().max() < 0.01
+    torch.testing.assert_close(out["position"][1], moved[1])
+    assert env.step_counts.tolist() == [0, 20, 0]
+    # the next step continues element 1 from where it was
+    _, nxt = step(env, out, onehot(0, (3,)))
+    assert nxt["position"][1, 0] > moved[1, 0] and (nxt["position"][[0, 2], 0] < 0.03).all()
+
+
+def test_step_and_maybe_reset_resets_only_done_elements():
+    env = ReacherEnv((2,), "hard", seed=0, max_steps=150)
+    td = env.reset(goal_id=torch.tensor([0, 1]))
+    init = td["position"][0].clone()
+    seen_reset = False
+    for _ in range(60):
+        greedy = env.greedy_action()
+        td["action"] = torch.stack([greedy[0], onehot(NOOP)])  # element 1 idles
+        out, td = env.step_and_maybe_reset(td)
+        if out["next", "done"][0].item():
+            assert out["next", "terminated"][0].item() and not out["next", "done"][1].item()
+            torch.testing.assert_close(td["position"][0], init)  # element 0 restarted ...
+            assert env.step_counts[0].item() == 0 and env.step_counts[1].item() > 0  # ... alone
+            seen_reset = True
+            break
+    assert seen_reset
+
+
+def test_collector_auto_resets():
+    from torchrl.collectors import Collector
+
+    env = ReacherEnv((2,), "easy", seed=0, max_steps=10)
+    torch.manual_seed(0)
+    coll = Collector(env, None, frames_per_batch=50, total_frames=50)
+    data = next(iter(coll))
+    coll.shutdown()
+    done = data["next", "done"].squeeze(-1)  # [2, 25]
+    assert done.sum() == 4  # truncated at steps 10 and 20 in both elements
+    init = data["position"][0, 0]
+    for i, t in torch.nonzero(done[:, :-1]).tolist():
+        torch.testing.assert_close(data["position"][i, t + 1], init)
+
+
+def test_goal_sampling_uses_the_chosen_set_uniformly():
+    for goals, ids in (("train", TRAIN_GOAL_IDS), ("test", TEST_GOAL_IDS)):
+        env = ReacherEnv((50,), "easy", goals, seed=0)
+        seen = torch.cat([env.reset()["goal_id"] for _ in range(8)])
+        counts = torch.bincount(seen, minlength=8)
+        assert set(torch.nonzero(counts).flatten().tolist()) == set(ids)
+        assert counts[list(ids)].min() > 60  # 400 draws, 100 expected per goal
+
+
+def rollout_goals_and_positions(env, n_resets=5, steps=20, torch_seed=0):
+    torch.manual_seed(torch_seed)
+    goals, positions = [], []
+    for _ in range(n_resets):
+        td = env.reset()
+        goals.append(td["goal_id"].clone())
+        out = env.rollout(steps, auto_reset=False, tensordict=td)
+        positions.append(out["next", "position"])
+    return torch.stack(goals), torch.stack(positions)
+
+
+def test_seeding_is_reproducible():
+    g1, p1 = rollout_goals_and_positions(ReacherEnv((4,), "easy", seed=123))
+    g2, p2 = rollout_goals_and_positions(ReacherEnv((4,), "easy", seed=123))
+    assert torch.equal(g1, g2) and torch.equal(p1, p2)
+    g3, _ = rollout_goals_and_positions(ReacherEnv((4,), "easy", seed=124))
+    assert not torch.equal(g1, g3)
+    env = ReacherEnv((4,), "easy", seed=5)
+    env.set_seed(123)
+    g4, p4 = rollout_goals_and_positions(env)
+    assert torch.equal(g1, g4) and torch.equal(p1, p4)
+    # per-element generators: element i's goals do not depend on the batch size
+    g5, _ = rollout_goals_and_positions(ReacherEnv((2,), "easy", seed=123))
+    assert torch.equal(g5, g1[:, :2])
+
+
+def test_default_seed_follows_torch_seed():
+    torch.manual_seed(7)
+    a = torch.stack([ReacherEnv((4,), seed=None).reset()["goal_id"] for _ in range(2)])
+    torch.manual_seed(7)
+    b = torch.stack([ReacherEnv((4,), seed=None).reset()["goal_id"] for _ in range(2)])
+    assert torch.equal(a, b)
+
+
+# ----------------------------------------------------------------------------- physics
+
+
+def raw_metaworld_reach(goal):
+    """An untouched SawyerReachEnvV3 with a fixed goal, set through its own task vector."""
+    from metaworld.envs.sawyer_reach_v3 import SawyerReachEnvV3
+
+    env = SawyerReachEnvV3()
+    env._last_rand_vec = np.concatenate([[0.0, 0.95, 0.02], goal])  # puck far from the goal
+    env._freeze_rand_vec = True
+    env._set_task_called = True
+    env.max_path_length = 10_000
+    return env
+
+
+def test_lean_step_matches_metaworld_step():
+    n_steps = 100
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 9, size=(2, n_steps))  # two episodes: also checks the reset
+    vecs = np.array([v for _, v in ACTIONS])
+    raw = raw_metaworld_reach(GOAL_POSITIONS[5])
+    lean = ReacherEnv((), "hard", lean_step=True, seed=0)
+    full = ReacherEnv((), "hard", lean_step=False, seed=0)
+    for ep in range(2):
+        obs, _ = raw.reset()
+        ref = [obs[:3].copy()]
+        for a in actions[ep]:
+            obs, *_ = raw.step(vecs[a])
+            ref.append(obs[:3].copy())
+        ref = np.array(ref)
+        assert np.linalg.norm(ref[-1] - ref[0]) > 0.02  # the hand did move
+        for env in (lean, full):
+            td = env.reset(goal_id=5)
+            got = [td["position"].numpy().astype(np.float64)]
+            for a in actions[ep]:
+                td, nxt = step(env, td, onehot(int(a)))
+                got.append(nxt["position"].numpy().astype(np.float64))
+                td = nxt
+            err = np.abs(np.array(got) - ref).max()
+            assert err < 1e-3, (env.lean_step, ep, err)  # in practice ~1e-7 (float32 output)
+    assert np.abs(lean._pos - full._pos).max() < 1e-9  # float64 state: equal up to round-off
+
+
+def test_fast_proc_data_is_noop():
+    """ReacherEnv skips EnvBase's output post-processing: it must have nothing to do."""
+    for bs in ((), (3,)):
+        env = ReacherEnv(bs, "easy", seed=0)
+        outs = [env._reset(None)]
+        td = outs[0].clone()
+        td["action"] = env.action_spec.rand()
+        outs.append(env._step(td))
+        for out in outs:
+            ref = out.clone()
+            EnvBase._complete_done(env.full_done_spec, ref)
+            assert set(ref.keys()) == set(out.keys())
+            assert (ref == out).all()
+        assert EnvBase._step_proc_data(env, outs[1].clone())["reward"].shape == (*bs, 1)
+
+
+# ----------------------------------------------------------------------------- arguments
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(variant="medium"), "variant"),
+        (dict(goals="val"), "goals"),
+        (dict(goals=1), "goals"),
+        (dict(max_steps=0), "max_steps"),
+        (dict(max_steps=1.5), "max_steps"),
+        (dict(goal_tolerance=-0.1), "goal_tolerance"),
+        (dict(goal_tolerance=float("nan")), "goal_tolerance"),
+        (dict(batch_size=(0,)), "batch_size"),
+        (dict(batch_size="four"), "batch_size"),
+        (dict(lean_step="yes"), "lean_step"),
+        (dict(seed="a"), "seed"),
+    ],
+)
+def test_bad_arguments_raise(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        ReacherEnv(**kwargs)
+
+
+def test_bad_argument_messages_list_allowed_values():
+    with pytest.raises(
+        ValueError, match=r"variant must be one of \('easy', 'hard'\), got 'medium'"
+    ):
+        ReacherEnv(variant="medium")
+    with pytest.raises(ValueError, match=r"goals must be one of \('train', 'test'\), got 'all'"):
+        ReacherEnv(goals="all")
+
+
+def test_bad_reset_and_step_inputs_raise():
+    env = ReacherEnv((2,), seed=0)
+    with pytest.raises(ValueError, match="goal_id"):
+        env.reset(goal_id=8)
+    with pytest.raises(ValueError, match="goal_id"):
+        env.reset(goal_id=torch.tensor([0.5, 1.0]))
+    td = env.reset()
+    td["action"] = torch.zeros(2, 9, dtype=torch.int64)
+    with pytest.raises(ValueError, match="one-hot"):
+        env.step(td)
+
+
+def test_missing_extra_gives_clear_import_error(monkeypatch):
+    monkeypatch.delitem(sys.modules, "torchrl_sosf.envs.reacher")
+    for name in ("metaworld", "metaworld.envs", "metaworld.envs.sawyer_reach_v3"):
+        monkeypatch.setitem(sys.modules, name, None)
+    with pytest.raises(ImportError, match=r"pip install 'torchrl-sosf\[reacher\]'"):
+        importlib.import_module("torchrl_sosf.envs.reacher")
+
+
+# ----------------------------------------------------------------------------- rendering
+
+
+def test_render_shows_train_and_test_goals():
+    env = ReacherEnv((2,), "hard", seed=0)
+    env.reset()
+    try:
+        img = env.render(1, width=160, height=120)
+    except RuntimeError as err:  # no usable GL backend on this machine
+        pytest.skip(f"rendering unavailable: {err}")
+    assert img.shape == (120, 160, 3) and img.dtype == np.uint8
+    r, g, b = (img[..., c].astype(int) for c in range(3))
+    assert ((g > 150) & (r < 100) & (b < 100)).sum() > 20  # green (train) balls
+    plain = env.render(1, width=160, height=120, show_goals=False)
+    pr, pg, pb = (plain[..., c].astype(int) for c in range(3))
+    assert ((pg > 150) & (pr < 100) & (pb < 100)).sum() == 0
+    assert ((r > 150) & (g < 60) & (b < 60)).sum() > (
+        (pr > 150) & (pg < 60) & (pb < 60)
+    ).sum()  # red balls
+    named = env.render(1, width=160, height=120, camera="corner")
+    assert named.shape == (120, 160, 3)
+    with pytest.raises(ValueError, match="camera"):
+        env.render(camera="nope")

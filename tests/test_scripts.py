@@ -1,0 +1,135 @@
+"""End to end: examples/train.py and examples/transfer.py, and config validation."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = [
+    "collector.total_frames=6144",
+    "collector.init_random_frames=1024",
+    "optim.updates_per_batch=4",
+    "eval.interval_frames=3072",
+    "eval.steps=30",
+    "progress=false",
+]
+
+
+def _script(name: str, *overrides: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, HYDRA_FULL_ERROR="0", PYTHONWARNINGS="ignore")
+    return subprocess.run(
+        [sys.executable, str(ROOT / "examples" / name), *overrides],
+        capture_output=True, text=True, cwd=ROOT, env=env, timeout=600,
+    )
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train")
+    proc = _script("train.py", *SMALL, f"output_dir={out}", "seed=1")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, proc
+
+
+def test_train_script_writes_results(trained):
+    out, proc = trained
+    assert "score:" in proc.stdout and f"results written to {out}" in proc.stdout
+    assert "parameters" in proc.stdout + proc.stderr
+    for name in ("metrics.csv", "summary.json", "checkpoint.pt", "config.yaml"):
+        assert (out / name).is_file(), name
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert int(rows[-1]["frames"]) == 6144
+    learned = [r for r in rows if r["train/loss_psi"]]
+    assert learned and all(float(r["train/loss_psi"]) >= 0 for r in learned)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 6144 and summary["updates"] == 4 * 6  # learning starts once 1024 frames are in
+    assert -30 < summary["score_reward_per_step_last_window"] < 0
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert ckpt["config"]["model"]["beta"] == 1.0 and ckpt["frames"] == 6144
+    # the CSV logger of torchrl wrote the same scalars
+    assert any((out / "logs").rglob("*.csv"))
+
+
+def test_transfer_script_relearns_only_reward(trained, tmp_path):
+    out, _ = trained
+    proc = _script(
+        "transfer.py", *SMALL, f"transfer.checkpoint={out / 'checkpoint.pt'}",
+        f"output_dir={tmp_path}",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "transfer score:" in proc.stdout
+    before = torch.load(out / "checkpoint.pt", weights_only=False)["model"]
+    after = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert after["config"]["env"]["goals"] == "test"
+    assert after["config"]["exploration"]["annealing_frames"] == 200_000
+    changed = {k for k in before if not torch.equal(before[k], after["model"][k])}
+    assert changed == {"reward.o", "reward.L", "reward.R"}
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("model.feature_dim=0", "model.feature_dim"),
+        ("loss.gamma=1.0", "loss.gamma"),
+        ("env.variant=medium", "env.variant"),
+        ("exploration.eps_end=1.5", "exploration.eps_end"),
+        ("mode=transfer", "transfer.checkpoint"),
+    ],
+)
+def test_bad_values_fail_early_with_the_field_name(override, field):
+    proc = _script("train.py", override, "progress=false")
+    assert proc.returncode == 2
+    assert field in proc.stderr and "must be" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "override, fragment",
+    [("model.widht=3", "widht"), ("model.feature_dim=abc", "feature_dim")],
+)
+def test_unknown_keys_and_wrong_types_are_rejected_by_the_schema(override, fragment):
+    proc = _script("train.py", override)
+    assert proc.returncode != 0
+    assert fragment in proc.stderr
+
+
+BAD = [
+    ("model.feature_dim", 0),
+    ("model.feature_dim", -2),
+    ("loss.gamma", -0.1),
+    ("loss.gamma", 1.0),
+    ("env.variant", "medium"),
+    ("env.goals", "val"),
+    ("env.name", "atari"),
+    ("optim.lr", 0.0),
+    ("optim.update_scheme", "sometimes"),
+    ("target.kind", "polyak"),
+    ("target.tau", 1.0),
+    ("collector.frames_per_batch", 1000),  # not a multiple of env.num_envs=64
+    ("model.rank", 0),
+    ("model.beta", -1.0),
+    ("device", "tpu"),
+]
+
+
+@pytest.mark.parametrize("path, value", BAD)
+def test_validate_names_the_field(path, value):
+    cfg = TrainConfig()
+    section, _, name = path.rpartition(".")
+    setattr(getattr(cfg, section) if section else cfg, name, value)
+    with pytest.raises(ConfigError, match=path.replace(".", r"\.") + " must be"):
+        validate(cfg)
+
+
+def test_default_config_is_valid():
+    validate(TrainConfig())

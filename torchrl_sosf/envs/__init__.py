@@ -1,0 +1,18 @@
+"""TorchRL environments of the paper: Axes (built in), Reacher and Doom (optional extras)."""
+
+from torchrl_sosf.envs.axes import AxesEnv
+
+__all__ = ["AxesEnv", "ReacherEnv", "DoomEnv"]
+
+
+def __getattr__(name: str):
+    # Reacher and Doom need optional extras; import them only when asked for.
+    if name == "ReacherEnv":
+        from torchrl_sosf.envs.reacher import ReacherEnv
+
+        return ReacherEnv
+    if name == "DoomEnv":
+        from torchrl_sosf.envs.doom import DoomEnv
+
+        return DoomEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

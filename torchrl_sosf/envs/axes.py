@@ -1,0 +1,497 @@
+"""The "Axes" 2-D navigation task of *Second-Order Rewards for Successor Features*.
+
+A batched, pure-torch TorchRL environment: the whole batch is stepped with a
+handful of tensor ops, with no Python loop over the sub-environments.
+See :class:`AxesEnv` and ``docs/envs/axes.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.envs import EnvBase
+
+__all__ = ["AxesEnv"]
+
+_BatchSize = int | Sequence[int] | torch.Size
+
+
+def _check_real(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return value
+
+
+def _check_int(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} must be an int, got {value!r}")
+    return int(value)
+
+
+def _check_choice(name: str, value: object, allowed: tuple) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+
+
+def _lattice_cells(name: str, value: float, step_size: float) -> int:
+    """Number of step units in ``value``; raises unless it is a whole number >= 2."""
+    cells = round(value / step_size)
+    if abs(value / step_size - cells) > 1e-6:
+        raise ValueError(
+            f"{name} must be a whole multiple of step_size={step_size} so that the goals "
+            f"lie on the step lattice and can be reached exactly, got {value!r} "
+            f"({value / step_size:.6g} steps)"
+        )
+    if cells < 2:
+        raise ValueError(
+            f"{name} must be at least 2 * step_size={2 * step_size} (the start cells "
+            f"span one step around the origin), got {value!r}"
+        )
+    return cells
+
+
+def _splitmix64(seed: int) -> int:
+    mask = (1 << 64) - 1
+    z = (seed + 0x9E3779B97F4A7C15) & mask
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & mask
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & mask
+    return z ^ (z >> 31)
+
+
+class AxesEnv(EnvBase):
+    """The Axes navigation task: walk on a 2-D lattice to one of 8 goals.
+
+    **Layout.** The agent lives on the infinite lattice ``step_size * Z^2``: there
+    are no walls. Eight goals are arranged around the origin (``goal_positions``,
+    shape ``[8, 2]``, with ``R = goal_radius`` and ``c = test_goal_coord``):
+
+    ====  ==========  =====  =====================================
+    id    position    set    note
+    ====  ==========  =====  =====================================
+    0     ( R,  0)    train  on the axes
+    1     ( 0,  R)    train
+    2     (-R,  0)    train
+    3     ( 0, -R)    train
+    4     ( c,  c)    test   on the diagonals, counter-clockwise
+    5     (-c,  c)    test
+    6     (-c, -c)    test
+    7     ( c, -c)    test
+    ====  ==========  =====  =====================================
+
+    All goals lie on the lattice (``R`` and ``c`` must be whole multiples of
+    ``step_size``) so an agent can stand exactly on them. With the defaults
+    (``step_size=0.66``, ``R = 4 steps = 2.64``, ``c = 3 steps = 1.98``) the test
+    goals are at distance ``3 * sqrt(2) = 4.24`` steps, the lattice diagonal point
+    closest to the train distance of 4 steps (``test_goal_coord=None`` picks it).
+
+    **Episode.** On reset every sub-environment draws a goal uniformly from its
+    goal set (``goals="train"``: ids 0-3, ``goals="test"``: ids 4-7) and a start cell
+    uniformly from the 3x3 block ``{-s, 0, s}^2`` around the origin
+    (``s = step_size``). Each step moves the agent by ``s`` in the direction of the
+    action. The reward is ``-||position_{t+1} - goal||`` (the distance *after* the
+    move, TorchRL convention: ``("next", "reward")`` rewards ``action``), shape
+    ``[*batch, 1]``. ``terminated`` is set when the agent reaches the goal
+    (distance ``< s / 2``, the reward of that step is exactly 0), ``truncated``
+    after ``max_steps`` steps without reaching it, and ``done = terminated |
+    truncated``.
+
+    **Actions.** One-hot, ``OneHot(4)``, in the order of :attr:`ACTIONS`:
+    ``("up", "down", "left", "right")`` with displacements, in step units,
+    :attr:`ACTION_DISPLACEMENTS` = ``((0, 1), (0, -1), (-1, 0), (1, 0))``
+    (``env.action_displacements`` holds them in world units). Actions are not
+    validated at step time: an action must be one-hot (it is multiplied with the
+    displacement table, so an all-zero action does not move the agent).
+
+    **Observations** (``float32``), key ``"observation"``:
+
+    * ``variant="easy"``: the Euclidean distances from the agent to all 8 goals,
+      in goal-table order, shape ``[*batch, 8]``. The reward is then *linear* in the
+      observation (``-observation[goal_id]``).
+    * ``variant="hard"``: agent ``(x, y)`` followed by the current goal ``(x, y)``,
+      shape ``[*batch, 4]``.
+
+    Both variants also emit, for analysis, ``"position"`` (``[*batch, 2]``,
+    ``float32``), ``"goal_id"`` (``[*batch]``, ``int64`` in ``0..7``) and
+    ``"elapsed_steps"`` (``[*batch, 1]``, ``int64``, steps taken in the episode).
+    The environment is stateless in the TorchRL sense: these three keys are the
+    state (``env.state_spec``) and ``_step`` reads them from the input tensordict.
+
+    **Half-random Axes.** With ``random_region="x>0"``, an action taken while the
+    agent's ``x > 0`` (strictly) is replaced, with probability ``random_prob``, by
+    an action drawn uniformly from the 4 actions (so the move differs from the
+    chosen one with probability ``3/4 * random_prob``). Elsewhere, and with the
+    default ``random_region=None``, the dynamics are deterministic.
+
+    **Calibration** (defaults, ``max_steps=25``). Mean reward per step = total
+    reward / total steps over complete episodes; "exact" propagates the
+    probability mass of the walker over the lattice, "Monte-Carlo" runs 65,536
+    episodes through the env (``python benchmarks/bench_axes_env.py --calibrate``).
+    "epsilon-greedy" is :meth:`optimal_action` with each action replaced, with
+    probability 0.1, by a uniformly random one: how the paper's trained agents
+    are measured.
+
+    ======================  =====  =======  ===========
+    policy                  goals  exact    Monte-Carlo
+    ======================  =====  =======  ===========
+    uniform random          train  -3.3773  -3.3750
+    uniform random          test   -3.4894  -3.4834
+    epsilon=0.1 greedy      train  -1.1530  -1.1512
+    epsilon=0.1 greedy      test   -1.3433  -1.3412
+    optimal (greedy)        train  -1.0654  -1.0640
+    optimal (greedy)        test   -1.2692  -1.2680
+    ======================  =====  =======  ===========
+
+    The paper reports about -3.43 for the random policy and about -1.28 to -1.31
+    for trained (epsilon=0.1) agents, on both goal sets. For a fixed lattice every
+    score is proportional to ``step_size``. This lattice (``R = 4``, ``c = 3``
+    steps) puts the random policy within 0.06 of -3.43 on *both* goal sets
+    (``s = 0.66`` nearly centres them), and of the lattices that do so it keeps the
+    epsilon=0.1 greedy score closest to the trained figures (-1.15 / -1.34
+    bracket them). Alternatives (exact, random and epsilon=0.1 greedy, train /
+    test): the former ``R = 7 steps, s = 0.452`` gives -3.419 / -3.448 and
+    -1.394 / -1.532 (epsilon-greedy 0.08 to 0.25 below the trained agents);
+    ``R = 3, s = 0.5`` gives -3.344 / -3.198 and -1.313 / -1.353 (random misses
+    -3.43, by 0.23 on the test goals). The optimal score on the test goals is
+    lower than on the train goals because a diagonal goal takes 6 moves for a
+    distance of 4.24 steps; no return-maximising epsilon=0.1 agent beats the
+    epsilon=0.1 greedy row (checked by dynamic programming), so the paper's
+    test-goal figure is 0.03 to 0.06 out of reach. The observation variant does
+    not change any of these numbers. See ``docs/envs/axes.md`` for the full
+    comparison.
+
+    Args:
+        batch_size (int, tuple of ints or torch.Size): the batch of independent
+            sub-environments; an int ``n`` means ``(n,)``. Defaults to ``()``.
+        variant (str): ``"easy"`` or ``"hard"`` (see above). Defaults to ``"easy"``.
+        goals (str): ``"train"`` or ``"test"``, the goal set sampled at reset.
+            Defaults to ``"train"``.
+
+    Keyword Args:
+        goal_radius (float): distance ``R`` of the train goals from the origin; a
+            whole multiple (>= 2) of ``step_size``. Defaults to ``2.64`` (4 steps).
+        step_size (float): length ``s`` of one move. Defaults to ``0.66``.
+        test_goal_coord (float, optional): coordinate ``c`` of the diagonal test
+            goals ``(+-c, +-c)``; a whole multiple (>= 2) of ``step_size``.
+            Defaults to the lattice multiple closest to ``goal_radius / sqrt(2)``:
+            ``1.98`` (3 steps) with the default geometry.
+        max_steps (int): episode length limit (truncation). Defaults to ``25``.
+        device (torch.device, optional): device of the tensors. Defaults to
+            ``None`` (CPU tensors, tensordicts without a device, as in TorchRL).
+        seed (int, optional): seed of the environment's ``torch.Generator``, which
+            drives the resets and the random region. ``None`` draws one from
+            torch's global generator (so ``torch.manual_seed`` makes it
+            reproducible). Random actions of ``env.rand_action`` / ``rollout``
+            without a policy come, as everywhere in TorchRL, from the global
+            generator.
+        random_region (str, optional): ``None`` (deterministic) or ``"x>0"``.
+        random_prob (float): probability in ``[0, 1]`` that an action in the random
+            region is replaced by a uniformly random one. Defaults to ``0.5``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> env = AxesEnv(batch_size=4, variant="easy", goals="train", seed=0)
+        >>> env.step_size, env.goal_radius, env.test_goal_coord  # 4 and 3 steps
+        (0.66, 2.64, 1.98)
+        >>> (env.goal_positions / env.step_size).round().int().tolist()  # in steps
+        [[4, 0], [0, 4], [-4, 0], [0, -4], [3, 3], [-3, 3], [-3, -3], [3, -3]]
+        >>> td = env.reset()
+        >>> td["observation"].shape, td["position"].shape, td["goal_id"].shape
+        (torch.Size([4, 8]), torch.Size([4, 2]), torch.Size([4]))
+        >>> bool((td["goal_id"] < 4).all())  # train goals only
+        True
+        >>> td = env.rand_step(td)
+        >>> td["next", "reward"].shape
+        torch.Size([4, 1])
+        >>> dist = (td["next", "position"] - env.goal_positions[td["goal_id"]]).norm(dim=-1)
+        >>> torch.allclose(td["next", "reward"].squeeze(-1), -dist)
+        True
+        >>> rollout = env.rollout(60, break_when_any_done=False)  # auto partial resets
+        >>> rollout.shape
+        torch.Size([4, 60])
+        >>> AxesEnv(variant="hard").reset()["observation"].shape
+        torch.Size([4])
+
+    The optimal (shortest-path) policy reaches its goal, where the reward is 0:
+
+        >>> optimal = lambda td: td.set("action", env.optimal_action(td))
+        >>> traj = env.rollout(25, optimal)  # stops when any sub-env is done
+        >>> term = traj["next", "terminated"]
+        >>> bool(term[:, -1].any()), bool((traj["next", "reward"][term] == 0).all())
+        (True, True)
+    """
+
+    ACTIONS: tuple[str, ...] = ("up", "down", "left", "right")
+    ACTION_DISPLACEMENTS: tuple[tuple[int, int], ...] = ((0, 1), (0, -1), (-1, 0), (1, 0))
+    VARIANTS: tuple[str, ...] = ("easy", "hard")
+    GOAL_SETS: tuple[str, ...] = ("train", "test")
+    RANDOM_REGIONS: tuple[str | None, ...] = (None, "x>0")
+    NUM_GOALS: int = 8
+
+    DEFAULT_STEP_SIZE: float = 0.66
+    DEFAULT_GOAL_RADIUS: float = 4 * 0.66  # 4 steps = 2.64
+    # not an argument default (``test_goal_coord=None`` derives ``c`` from
+    # ``goal_radius``): what that rule gives for the default geometry,
+    # round(4 / sqrt(2)) = 3 steps = 1.98.
+    DEFAULT_TEST_GOAL_COORD: float = 3 * 0.66
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        batch_size: _BatchSize = (),
+        variant: str = "easy",
+        goals: str = "train",
+        *,
+        goal_radius: float = DEFAULT_GOAL_RADIUS,
+        step_size: float = DEFAULT_STEP_SIZE,
+        test_goal_coord: float | None = None,
+        max_steps: int = 25,
+        device: torch.device | str | None = None,
+        seed: int | None = None,
+        random_region: str | None = None,
+        random_prob: float = 0.5,
+    ) -> None:
+        batch_size = self._check_batch_size(batch_size)
+        _check_choice("variant", variant, self.VARIANTS)
+        _check_choice("goals", goals, self.GOAL_SETS)
+        step_size = _check_real("step_size", step_size)
+        if step_size <= 0:
+            raise ValueError(f"step_size must be > 0, got {step_size!r}")
+        goal_radius = _check_real("goal_radius", goal_radius)
+        radius_cells = _lattice_cells("goal_radius", goal_radius, step_size)
+        if test_goal_coord is None:
+            diag_cells = max(2, round(radius_cells / math.sqrt(2)))
+        else:
+            test_goal_coord = _check_real("test_goal_coord", test_goal_coord)
+            diag_cells = _lattice_cells("test_goal_coord", test_goal_coord, step_size)
+        max_steps = _check_int("max_steps", max_steps)
+        if max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
+        if seed is not None:
+            seed = _check_int("seed", seed)
+            if not 0 <= seed < 2**64:
+                raise ValueError(f"seed must be None or an int in [0, 2**64), got {seed!r}")
+        _check_choice("random_region", random_region, self.RANDOM_REGIONS)
+        random_prob = _check_real("random_prob", random_prob)
+        if not 0.0 <= random_prob <= 1.0:
+            raise ValueError(f"random_prob must be in [0, 1], got {random_prob!r}")
+        if device is not None:
+            try:
+                device = torch.device(device)
+            except (RuntimeError, TypeError) as err:
+                raise ValueError(f"device must be a valid torch.device, got {device!r}") from err
+
+        super().__init__(device=device, batch_size=batch_size)
+        self.variant = variant
+        self.goals = goals
+        self.step_size = step_size
+        self.goal_radius = radius_cells * step_size
+        self.test_goal_coord = diag_cells * step_size
+        self.max_steps = max_steps
+        self.random_region = random_region
+        self.random_prob = random_prob
+        self._hard = variant == "hard"
+        self._inv_step = 1.0 / step_size
+        self._half_step = 0.5 * step_size
+
+        dev = self.device
+        r, c = radius_cells, diag_cells
+        goal_cells = torch.tensor(
+            [[r, 0], [0, r], [-r, 0], [0, -r], [c, c], [-c, c], [-c, -c], [c, -c]],
+            dtype=torch.float32,
+            device=dev,
+        )
+        # positions are always ``cells * step_size`` computed in float32, so an agent
+        # standing on a goal is at distance exactly 0 from it.
+        self.goal_positions: torch.Tensor = goal_cells * step_size
+        self._goal_x = self.goal_positions[:, 0].contiguous()
+        self._goal_y = self.goal_positions[:, 1].contiguous()
+        self.train_goal_ids: torch.Tensor = torch.arange(0, 4, device=dev)
+        self.test_goal_ids: torch.Tensor = torch.arange(4, 8, device=dev)
+        self._goal_set = self.train_goal_ids if goals == "train" else self.test_goal_ids
+        self._disp_cells = torch.tensor(
+            self.ACTION_DISPLACEMENTS, dtype=torch.float32, device=dev
+        )
+        self.action_displacements: torch.Tensor = self._disp_cells * step_size
+
+        self._make_spec()
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    # ------------------------------------------------------------------ setup
+    @staticmethod
+    def _check_batch_size(batch_size: _BatchSize) -> torch.Size:
+        msg = (
+            "batch_size must be an int or a tuple/torch.Size of positive ints, "
+            f"got {batch_size!r}"
+        )
+        if isinstance(batch_size, bool):
+            raise ValueError(msg)
+        if isinstance(batch_size, numbers.Integral):
+            batch_size = (int(batch_size),)
+        if not isinstance(batch_size, (tuple, list, torch.Size)):
+            raise ValueError(msg)
+        for dim in batch_size:
+            if isinstance(dim, bool) or not isinstance(dim, numbers.Integral) or dim < 1:
+                raise ValueError(msg)
+        return torch.Size([int(d) for d in batch_size])
+
+    def _make_spec(self) -> None:
+        bs = self.batch_size
+        dev = self.device
+        obs_dim = 4 if self._hard else self.NUM_GOALS
+        state = {
+            "position": Unbounded(shape=(*bs, 2), dtype=torch.float32, device=dev),
+            "goal_id": Categorical(self.NUM_GOALS, shape=bs, dtype=torch.int64, device=dev),
+            "elapsed_steps": Bounded(
+                low=0, high=self.max_steps, shape=(*bs, 1), dtype=torch.int64, device=dev
+            ),
+        }
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=(*bs, obs_dim), dtype=torch.float32, device=dev),
+            **{k: v.clone() for k, v in state.items()},
+            shape=bs,
+            device=dev,
+        )
+        self.state_spec = Composite(state, shape=bs, device=dev)
+        self.action_spec = OneHot(4, shape=(*bs, 4), device=dev)
+        self.reward_spec = Unbounded(shape=(*bs, 1), dtype=torch.float32, device=dev)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
+            terminated=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
+            truncated=Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=dev),
+            shape=bs,
+            device=dev,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        rng = torch.Generator(device=self.device)
+        # scramble the seed: with ``torch.manual_seed(k)`` and ``AxesEnv(seed=k)``
+        # the env generator and torch's global one (random actions) would
+        # otherwise produce the very same stream, correlating actions with goals.
+        rng.manual_seed(_splitmix64(int(seed)))
+        self.rng = rng
+
+    # --------------------------------------------------------------- dynamics
+    def _observation(
+        self, position: torch.Tensor, goal_id: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Returns ``(observation, distance_to_goal[..., 1])``."""
+        # sqrt(dx^2 + dy^2) with a few elementwise ops: much faster on CPU than
+        # ``vector_norm`` over a trailing dim of size 2.
+        x, y = position[..., 0:1], position[..., 1:2]
+        if self._hard:
+            goal_xy = self.goal_positions[goal_id]
+            dx = x - goal_xy[..., 0:1]
+            dy = y - goal_xy[..., 1:2]
+            dist = dx.mul_(dx).addcmul_(dy, dy).sqrt_()
+            return torch.cat([position, goal_xy], dim=-1), dist
+        dx = x - self._goal_x
+        dy = y - self._goal_y
+        obs = dx.mul_(dx).addcmul_(dy, dy).sqrt_()
+        return obs, obs.gather(-1, goal_id.unsqueeze(-1))
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        # A fresh state is drawn for the whole batch; for a partial reset
+        # (``"_reset"`` mask) ``EnvBase.reset`` keeps the entries that are not
+        # reset from the input tensordict.
+        bs = self.batch_size
+        rng, dev = self.rng, self.device
+        goal_id = self._goal_set[torch.randint(0, 4, bs, generator=rng, device=dev)]
+        cells = torch.randint(-1, 2, (*bs, 2), generator=rng, device=dev)
+        position = cells.to(torch.float32).mul_(self.step_size)
+        obs, _ = self._observation(position, goal_id)
+        false = torch.zeros((*bs, 1), dtype=torch.bool, device=dev)
+        return TensorDict._new_unsafe(
+            {
+                "observation": obs,
+                "position": position,
+                "goal_id": goal_id,
+                "elapsed_steps": torch.zeros((*bs, 1), dtype=torch.int64, device=dev),
+                "done": false,
+                "terminated": false.clone(),
+                "truncated": false.clone(),
+            },
+            batch_size=bs,
+            device=dev,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        position = tensordict.get("position")
+        goal_id = tensordict.get("goal_id")
+        action = tensordict.get("action")
+        if action.dtype != torch.float32:
+            action = action.to(torch.float32)
+        # one-hot @ table: the displacement (in step units) of the chosen action
+        disp = action @ self._disp_cells
+        if self.random_region is not None:
+            rng, dev = self.rng, self.device
+            shape = position.shape[:-1]
+            flip = torch.rand(shape, generator=rng, device=dev) < self.random_prob
+            flip &= position[..., 0] > 0
+            rand_idx = torch.randint(0, 4, shape, generator=rng, device=dev)
+            disp = torch.where(flip.unsqueeze(-1), self._disp_cells[rand_idx], disp)
+        # snap to the lattice: position = cells * step_size, exactly, at every step
+        cells = torch.round(position * self._inv_step).add_(disp)
+        position = cells.mul_(self.step_size)
+        obs, dist = self._observation(position, goal_id)
+        elapsed = tensordict.get("elapsed_steps") + 1
+        terminated = dist < self._half_step
+        truncated = (elapsed >= self.max_steps) & ~terminated
+        return TensorDict._new_unsafe(
+            {
+                "observation": obs,
+                "position": position,
+                "goal_id": goal_id,
+                "elapsed_steps": elapsed,
+                "reward": dist.neg(),
+                "done": terminated | truncated,
+                "terminated": terminated,
+                "truncated": truncated,
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    # ---------------------------------------------------------------- helpers
+    def optimal_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """One-hot action of the optimal (shortest-path, greedy) policy.
+
+        Picks the action whose move brings the agent closest to its goal (ties go
+        to the first action in :attr:`ACTIONS`). In this deterministic lattice it
+        follows a shortest path and maximises the return from every start cell.
+
+        Args:
+            tensordict: holds ``"position"`` and ``"goal_id"`` (e.g. the output of
+                :meth:`reset` or of ``step_mdp``).
+
+        Returns:
+            a tensor of shape ``[*batch, 4]`` with the dtype of the action spec.
+        """
+        position = tensordict.get("position")
+        goal_xy = self.goal_positions[tensordict.get("goal_id")]
+        nxt = position.unsqueeze(-2) + self.action_displacements
+        dist = torch.linalg.vector_norm(nxt - goal_xy.unsqueeze(-2), dim=-1)
+        idx = dist.argmin(-1)
+        return torch.nn.functional.one_hot(idx, 4).to(self.action_spec.dtype)
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(batch_size={tuple(self.batch_size)}, "
+            f"variant={self.variant!r}, goals={self.goals!r}, goal_radius={self.goal_radius:g}, "
+            f"step_size={self.step_size:g}, test_goal_coord={self.test_goal_coord:g}, "
+            f"max_steps={self.max_steps}, random_region={self.random_region!r}, "
+            f"random_prob={self.random_prob:g}, device={self.device})"
+        )

@@ -1,0 +1,42 @@
+"""Doom (ViZDoom) environment of the paper: four rooms, USE-doors, a random goal item.
+
+* :class:`DoomEnv`: a TorchRL ``EnvBase`` over one ViZDoom game (needs the ``doom``
+  extra; the import of ``vizdoom`` happens when a ``DoomEnv`` is built).
+* :func:`make_doom_env`: ``DoomEnv`` + the paper's pixel stack (4 stacked RGB
+  frames of 84x84, i.e. a ``(12, 84, 84)`` float observation).
+* :func:`generate_four_rooms_wad`, :func:`four_rooms_layout`: the scenario generator.
+* :class:`TorchResize`: a torchvision-free resize transform.
+"""
+
+from torchrl_sosf.envs.doom.env import ACTIONS, DoomEnv
+from torchrl_sosf.envs.doom.factory import make_doom_env
+from torchrl_sosf.envs.doom.scenario import (
+    GOAL_CLASS,
+    Door,
+    FourRoomsLayout,
+    Rect,
+    Room,
+    build_decorate,
+    build_textmap,
+    default_cache_dir,
+    four_rooms_layout,
+    generate_four_rooms_wad,
+)
+from torchrl_sosf.envs.doom.transforms import TorchResize
+
+__all__ = [
+    "ACTIONS",
+    "DoomEnv",
+    "make_doom_env",
+    "TorchResize",
+    "GOAL_CLASS",
+    "Door",
+    "FourRoomsLayout",
+    "Rect",
+    "Room",
+    "build_decorate",
+    "build_textmap",
+    "default_cache_dir",
+    "four_rooms_layout",
+    "generate_four_rooms_wad",
+]

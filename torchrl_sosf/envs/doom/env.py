@@ -1,0 +1,600 @@
+"""TorchRL environment over one ViZDoom game: the four-room task of the paper (App. C.3)."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.envs import EnvBase
+
+from torchrl_sosf.envs.doom.scenario import (
+    GOAL_CLASS,
+    FourRoomsLayout,
+    Rect,
+    four_rooms_layout,
+    generate_four_rooms_wad,
+)
+
+__all__ = ["DoomEnv", "ACTIONS", "SCENARIOS", "GOALS", "SUMMON_PLAYER_RADIUS"]
+
+_IMPORT_MSG = "DoomEnv needs the `doom` extra: pip install 'torchrl-sosf[doom]'"
+
+ACTIONS = ("forward", "turn_left", "turn_right", "use")
+"""The four discrete actions, in the order of the one-hot action vector."""
+
+SCENARIOS = ("four_rooms",)
+"""Built-in scenarios; any path to a ``.wad`` file is accepted too."""
+
+GOALS = ("exit", "item_count", "('game_variable', NAME)")
+"""Allowed goal rules (see :class:`DoomEnv`)."""
+
+SUMMON_PLAYER_RADIUS = 16.0
+"""ZDoom's ``summon`` puts the item ``2 * item_radius + player_radius`` in front of the player."""
+
+_RESOLUTION_RE = re.compile(r"^(?:RES_)?(\d+)[xX](\d+)$")
+
+
+def _import_vizdoom():
+    try:
+        import vizdoom
+    except ImportError as err:  # pragma: no cover - exercised only without vizdoom
+        raise ImportError(_IMPORT_MSG) from err
+    return vizdoom
+
+
+def _as_rect(value, field: str) -> Rect:
+    if isinstance(value, Rect):
+        return value
+    try:
+        x0, y0, x1, y1 = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{field} must be a sequence of (x0, y0, x1, y1) rectangles; got {value!r}"
+        ) from None
+    if not (x1 > x0 and y1 > y0):
+        raise ValueError(f"{field}: rectangle needs x1 > x0 and y1 > y0; got {value!r}")
+    return Rect(x0, y0, x1, y1)
+
+
+_EMPTY = torch.Size([])
+
+
+def _make_td(source: dict, device) -> TensorDict:
+    """An unbatched TensorDict of ready tensors, skipping the constructor's checks."""
+    try:
+        return TensorDict._new_unsafe(source, batch_size=_EMPTY, device=device)
+    except (AttributeError, TypeError):  # pragma: no cover - other tensordict versions
+        return TensorDict(source, batch_size=_EMPTY, device=device)
+
+
+class DoomEnv(EnvBase):
+    """The Doom navigation task of the paper as a TorchRL environment.
+
+    One ViZDoom game, headless. Each agent step repeats the chosen action for
+    ``frame_skip`` tics (``make_action(action, frame_skip)``). The default scenario
+    ``"four_rooms"`` is generated at run time (see
+    :func:`~torchrl_sosf.envs.doom.generate_four_rooms_wad`): four rooms joined by
+    doors the agent opens with ``USE``; the agent and a goal item are spawned at a
+    random point (and the agent at a random angle) of a random room at every reset.
+
+    Observations: ``"pixels"``, the RGB screen ``uint8 (H, W, 3)``; with
+    ``return_position=True`` also ``"position"``, ``float32 (3,)`` = map ``x``, ``y``
+    and the angle in degrees (for analysis, not meant as an agent input).
+    Actions: ``OneHot(4)`` (or ``Categorical(4)``): forward, turn left, turn right,
+    use. Reward: ``step_reward`` every agent step, plus ``goal_reward`` on the step
+    that reaches the goal; that step is ``terminated``. The base env never
+    truncates: add a :class:`~torchrl.envs.transforms.StepCounter` (as
+    :func:`~torchrl_sosf.envs.doom.make_doom_env` does).
+
+    Args:
+        scenario: ``"four_rooms"`` or a path to a ``.wad`` file (e.g.
+            ``vizdoom.scenarios_path + "/my_way_home.wad"``).
+        map_name: map to play; default ``"MAP01"``.
+        goal: when the goal is reached. ``"exit"``: the map is exited (the episode
+            ends in the engine without the player dying); ``"item_count"``: the
+            ``ITEMCOUNT`` game variable increases; ``("game_variable", NAME)``: the
+            game variable ``NAME`` (e.g. ``"AMMO2"``) rises above its value at the
+            start of the episode. Default ``"exit"``.
+
+    Keyword Args:
+        frame_skip (int): tics per agent step (action repeat). Default 5.
+        screen_resolution: ``(width, height)``, ``"160x120"`` or a ViZDoom name
+            ``"RES_160X120"``. Default ``(160, 120)``.
+        step_reward (float): reward of every agent step. Default ``-0.01``.
+        goal_reward (float): extra reward on reaching the goal. Default ``50``.
+        agent_spawn (str): ``"random"`` (warp to a random point of a random spawn
+            region, random angle) or ``"map"`` (the map's own player start).
+            Default ``"random"`` when spawn regions are known, else ``"map"``.
+        goal_spawn (str): ``"random"`` (``summon goal_item`` at a random point of a
+            random spawn region) or ``"map"`` (the goal is whatever the map holds).
+            Default ``"random"`` for ``"four_rooms"``, else ``"map"``.
+        spawn_regions: rectangles ``(x0, y0, x1, y1)`` in map units where spawns are
+            drawn (one is chosen uniformly, then a point in it). Default: the rooms'
+            spawn regions for ``"four_rooms"``; required for random spawns in a
+            custom WAD.
+        goal_item (str): class summoned as the goal. Default ``"SOSFGoal"`` (the
+            item of the generated WAD).
+        goal_item_radius (float): the ``Radius`` of ``goal_item``; ZDoom's ``summon``
+            puts it ``2 * radius + 16`` units in front of the player. Default 20.
+        min_goal_distance (float): least distance between the agent's and the goal's
+            spawn points. Default 128.
+        layout (FourRoomsLayout): geometry of the generated map (``"four_rooms"`` only).
+        cache_dir: where the generated WAD goes (see
+            :func:`~torchrl_sosf.envs.doom.default_cache_dir`).
+        iwad: the IWAD; default ViZDoom's ``freedoom2.wad``.
+        doom_skill (int): 1-5. Default 3.
+        return_position (bool): add the ``"position"`` entry. Default ``True``.
+        categorical_action_encoding (bool): ``Categorical(4)`` actions instead of
+            ``OneHot(4)``. Default ``False``.
+        objects_info (bool): enable ViZDoom's objects info (debugging). Default False.
+        seed (int, optional): seed of the spawn RNG. Default: drawn from torch's RNG.
+        device: device of the output tensors. Default ``"cpu"``.
+
+    Examples:
+        >>> env = DoomEnv()
+        >>> td = env.rollout(3)
+        >>> td["next", "pixels"].shape
+        torch.Size([3, 120, 160, 3])
+        >>> env.close()
+    """
+
+    batch_locked = True
+    _has_frame_skip = True  # make_action(action, frame_skip) repeats the action itself
+
+    def __init__(
+        self,
+        scenario: str | os.PathLike = "four_rooms",
+        map_name: str = "MAP01",
+        goal: str | tuple = "exit",
+        *,
+        frame_skip: int = 5,
+        screen_resolution: str | tuple[int, int] = (160, 120),
+        step_reward: float = -0.01,
+        goal_reward: float = 50.0,
+        agent_spawn: str | None = None,
+        goal_spawn: str | None = None,
+        spawn_regions: Sequence | None = None,
+        goal_item: str = GOAL_CLASS,
+        goal_item_radius: float = 20.0,
+        min_goal_distance: float = 128.0,
+        layout: FourRoomsLayout | None = None,
+        cache_dir: str | os.PathLike | None = None,
+        iwad: str | os.PathLike | None = None,
+        doom_skill: int = 3,
+        return_position: bool = True,
+        categorical_action_encoding: bool = False,
+        objects_info: bool = False,
+        seed: int | None = None,
+        device: torch.device | str = "cpu",
+    ):
+        vzd = _import_vizdoom()
+        self._vzd = vzd
+        self.game = None  # so that close() works if validation fails
+
+        # ---- validation -----------------------------------------------------
+        if isinstance(scenario, os.PathLike) or (
+            isinstance(scenario, str) and scenario not in SCENARIOS
+        ):
+            path = Path(scenario).expanduser()
+            if path.suffix.lower() != ".wad" or not path.is_file():
+                raise ValueError(
+                    f"scenario must be one of {SCENARIOS} or a path to an existing .wad "
+                    f"file; got {scenario!r}"
+                )
+            self.scenario = str(path)
+            builtin = False
+        elif isinstance(scenario, str):
+            self.scenario = scenario
+            builtin = True
+        else:
+            raise ValueError(
+                f"scenario must be one of {SCENARIOS} or a path to a .wad file; got {scenario!r}"
+            )
+        if not isinstance(map_name, str) or not re.fullmatch(r"MAP\d\d|E\dM\d", map_name.upper()):
+            raise ValueError(f"map_name must look like 'MAP01' or 'E1M1'; got {map_name!r}")
+        self.map_name = map_name.upper()
+        if builtin and not self.map_name.startswith("MAP"):
+            raise ValueError(f"map_name of 'four_rooms' must look like 'MAP01'; got {map_name!r}")
+        self.goal, self._goal_var = self._parse_goal(goal)
+        if isinstance(frame_skip, bool) or not isinstance(frame_skip, int) or frame_skip < 1:
+            raise ValueError(f"frame_skip must be an int >= 1; got {frame_skip!r}")
+        self.frame_skip = frame_skip
+        self._resolution_name, self.width, self.height = self._parse_resolution(screen_resolution)
+        for name, value in (("step_reward", step_reward), ("goal_reward", goal_reward)):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+            ):
+                raise ValueError(f"{name} must be a finite number; got {value!r}")
+        self.step_reward = float(step_reward)
+        self.goal_reward = float(goal_reward)
+        if isinstance(doom_skill, bool) or doom_skill not in (1, 2, 3, 4, 5):
+            raise ValueError(f"doom_skill must be one of 1, 2, 3, 4, 5; got {doom_skill!r}")
+        if layout is not None and not builtin:
+            raise ValueError("layout is only for scenario='four_rooms'")
+        if layout is not None and not isinstance(layout, FourRoomsLayout):
+            raise ValueError(f"layout must be a FourRoomsLayout; got {type(layout).__name__}")
+        self.layout = (layout or four_rooms_layout()) if builtin else None
+
+        if spawn_regions is None:
+            regions = self.layout.spawn_regions if builtin else ()
+        else:
+            if isinstance(spawn_regions, (str, bytes)) or not isinstance(spawn_regions, Sequence):
+                raise ValueError(
+                    f"spawn_regions must be a sequence of (x0, y0, x1, y1); got {spawn_regions!r}"
+                )
+            regions = tuple(_as_rect(r, "spawn_regions") for r in spawn_regions)
+            if not regions:
+                raise ValueError("spawn_regions must not be empty")
+        self.spawn_regions: tuple[Rect, ...] = tuple(regions)
+
+        spawn_modes = ("random", "map")
+        if agent_spawn is None:
+            agent_spawn = "random" if self.spawn_regions else "map"
+        if goal_spawn is None:
+            goal_spawn = "random" if builtin else "map"
+        for name, value in (("agent_spawn", agent_spawn), ("goal_spawn", goal_spawn)):
+            if value not in spawn_modes:
+                raise ValueError(f"{name} must be one of {spawn_modes}; got {value!r}")
+            if value == "random" and not self.spawn_regions:
+                raise ValueError(f"{name}='random' needs spawn_regions for a custom WAD")
+        self.agent_spawn = agent_spawn
+        self.goal_spawn = goal_spawn
+        if not isinstance(goal_item, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", goal_item):
+            raise ValueError(f"goal_item must be an actor class name; got {goal_item!r}")
+        self.goal_item = goal_item
+        for name, value in (
+            ("goal_item_radius", goal_item_radius),
+            ("min_goal_distance", min_goal_distance),
+        ):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
+                raise ValueError(f"{name} must be a number >= 0; got {value!r}")
+        self.goal_item_radius = float(goal_item_radius)
+        self.min_goal_distance = float(min_goal_distance)
+        self.return_position = bool(return_position)
+        self.categorical_action_encoding = bool(categorical_action_encoding)
+
+        if iwad is None:
+            iwad = os.path.join(os.path.dirname(vzd.__file__), "freedoom2.wad")
+        if not os.path.isfile(iwad):
+            raise ValueError(f"iwad must be an existing file; got {str(iwad)!r}")
+        self.iwad = str(iwad)
+        if builtin:
+            self.wad_path = str(
+                generate_four_rooms_wad(
+                    cache_dir=cache_dir, layout=self.layout, map_name=self.map_name
+                )
+            )
+        else:
+            self.wad_path = self.scenario
+
+        super().__init__(device=device, batch_size=torch.Size([]))
+
+        # ---- game ------------------------------------------------------------
+        game = vzd.DoomGame()
+        game.set_doom_game_path(self.iwad)
+        game.set_doom_scenario_path(self.wad_path)
+        game.set_doom_map(self.map_name)
+        game.set_doom_skill(doom_skill)
+        game.set_screen_resolution(getattr(vzd.ScreenResolution, self._resolution_name))
+        game.set_screen_format(vzd.ScreenFormat.RGB24)
+        game.set_window_visible(False)
+        game.set_sound_enabled(False)
+        for setter in (
+            "set_render_hud",
+            "set_render_minimal_hud",
+            "set_render_crosshair",
+            "set_render_weapon",
+            "set_render_decals",
+            "set_render_particles",
+            "set_render_effects_sprites",
+            "set_render_messages",
+            "set_render_corpses",
+            "set_render_screen_flashes",
+        ):
+            getattr(game, setter)(False)
+        B = vzd.Button
+        # The last button only turns the player to a random angle at reset.
+        game.set_available_buttons(
+            [B.MOVE_FORWARD, B.TURN_LEFT, B.TURN_RIGHT, B.USE, B.TURN_LEFT_RIGHT_DELTA]
+        )
+        V = vzd.GameVariable
+        variables = [V.POSITION_X, V.POSITION_Y, V.ANGLE]
+        if self._goal_var is not None:
+            variables.append(getattr(V, self._goal_var))
+        self._variables = variables
+        game.set_available_game_variables(variables)
+        game.set_objects_info_enabled(bool(objects_info))
+        # Rewards are computed here; the WAD's own (ACS) rewards are ignored.
+        game.set_living_reward(0.0)
+        game.set_death_penalty(0.0)
+        game.set_map_exit_reward(0.0)
+        game.set_episode_timeout(0)
+        # ViZDoom ignores input during the first ~7 tics of an episode.
+        game.set_episode_start_time(10)
+        game.set_mode(vzd.Mode.PLAYER)
+        game.init()
+        self.game = game
+
+        self._actions = [[1.0 if i == a else 0.0 for i in range(5)] for a in range(4)]
+        self._noop = [0.0] * 5
+        # Per-step state lives in a plain dict: EnvBase.__setattr__ is slow.
+        self._ep = {
+            "last_frame": np.zeros((self.height, self.width, 3), dtype=np.uint8),
+            "goal_start": 0.0,
+            "over": True,  # no episode yet
+        }
+        self.goal_position: tuple[float, float] | None = None
+        self.agent_start: tuple[float, float, float] | None = None
+        self._make_specs()
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    # ---- argument parsing ----------------------------------------------------
+    def _parse_goal(self, goal):
+        if goal in ("exit", "item_count"):
+            return goal, ("ITEMCOUNT" if goal == "item_count" else None)
+        names = sorted(n for n in dir(self._vzd.GameVariable) if n.isupper())
+        if (
+            isinstance(goal, (tuple, list))
+            and len(goal) == 2
+            and goal[0] == "game_variable"
+            and isinstance(goal[1], str)
+        ):
+            name = goal[1].upper()
+            if name not in names:
+                raise ValueError(
+                    f"goal=('game_variable', NAME): NAME must be a ViZDoom GameVariable, "
+                    f"e.g. 'AMMO2', 'ITEMCOUNT', 'HEALTH'; got {goal[1]!r}"
+                )
+            return ("game_variable", name), name
+        raise ValueError(f"goal must be one of {GOALS}; got {goal!r}")
+
+    def _parse_resolution(self, res):
+        if isinstance(res, str):
+            m = _RESOLUTION_RE.match(res.upper())
+            w, h = (int(m.group(1)), int(m.group(2))) if m else (None, None)
+        elif isinstance(res, (tuple, list)) and len(res) == 2:
+            w, h = res
+        else:
+            w = h = None
+        name = f"RES_{w}X{h}"
+        if not hasattr(self._vzd.ScreenResolution, name):
+            allowed = sorted(
+                (n for n in dir(self._vzd.ScreenResolution) if n.startswith("RES_")),
+                key=lambda n: tuple(int(v) for v in n[4:].split("X")),
+            )
+            raise ValueError(
+                f"screen_resolution must be one of {', '.join(allowed)} "
+                f"(or (width, height)); got {res!r}"
+            )
+        return name, int(w), int(h)
+
+    # ---- specs ---------------------------------------------------------------
+    def _make_specs(self) -> None:
+        obs = {
+            "pixels": Bounded(
+                low=0,
+                high=255,
+                shape=(self.height, self.width, 3),
+                dtype=torch.uint8,
+                device=self.device,
+            )
+        }
+        if self.return_position:
+            obs["position"] = Unbounded(shape=(3,), dtype=torch.float32, device=self.device)
+        self.observation_spec = Composite(obs, shape=())
+        if self.categorical_action_encoding:
+            self.action_spec = Categorical(len(ACTIONS), shape=(), device=self.device)
+        else:
+            self.action_spec = OneHot(len(ACTIONS), device=self.device)
+        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32, device=self.device)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(1,), dtype=torch.bool, device=self.device),
+            terminated=Categorical(2, shape=(1,), dtype=torch.bool, device=self.device),
+            truncated=Categorical(2, shape=(1,), dtype=torch.bool, device=self.device),
+            shape=(),
+        )
+
+    # ---- seeding ---------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    # ---- spawning ----------------------------------------------------------------
+    def _sample_point(self) -> tuple[float, float]:
+        region = self.spawn_regions[int(self._rng.integers(len(self.spawn_regions)))]
+        x = float(self._rng.uniform(region.x0, region.x1))
+        y = float(self._rng.uniform(region.y0, region.y1))
+        return x, y
+
+    def _draw_spawns(self):
+        """Agent ``(x, y, angle)`` and goal ``(x, y)`` of the next episode (or ``None``)."""
+        agent = goal = None
+        if self.agent_spawn == "random":
+            x, y = self._sample_point()
+            agent = (x, y, float(self._rng.uniform(0.0, 360.0)))
+        if self.goal_spawn == "random":
+            for _ in range(1000):
+                goal = self._sample_point()
+                if agent is None or math.dist(goal, agent[:2]) >= self.min_goal_distance:
+                    break
+            else:
+                raise RuntimeError(
+                    "could not place the goal min_goal_distance away from the agent; "
+                    "lower min_goal_distance or enlarge spawn_regions"
+                )
+        return agent, goal
+
+    def _angle(self) -> float:
+        return self.game.get_game_variable(self._vzd.GameVariable.ANGLE)
+
+    @staticmethod
+    def _delta(current: float, target: float) -> float:
+        """TURN_LEFT_RIGHT_DELTA value (for one tic) that turns ``current`` to ``target``."""
+        # A positive delta turns right (clockwise), i.e. decreases the angle.
+        return -(((target - current + 180.0) % 360.0) - 180.0)
+
+    def _spawn(self, agent, goal, anchor=None) -> None:
+        """Summon the goal at ``goal = (x, y)`` and/or warp the agent to ``(x, y, angle)``.
+
+        ``summon`` puts the item ``offset`` units in front of the player, so the
+        player first turns to face the goal from ``anchor`` (a point on the free
+        side of the goal: its region's centre) and is warped ``offset`` short of it.
+        All console commands run in one tic; the closing turn too (a turn is applied
+        after the tic's commands). Takes 1 tic, plus 1 when a goal is placed.
+        """
+        game = self.game
+        commands = []
+        action = list(self._noop)
+        if goal is not None:
+            if agent is None:  # come back where we were
+                agent = (
+                    game.get_game_variable(self._vzd.GameVariable.POSITION_X),
+                    game.get_game_variable(self._vzd.GameVariable.POSITION_Y),
+                    self._angle(),
+                )
+            ax, ay = anchor if anchor is not None else agent[:2]
+            dx, dy = goal[0] - ax, goal[1] - ay
+            heading = math.degrees(math.atan2(dy, dx)) if (dx, dy) != (0.0, 0.0) else 0.0
+            action[4] = self._delta(self._angle(), heading)
+            game.make_action(action, 1)
+            yaw = math.radians(self._angle())
+            offset = 2.0 * self.goal_item_radius + SUMMON_PLAYER_RADIUS
+            wx, wy = goal[0] - offset * math.cos(yaw), goal[1] - offset * math.sin(yaw)
+            commands += [f"warp {wx:.3f} {wy:.3f}", f"summon {self.goal_item}"]
+        if agent is not None:
+            commands.append(f"warp {agent[0]:.3f} {agent[1]:.3f}")
+            action[4] = self._delta(self._angle(), agent[2])
+        if commands:
+            game.send_game_command("; ".join(commands))
+            game.make_action(action, 1)
+
+    def place_agent(self, x: float, y: float, angle: float | None = None) -> None:
+        """Warp the agent to ``(x, y)`` (and turn it to ``angle`` degrees, 0 = east).
+
+        Advances the game by one tic; the next step's observation shows the result.
+        Meant for tests, scripted evaluations and pictures. ``warp`` does not check
+        the spot: keep it in the open, at least 16 units (the player's radius) from
+        any wall, or the player gets stuck.
+        """
+        self._check_running()
+        angle = self._angle() if angle is None else float(angle)
+        self._spawn((float(x), float(y), angle), None)
+
+    def place_goal(self, x: float, y: float) -> None:
+        """Summon another ``goal_item`` at ``(x, y)``; the agent stays where it is.
+
+        Advances the game by two tics. The item is placed from the agent's side, so
+        ``(x, y)`` should be in the open, within the agent's room.
+        """
+        self._check_running()
+        self._spawn(None, (float(x), float(y)))
+        self.goal_position = (float(x), float(y))
+
+    def _check_running(self) -> None:
+        if self.game is None:
+            raise RuntimeError("the environment is closed")
+        if self._ep["over"] or self.game.is_episode_finished():
+            raise RuntimeError("the episode is over: call reset() first")
+
+    # ---- reset / step ----------------------------------------------------------
+    def _read(self):
+        """(pixels, variables) of the current state; last frame if the episode ended."""
+        state = self.game.get_state()
+        if state is None:
+            variables = np.array(
+                [self.game.get_game_variable(v) for v in self._variables], dtype=np.float64
+            )
+            return self._ep["last_frame"], variables
+        frame = state.screen_buffer
+        self._ep["last_frame"] = frame
+        return frame, state.game_variables
+
+    def _observation(self, frame, variables) -> dict:
+        obs = {"pixels": torch.from_numpy(frame)}
+        if self.return_position:
+            obs["position"] = torch.from_numpy(np.asarray(variables[:3], dtype=np.float32))
+        if self.device.type != "cpu":
+            obs = {k: v.to(self.device, non_blocking=True) for k, v in obs.items()}
+        return obs
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        game = self.game
+        game.set_seed(int(self._rng.integers(2**31 - 1)))
+        agent, goal = self._draw_spawns()
+        game.new_episode()
+        self._ep["over"] = False
+        anchor = None
+        if goal is not None:
+            region = next((r for r in self.spawn_regions if r.contains(*goal)), None)
+            anchor = region.center if region is not None else None
+        self._spawn(agent, goal, anchor)
+        self.goal_position = goal
+        frame, variables = self._read()
+        self.agent_start = (float(variables[0]), float(variables[1]), float(variables[2]))
+        if self._goal_var is not None:
+            self._ep["goal_start"] = float(variables[3])
+        out = self._observation(frame, variables)
+        false = torch.zeros(1, dtype=torch.bool, device=self.device)
+        out.update(done=false, terminated=false.clone(), truncated=false.clone())
+        return _make_td(out, self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        if self.categorical_action_encoding:
+            index = int(action)
+        else:
+            try:
+                index = action.tolist().index(1)  # bool, int or float one-hot
+            except ValueError:
+                index = int(action.float().argmax())
+        game = self.game
+        if self._ep["over"]:
+            raise RuntimeError("step() after the episode ended: call reset() first")
+        game.make_action(self._actions[index], self.frame_skip)
+        finished = game.is_episode_finished()
+        frame, variables = self._read()
+        if self.goal == "exit":
+            reached = finished and not game.is_player_dead()
+        else:
+            reached = float(variables[3]) > self._ep["goal_start"]
+        terminated = finished or reached
+        self._ep["over"] = terminated
+        reward = self.step_reward + (self.goal_reward if reached else 0.0)
+        out = self._observation(frame, variables)
+        # torch.from_numpy is ~3x cheaper than torch.tensor for these tiny entries.
+        reward = torch.from_numpy(np.array([reward], dtype=np.float32))
+        done = torch.from_numpy(np.array([terminated], dtype=np.bool_))
+        if self.device.type != "cpu":
+            reward, done = reward.to(self.device), done.to(self.device)
+        out["reward"] = reward
+        out["done"] = done
+        out["terminated"] = done.clone()
+        out["truncated"] = torch.zeros(1, dtype=torch.bool, device=self.device)
+        return _make_td(out, self.device)
+
+    # ---- misc ---------------------------------------------------------------------
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        game = self.__dict__.get("game")
+        if game is not None:
+            try:
+                game.close()
+            finally:
+                self.game = None
+        super().close(raise_if_closed=raise_if_closed)
+
+    def __repr__(self) -> str:
+        return (
+            f"{self.__class__.__name__}(scenario={self.scenario!r}, map_name={self.map_name!r}, "
+            f"goal={self.goal!r}, frame_skip={self.frame_skip}, "
+            f"resolution={self.width}x{self.height})"
+        )

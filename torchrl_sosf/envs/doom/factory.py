@@ -1,0 +1,87 @@
+"""``make_doom_env``: DoomEnv with the paper's observation stack."""
+
+from __future__ import annotations
+
+import torch
+from torchrl.envs import Compose, TransformedEnv
+from torchrl.envs.transforms import CatFrames, RewardSum, StepCounter, ToTensorImage
+
+from torchrl_sosf.envs.doom.env import DoomEnv
+from torchrl_sosf.envs.doom.transforms import TorchResize
+
+__all__ = ["make_doom_env"]
+
+
+def make_doom_env(
+    scenario: str = "four_rooms",
+    *,
+    max_steps: int = 500,
+    frame_stack: int = 4,
+    size: int | tuple[int, int] = 84,
+    resize_mode: str = "bilinear",
+    antialias: bool = True,
+    resize_uint8: bool = True,
+    pixels_dtype: torch.dtype = torch.float32,
+    reward_sum: bool = True,
+    **env_kwargs,
+) -> TransformedEnv:
+    """A :class:`~torchrl_sosf.envs.doom.DoomEnv` with the paper's pixel pipeline.
+
+    Transforms, in order:
+
+    1. ``TorchResize(size, layout="HWC")``: the raw ``uint8 (120, 160, 3)`` screen
+       -> ``uint8 (84, 84, 3)`` (``F.interpolate``, bilinear with antialiasing, no
+       torchvision);
+    2. ``ToTensorImage``: -> ``float32 (3, 84, 84)`` in ``[0, 1]`` (channels first;
+       with ``pixels_dtype=torch.uint8`` it only permutes: ``uint8 (3, 84, 84)``);
+    3. ``CatFrames(N=frame_stack, dim=-3)``: the last 4 RGB frames stacked along the
+       channels, ``(3 * 4, 84, 84) = (12, 84, 84)``, oldest first; at reset the first
+       frame is repeated;
+    4. ``StepCounter(max_steps)``: ``"step_count"`` and ``truncated`` after ``max_steps``;
+    5. ``RewardSum``: ``"episode_reward"`` (if ``reward_sum``).
+
+    Args:
+        scenario: passed to :class:`DoomEnv` (``"four_rooms"`` or a ``.wad`` path).
+        max_steps: agent steps before truncation. Default 500 (2,500 tics, ~71 s).
+        frame_stack: frames stacked. Default 4.
+        size: output side (or ``(width, height)``). Default 84.
+        resize_mode, antialias: see :class:`TorchResize`.
+        resize_uint8: resize the ``uint8`` frame before ``ToTensorImage`` (default,
+            ~3x cheaper: PyTorch's channels-last ``uint8`` bilinear kernel). ``False``
+            converts to float first and resizes the float image (``ToTensorImage``
+            then ``TorchResize``); the two differ only by the ``uint8`` rounding of
+            the resized frame (at most 1/255 per pixel).
+        pixels_dtype: ``torch.float32`` (default, in ``[0, 1]``) or ``torch.uint8``
+            (``[0, 255]``, 4x less memory in a replay buffer, ~100 us/step cheaper;
+            divide by 255 in the model). ``uint8`` needs ``resize_uint8=True``.
+        reward_sum: add ``RewardSum``. Default ``True``.
+        **env_kwargs: passed to :class:`DoomEnv` (``map_name``, ``goal``, ``seed``...).
+    """
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
+        raise ValueError(f"max_steps must be an int >= 1; got {max_steps!r}")
+    if isinstance(frame_stack, bool) or not isinstance(frame_stack, int) or frame_stack < 1:
+        raise ValueError(f"frame_stack must be an int >= 1; got {frame_stack!r}")
+    if pixels_dtype not in (torch.float32, torch.uint8):
+        raise ValueError(
+            f"pixels_dtype must be one of (torch.float32, torch.uint8); got {pixels_dtype!r}"
+        )
+    if pixels_dtype == torch.uint8 and not resize_uint8:
+        raise ValueError("pixels_dtype=torch.uint8 needs resize_uint8=True")
+    w, h = (size, size) if isinstance(size, int) else tuple(size)
+    if pixels_dtype == torch.uint8:  # permute only
+        to_tensor = ToTensorImage(from_int=False, in_keys=["pixels"], dtype=torch.uint8)
+    else:
+        to_tensor = ToTensorImage(in_keys=["pixels"], dtype=torch.float32)
+    layout = "HWC" if resize_uint8 else "CHW"
+    resize = TorchResize(
+        w, h, mode=resize_mode, antialias=antialias, layout=layout, in_keys=["pixels"]
+    )
+    base = DoomEnv(scenario, **env_kwargs)
+    transforms = [
+        *((resize, to_tensor) if resize_uint8 else (to_tensor, resize)),
+        CatFrames(N=frame_stack, dim=-3, in_keys=["pixels"]),
+        StepCounter(max_steps=max_steps),
+    ]
+    if reward_sum:
+        transforms.append(RewardSum())
+    return TransformedEnv(base, Compose(*transforms))

@@ -1,0 +1,513 @@
+"""Run-time generator of the four-room Doom scenario (a UDMF PWAD written from Python).
+
+The map is four square rooms in a 2x2 grid. Neighbouring rooms are joined by a
+door sector that starts closed; the agent opens it with ``USE`` from either side
+(each door has one ``Door_Raise``/``Door_Open`` line facing each room). The goal is
+a ``CustomInventory`` item defined in a ``DECORATE`` lump of the same WAD: picking
+it up counts an item (``ITEMCOUNT``) and ends the map (``Exit_Normal``). The item
+is not placed in the map: :class:`~torchrl_sosf.envs.doom.DoomEnv` summons it at a
+random point of a spawn region at every reset, and warps the player to another.
+
+The WAD holds no node lumps: ViZDoom (ZDoom) builds them when it loads the map.
+The content is a pure function of the layout parameters, so the file name carries
+a hash of the content and a cache directory can be shared between processes.
+
+Coordinates are Doom map units, ``x`` east and ``y`` north; room 0 is south-west,
+room 1 south-east, room 2 north-west and room 3 north-east.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import struct
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = [
+    "GOAL_CLASS",
+    "Rect",
+    "Room",
+    "Door",
+    "FourRoomsLayout",
+    "four_rooms_layout",
+    "build_textmap",
+    "build_decorate",
+    "build_wad_bytes",
+    "default_cache_dir",
+    "generate_four_rooms_wad",
+]
+
+GOAL_CLASS = "SOSFGoal"
+"""DECORATE class name of the goal item (``summon SOSFGoal`` in the console)."""
+
+CACHE_ENV_VAR = "TORCHRL_SOSF_DOOM_CACHE"
+
+# One wall texture and floor flat per room, so that the rooms can be told apart.
+_ROOM_WALLS = ("STARTAN3", "BROWN1", "GRAY1", "STONE2")
+_ROOM_FLOORS = ("FLOOR4_8", "FLOOR5_1", "FLAT1", "FLOOR0_1")
+_ROOM_NAMES = ("south-west", "south-east", "north-west", "north-east")
+_CEILING = "CEIL3_5"
+_DOOR_TEXTURE = "BIGDOOR2"
+_DOOR_TRACK = "DOORTRAK"
+_DOOR_FLAT = "FLAT23"
+
+# Linedef specials (Hexen/ZDoom numbering).
+_DOOR_RAISE = 12  # Door_Raise(tag, speed, delay, lighttag): opens, waits, closes.
+_DOOR_OPEN = 11  # Door_Open(tag, speed, lighttag): opens and stays open.
+
+
+@dataclass(frozen=True)
+class Rect:
+    """Axis-aligned rectangle ``[x0, x1] x [y0, y1]`` in map units."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+    @property
+    def width(self) -> float:
+        return self.x1 - self.x0
+
+    @property
+    def height(self) -> float:
+        return self.y1 - self.y0
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return (0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1))
+
+    def contains(self, x: float, y: float, tol: float = 0.0) -> bool:
+        return (
+            self.x0 - tol <= x <= self.x1 + tol and self.y0 - tol <= y <= self.y1 + tol
+        )
+
+
+@dataclass(frozen=True)
+class Room:
+    """One room: its floor rectangle, the region where spawns are drawn, its look."""
+
+    index: int
+    name: str
+    rect: Rect
+    spawn: Rect
+    wall_texture: str
+    floor_flat: str
+
+
+@dataclass(frozen=True)
+class Door:
+    """A door sector between ``rooms[0]`` and ``rooms[1]``.
+
+    ``axis`` is the direction one walks through it: ``"x"`` (east-west door) or
+    ``"y"`` (north-south door).
+    """
+
+    index: int
+    rooms: tuple[int, int]
+    rect: Rect
+    axis: str
+
+
+@dataclass(frozen=True)
+class FourRoomsLayout:
+    """Geometry and parameters of the generated four-room map."""
+
+    room_size: int
+    wall: int
+    door_width: int
+    spawn_margin: int
+    ceiling: int
+    door_mode: str
+    door_speed: int
+    door_delay: int
+    light: int
+    rooms: tuple[Room, ...]
+    doors: tuple[Door, ...]
+    player_start: tuple[float, float]
+
+    @property
+    def spawn_regions(self) -> tuple[Rect, ...]:
+        """Per-room rectangles where the agent and the goal item are spawned."""
+        return tuple(r.spawn for r in self.rooms)
+
+    @property
+    def bounds(self) -> Rect:
+        xs = [r.rect.x0 for r in self.rooms] + [r.rect.x1 for r in self.rooms]
+        ys = [r.rect.y0 for r in self.rooms] + [r.rect.y1 for r in self.rooms]
+        return Rect(min(xs), min(ys), max(xs), max(ys))
+
+    def room_of(self, x: float, y: float) -> int | None:
+        """Index of the room containing ``(x, y)``, or ``None`` (door or wall)."""
+        for room in self.rooms:
+            if room.rect.contains(x, y):
+                return room.index
+        return None
+
+
+def four_rooms_layout(
+    room_size: int = 512,
+    wall: int = 32,
+    door_width: int = 128,
+    spawn_margin: int = 64,
+    ceiling: int = 128,
+    door_mode: str = "raise",
+    door_speed: int = 64,
+    door_delay: int = 150,
+    light: int = 192,
+) -> FourRoomsLayout:
+    """Layout of the four-room map.
+
+    Args:
+        room_size: side of each square room (map units).
+        wall: thickness of the walls between rooms, i.e. the depth of a door.
+        door_width: width of the door openings.
+        spawn_margin: distance between a spawn region and the room walls.
+        ceiling: ceiling height of the rooms.
+        door_mode: ``"raise"`` (``Door_Raise``: the door closes again after
+            ``door_delay`` tics) or ``"open"`` (``Door_Open``: stays open).
+        door_speed: door speed in 1/8 map units per tic.
+        door_delay: tics a raised door waits before closing (``"raise"`` only).
+        light: sector light level (0-255).
+    """
+    _check_int("room_size", room_size, 256, 4096)
+    _check_int("wall", wall, 8, 256)
+    _check_int("door_width", door_width, 64, room_size - 64)
+    _check_int("spawn_margin", spawn_margin, 56, room_size // 2 - 8)
+    _check_int("ceiling", ceiling, 64, 1024)
+    if door_mode not in ("raise", "open"):
+        raise ValueError(f"door_mode must be one of 'raise', 'open'; got {door_mode!r}")
+    _check_int("door_speed", door_speed, 1, 255)
+    _check_int("door_delay", door_delay, 0, 65535)
+    _check_int("light", light, 0, 255)
+
+    step = room_size + wall
+    rooms = []
+    for k in range(4):
+        i, j = k % 2, k // 2
+        x0, y0 = i * step, j * step
+        rect = Rect(x0, y0, x0 + room_size, y0 + room_size)
+        spawn = Rect(
+            x0 + spawn_margin,
+            y0 + spawn_margin,
+            x0 + room_size - spawn_margin,
+            y0 + room_size - spawn_margin,
+        )
+        rooms.append(Room(k, _ROOM_NAMES[k], rect, spawn, _ROOM_WALLS[k], _ROOM_FLOORS[k]))
+
+    lo = (room_size - door_width) // 2
+    hi = lo + door_width
+    doors = (
+        # room 0 <-> room 1 (south row), walk along x.
+        Door(0, (0, 1), Rect(room_size, lo, step, hi), "x"),
+        # room 2 <-> room 3 (north row).
+        Door(1, (2, 3), Rect(room_size, step + lo, step, step + hi), "x"),
+        # room 0 <-> room 2 (west column), walk along y.
+        Door(2, (0, 2), Rect(lo, room_size, hi, step), "y"),
+        # room 1 <-> room 3 (east column).
+        Door(3, (1, 3), Rect(step + lo, room_size, step + hi, step), "y"),
+    )
+    return FourRoomsLayout(
+        room_size=room_size,
+        wall=wall,
+        door_width=door_width,
+        spawn_margin=spawn_margin,
+        ceiling=ceiling,
+        door_mode=door_mode,
+        door_speed=door_speed,
+        door_delay=door_delay,
+        light=light,
+        rooms=tuple(rooms),
+        doors=doors,
+        player_start=rooms[0].rect.center,
+    )
+
+
+def _check_int(name: str, value, lo: int, hi: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"{name} must be an int in [{lo}, {hi}]; got {value!r}")
+
+
+class _MapBuilder:
+    """Collects UDMF vertices, sidedefs, linedefs, sectors and things."""
+
+    def __init__(self) -> None:
+        self.vertices: list[tuple[int, int]] = []
+        self._vindex: dict[tuple[int, int], int] = {}
+        self.sidedefs: list[dict] = []
+        self.linedefs: list[dict] = []
+        self.sectors: list[dict] = []
+        self.things: list[dict] = []
+
+    def vertex(self, x: float, y: float) -> int:
+        key = (int(round(x)), int(round(y)))
+        if key not in self._vindex:
+            self._vindex[key] = len(self.vertices)
+            self.vertices.append(key)
+        return self._vindex[key]
+
+    def sector(self, **fields) -> int:
+        self.sectors.append(fields)
+        return len(self.sectors) - 1
+
+    def side(self, sector: int, **textures) -> int:
+        self.sidedefs.append({"sector": sector, **textures})
+        return len(self.sidedefs) - 1
+
+    def line(self, a, b, front: int, back: int | None = None, **fields) -> None:
+        """Line from ``a`` to ``b``; the front side is on the right of ``a -> b``."""
+        line = {"v1": self.vertex(*a), "v2": self.vertex(*b), "sidefront": front}
+        if back is None:
+            line["blocking"] = True
+        else:
+            line["sideback"] = back
+            line["twosided"] = True
+        line.update(fields)
+        self.linedefs.append(line)
+
+    def textmap(self) -> str:
+        out = ['namespace = "zdoom";', ""]
+
+        def block(kind: str, index: int, fields: dict) -> None:
+            out.append(f"{kind} // {index}")
+            out.append("{")
+            for key, value in fields.items():
+                if isinstance(value, bool):
+                    value = "true" if value else "false"
+                elif isinstance(value, str):
+                    value = f'"{value}"'
+                elif isinstance(value, float):
+                    value = f"{value:.3f}"
+                out.append(f"{key} = {value};")
+            out.append("}")
+            out.append("")
+
+        for k, t in enumerate(self.things):
+            block("thing", k, t)
+        for k, (x, y) in enumerate(self.vertices):
+            block("vertex", k, {"x": float(x), "y": float(y)})
+        for k, ln in enumerate(self.linedefs):
+            block("linedef", k, ln)
+        for k, sd in enumerate(self.sidedefs):
+            block("sidedef", k, sd)
+        for k, sc in enumerate(self.sectors):
+            block("sector", k, sc)
+        return "\n".join(out)
+
+
+def _room_outline(layout: FourRoomsLayout, room: Room):
+    """Clockwise outline of a room as ``(a, b, door_or_None)`` segments.
+
+    Clockwise (seen with y up) puts the room on the right, i.e. the front side.
+    Edges are split where a door opens onto them.
+    """
+    r = room.rect
+    corners = [(r.x0, r.y0), (r.x0, r.y1), (r.x1, r.y1), (r.x1, r.y0)]
+    segments = []
+    for c in range(4):
+        a, b = corners[c], corners[(c + 1) % 4]
+        cuts = []  # (t0, t1, door) along a -> b, t in map units from a.
+        for door in layout.doors:
+            if room.index not in door.rooms:
+                continue
+            d = door.rect
+            if a[0] == b[0]:  # vertical edge at x = a[0]
+                if door.axis == "x" and (d.x0 == a[0] or d.x1 == a[0]):
+                    lo, hi = d.y0, d.y1
+                    ts = sorted((abs(lo - a[1]), abs(hi - a[1])))
+                    cuts.append((ts[0], ts[1], door))
+            else:  # horizontal edge at y = a[1]
+                if door.axis == "y" and (d.y0 == a[1] or d.y1 == a[1]):
+                    lo, hi = d.x0, d.x1
+                    ts = sorted((abs(lo - a[0]), abs(hi - a[0])))
+                    cuts.append((ts[0], ts[1], door))
+        cuts.sort(key=lambda c_: c_[0])
+        length = abs(b[0] - a[0]) + abs(b[1] - a[1])
+        ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
+
+        def at(t):
+            return (a[0] + ux * t, a[1] + uy * t)
+
+        t = 0.0
+        for t0, t1, door in cuts:
+            if t0 > t:
+                segments.append((at(t), at(t0), None))
+            segments.append((at(t0), at(t1), door))
+            t = t1
+        if t < length:
+            segments.append((at(t), b, None))
+    return segments
+
+
+def build_textmap(layout: FourRoomsLayout) -> str:
+    """UDMF ``TEXTMAP`` (namespace ``zdoom``) of the four-room map."""
+    m = _MapBuilder()
+    room_sectors = [
+        m.sector(
+            heightfloor=0,
+            heightceiling=layout.ceiling,
+            texturefloor=room.floor_flat,
+            textureceiling=_CEILING,
+            lightlevel=layout.light,
+        )
+        for room in layout.rooms
+    ]
+    door_sectors = [
+        m.sector(
+            heightfloor=0,
+            heightceiling=0,  # closed
+            texturefloor=_DOOR_FLAT,
+            textureceiling=_DOOR_FLAT,
+            lightlevel=layout.light,
+        )
+        for _ in layout.doors
+    ]
+    if layout.door_mode == "raise":
+        special = {
+            "special": _DOOR_RAISE,
+            "arg0": 0,  # tag 0: the sector on the back of the line
+            "arg1": layout.door_speed,
+            "arg2": layout.door_delay,
+        }
+    else:
+        special = {"special": _DOOR_OPEN, "arg0": 0, "arg1": layout.door_speed}
+    special.update(playeruse=True, repeatspecial=True)
+
+    for room in layout.rooms:
+        sec = room_sectors[room.index]
+        for a, b, door in _room_outline(layout, room):
+            if door is None:
+                m.line(a, b, m.side(sec, texturemiddle=room.wall_texture))
+            else:
+                # Door face: front in the room (USE works from the front side only),
+                # back in the door sector. One such line per side of the door.
+                front = m.side(sec, texturetop=_DOOR_TEXTURE)
+                back = m.side(door_sectors[door.index])
+                m.line(a, b, front, back, **special)
+
+    for door in layout.doors:
+        d = door.rect
+        sec = door_sectors[door.index]
+        if door.axis == "x":  # side walls along x at y0 and y1
+            jambs = [((d.x1, d.y0), (d.x0, d.y0)), ((d.x0, d.y1), (d.x1, d.y1))]
+        else:  # side walls along y at x0 and x1
+            jambs = [((d.x0, d.y0), (d.x0, d.y1)), ((d.x1, d.y1), (d.x1, d.y0))]
+        for a, b in jambs:
+            m.line(a, b, m.side(sec, texturemiddle=_DOOR_TRACK), dontpegbottom=True)
+
+    x, y = layout.player_start
+    m.things.append(
+        {
+            "x": float(x),
+            "y": float(y),
+            "angle": 0,
+            "type": 1,  # player 1 start
+            "skill1": True,
+            "skill2": True,
+            "skill3": True,
+            "skill4": True,
+            "skill5": True,
+            "single": True,
+        }
+    )
+    return m.textmap()
+
+
+def build_decorate() -> str:
+    """``DECORATE`` lump defining the goal item :data:`GOAL_CLASS`.
+
+    The Freedoom soulsphere sprite (a bright yellow orb), scaled 1.5x. Picking it up
+    counts as an item (``ITEMCOUNT`` goes up by one) and exits the map, which ends the
+    ViZDoom episode.
+    """
+    return f"""ACTOR {GOAL_CLASS} : CustomInventory
+{{
+  Radius 20
+  Height 40
+  Scale 1.5
+  +COUNTITEM
+  +INVENTORY.ALWAYSPICKUP
+  Inventory.PickupMessage ""
+  Inventory.PickupSound ""
+  States
+  {{
+  Spawn:
+    SOUL ABCDCB 6 Bright
+    Loop
+  Pickup:
+    TNT1 A 0 Exit_Normal(0)
+    Stop
+  }}
+}}
+"""
+
+
+def build_wad_bytes(lumps: list[tuple[str, bytes]]) -> bytes:
+    """A PWAD holding ``lumps`` (name, data) in order."""
+    header_size = 12
+    data = bytearray()
+    directory = bytearray()
+    for name, payload in lumps:
+        if len(name) > 8 or not name.isascii():
+            raise ValueError(f"lump name must be <= 8 ASCII characters; got {name!r}")
+        directory += struct.pack("<ii8s", header_size + len(data), len(payload), name.encode())
+        data += payload
+    header = struct.pack("<4sii", b"PWAD", len(lumps), header_size + len(data))
+    return bytes(header + data + directory)
+
+
+def default_cache_dir() -> Path:
+    """``$TORCHRL_SOSF_DOOM_CACHE``, else ``$XDG_CACHE_HOME/torchrl_sosf/doom``
+    (``~/.cache/torchrl_sosf/doom``)."""
+    env = os.environ.get(CACHE_ENV_VAR)
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "torchrl_sosf" / "doom"
+
+
+def generate_four_rooms_wad(
+    cache_dir: str | os.PathLike | None = None,
+    layout: FourRoomsLayout | None = None,
+    map_name: str = "MAP01",
+) -> Path:
+    """Write the four-room WAD (if not cached yet) and return its path.
+
+    The file is ``<cache_dir>/four_rooms_<hash>.wad`` where ``hash`` is derived from
+    the content, so two layouts never share a file and a cached file is reused.
+    It is written to a temporary file and renamed, so concurrent processes are safe.
+
+    Args:
+        cache_dir: directory of the file; defaults to :func:`default_cache_dir`.
+        layout: the map layout; defaults to :func:`four_rooms_layout()`.
+        map_name: map marker lump, ``MAPxx``.
+    """
+    layout = four_rooms_layout() if layout is None else layout
+    if not (len(map_name) == 5 and map_name.startswith("MAP") and map_name[3:].isdigit()):
+        raise ValueError(f"map_name must look like 'MAP01'; got {map_name!r}")
+    wad = build_wad_bytes(
+        [
+            ("DECORATE", build_decorate().encode()),
+            (map_name, b""),
+            ("TEXTMAP", build_textmap(layout).encode()),
+            ("ENDMAP", b""),
+        ]
+    )
+    digest = hashlib.sha256(wad).hexdigest()[:16]
+    directory = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"four_rooms_{digest}.wad"
+    if path.exists() and path.read_bytes() == wad:
+        return path
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".four_rooms_", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(wad)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path

@@ -1,0 +1,15 @@
+"""Experiment plumbing: structured configs, builders of stock TorchRL pieces, the run loop."""
+
+from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
+from torchrl_sosf.experiments.loop import RunResult, evaluate, load_checkpoint, run, save_checkpoint
+
+__all__ = [
+    "ConfigError",
+    "TrainConfig",
+    "validate",
+    "RunResult",
+    "run",
+    "evaluate",
+    "save_checkpoint",
+    "load_checkpoint",
+]

@@ -1,0 +1,287 @@
+"""Structured (dataclass) configs of the training and transfer runs, and their validation.
+
+Hydra merges the YAML files of ``examples/configs`` into these dataclasses, so an
+unknown key or a value of the wrong type fails before any work starts;
+:func:`validate` then checks ranges and choices and names the offending field.
+Defaults follow Appendix D of the paper.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any, Optional
+
+__all__ = [
+    "ConfigError",
+    "EnvConfig",
+    "ModelConfig",
+    "LossConfig",
+    "OptimConfig",
+    "TargetConfig",
+    "CollectorConfig",
+    "ExplorationConfig",
+    "BufferConfig",
+    "EvalConfig",
+    "LoggerConfig",
+    "TransferConfig",
+    "TrainConfig",
+    "validate",
+    "register_configs",
+]
+
+
+class ConfigError(ValueError):
+    """A config value outside its allowed range; the message names the field."""
+
+
+@dataclass
+class EnvConfig:
+    """Which environment, and how many copies run side by side."""
+
+    name: str = "axes"  # axes | reacher | doom
+    variant: str = "hard"  # easy | hard (Axes, Reacher)
+    goals: str = "train"  # train | test (transfer uses the test goals)
+    num_envs: int = 64  # batch size of the (natively batched) env
+    max_steps: int = 25  # episode time limit (Axes: 25, Reacher: 150)
+
+
+@dataclass
+class ModelConfig:
+    """The SF model (``make_sf_mlp``); ``beta=0`` is the linear SF baseline."""
+
+    name: str = "second_order"
+    beta: float = 1.0
+    feature_dim: int = 8  # z
+    z_factor: int = 2  # width of the psi / Lambda hidden layers = z_factor * z
+    num_hidden: int = 2  # hidden layers of the psi / Lambda pathways
+    rank: Optional[int] = None  # inner dim f of A = L R^T (None: f = z)
+    encoder_activation: str = "relu"  # relu | tanh | elu | none
+    reconstruction: bool = True  # decoder + reconstruction loss
+
+
+@dataclass
+class LossConfig:
+    gamma: float = 0.99
+    loss_function: str = "l2"  # l2 | l1 | smooth_l1
+
+
+@dataclass
+class OptimConfig:
+    # Appendix D.1 uses 2.5e-4 (with far more frames); 1e-3 reaches the same scores
+    # within this default budget of 300k frames (docs/concepts.md#hyper-parameters).
+    lr: float = 1e-3
+    batch_size: int = 256
+    updates_per_batch: int = 32  # gradient steps per collected batch (1 per 32 frames)
+    # "joint": one optimiser on the sum of the four losses (the gradient routing
+    # keeps psi/Lambda losses off the encoder either way);
+    # "alternating": (psi, Lambda) and (encoder, decoder, o, A) take turns (Section 3.2).
+    update_scheme: str = "joint"
+    max_grad_norm: Optional[float] = 10.0
+
+
+@dataclass
+class TargetConfig:
+    kind: str = "soft"  # soft | hard
+    period_frames: int = 25_000  # hard: copy online -> target every this many frames
+    tau: float = 0.01  # soft: target <- (1 - tau) * target + tau * online, every update
+
+
+@dataclass
+class CollectorConfig:
+    total_frames: int = 300_000
+    frames_per_batch: int = 1_024  # = num_envs x steps per env per batch
+    init_random_frames: int = 5_000  # uniform-random actions before learning starts
+
+
+@dataclass
+class ExplorationConfig:
+    eps_init: float = 1.0
+    eps_end: float = 0.1  # Appendix D.1 (Axes); 0.05 on Reacher
+    annealing_frames: int = 250_000  # Appendix D
+
+
+@dataclass
+class BufferConfig:
+    size: int = 100_000  # uniform sampling: PrioritizedSampler is unavailable with torch 2.13
+
+
+@dataclass
+class EvalConfig:
+    interval_frames: int = 25_000  # greedy evaluation every this many frames (0: off)
+    num_envs: int = 64
+    steps: int = 100  # steps per env of each evaluation rollout
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = "csv"  # csv | tensorboard | wandb | none
+    project: str = "torchrl-sosf"
+    wandb_mode: str = "offline"
+
+
+@dataclass
+class TransferConfig:
+    """Transfer (Appendix E): re-learn only ``o`` and ``A`` on the test goals."""
+
+    checkpoint: Optional[str] = None  # path to a training run's checkpoint.pt
+    init_value: float = 0.1  # o, L, R re-initialised to this constant
+    init_noise: float = 0.0  # optional noise that breaks the L/R symmetry
+    lr_factor: float = 2.0
+
+
+@dataclass
+class TrainConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    target: TargetConfig = field(default_factory=TargetConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    transfer: TransferConfig = field(default_factory=TransferConfig)
+    mode: str = "train"  # train | transfer
+    seed: int = 0
+    device: str = "cpu"  # cpu | cuda | cuda:N | auto
+    output_dir: Optional[str] = None  # None: Hydra's run dir, else runs/<time>
+    metric_window: int = 1_000  # "mean reward per step over the last N steps"
+    progress: bool = True  # tqdm progress bar
+    checkpoint_interval_frames: int = 50_000
+
+
+_CHOICES: dict[str, tuple[Any, ...]] = {
+    "env.name": ("axes", "reacher", "doom"),
+    "env.variant": ("easy", "hard"),
+    "env.goals": ("train", "test"),
+    "model.encoder_activation": ("relu", "tanh", "elu", "none"),
+    "loss.loss_function": ("l2", "l1", "smooth_l1"),
+    "optim.update_scheme": ("alternating", "joint"),
+    "target.kind": ("hard", "soft"),
+    "logger.backend": ("csv", "tensorboard", "wandb", "none"),
+    "logger.wandb_mode": ("offline", "online", "disabled"),
+    "mode": ("train", "transfer"),
+}
+
+_POSITIVE_INTS = (
+    "env.num_envs",
+    "env.max_steps",
+    "model.feature_dim",
+    "model.z_factor",
+    "optim.batch_size",
+    "optim.updates_per_batch",
+    "target.period_frames",
+    "collector.total_frames",
+    "collector.frames_per_batch",
+    "exploration.annealing_frames",
+    "buffer.size",
+    "eval.num_envs",
+    "eval.steps",
+    "metric_window",
+    "checkpoint_interval_frames",
+)
+_NON_NEGATIVE_INTS = ("model.num_hidden", "collector.init_random_frames", "eval.interval_frames")
+_UNIT_INTERVAL = ("exploration.eps_init", "exploration.eps_end")
+
+
+def _get(cfg: Any, path: str) -> Any:
+    value = cfg
+    for part in path.split("."):
+        value = value[part] if isinstance(value, dict) else getattr(value, part)
+    return value
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def validate(cfg: Any) -> None:
+    """Checks ranges and choices of a :class:`TrainConfig` (or an equivalent DictConfig).
+
+    Raises:
+        ConfigError: naming the first bad field, its allowed values and the value got.
+
+    Examples:
+        >>> validate(TrainConfig())
+        >>> bad = TrainConfig()
+        >>> bad.loss.gamma = 1.0
+        >>> validate(bad)
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: loss.gamma must be in [0, 1), got 1.0
+    """
+
+    def fail(path: str, allowed: str) -> None:
+        raise ConfigError(f"{path} must be {allowed}, got {_get(cfg, path)!r}")
+
+    for path, choices in _CHOICES.items():
+        if _get(cfg, path) not in choices:
+            fail(path, f"one of {choices}")
+    for path in _POSITIVE_INTS:
+        value = _get(cfg, path)
+        if not _is_int(value) or value <= 0:
+            fail(path, "a positive integer")
+    for path in _NON_NEGATIVE_INTS:
+        value = _get(cfg, path)
+        if not _is_int(value) or value < 0:
+            fail(path, "an integer >= 0")
+    for path in _UNIT_INTERVAL:
+        value = _get(cfg, path)
+        if not _is_number(value) or not 0.0 <= value <= 1.0:
+            fail(path, "in [0, 1]")
+    gamma = _get(cfg, "loss.gamma")
+    if not _is_number(gamma) or not 0.0 <= gamma < 1.0:
+        fail("loss.gamma", "in [0, 1)")
+    beta = _get(cfg, "model.beta")
+    if not _is_number(beta) or beta < 0:
+        fail("model.beta", "a number >= 0 (0: linear SF, 1: second-order)")
+    rank = _get(cfg, "model.rank")
+    if rank is not None and (not _is_int(rank) or rank <= 0):
+        fail("model.rank", "a positive integer or null")
+    for path in ("optim.lr", "transfer.lr_factor"):
+        value = _get(cfg, path)
+        if not _is_number(value) or value <= 0:
+            fail(path, "a number > 0")
+    grad = _get(cfg, "optim.max_grad_norm")
+    if grad is not None and (not _is_number(grad) or grad <= 0):
+        fail("optim.max_grad_norm", "a number > 0 or null")
+    tau = _get(cfg, "target.tau")
+    if not _is_number(tau) or not 0.0 < tau < 1.0:
+        fail("target.tau", "in (0, 1)")
+    if _get(cfg, "exploration.eps_end") > _get(cfg, "exploration.eps_init"):
+        fail("exploration.eps_end", "<= exploration.eps_init (epsilon only decays)")
+    if _get(cfg, "collector.frames_per_batch") % _get(cfg, "env.num_envs"):
+        fail(
+            "collector.frames_per_batch",
+            f"a multiple of env.num_envs ({_get(cfg, 'env.num_envs')})",
+        )
+    device = _get(cfg, "device")
+    if not isinstance(device, str) or not (
+        device in ("cpu", "cuda", "auto") or device.startswith("cuda:")
+    ):
+        fail("device", "one of 'cpu', 'cuda', 'cuda:N', 'auto'")
+    if _get(cfg, "mode") == "transfer" and not _get(cfg, "transfer.checkpoint"):
+        fail("transfer.checkpoint", "the path of a training checkpoint when mode=transfer")
+
+
+def as_dict(cfg: Any) -> dict:
+    """Plain nested dict of a dataclass config (for saving next to the results)."""
+    if is_dataclass(cfg):
+        return {f.name: as_dict(getattr(cfg, f.name)) for f in fields(cfg)}
+    return cfg
+
+
+def register_configs() -> None:
+    """Registers :class:`TrainConfig` with Hydra's ConfigStore as ``train_schema``."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    cs.store(group="model", name="model_schema", node=ModelConfig)
+    cs.store(group="env", name="env_schema", node=EnvConfig)

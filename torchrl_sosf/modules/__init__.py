@@ -1,0 +1,31 @@
+"""TensorDict modules: the second-order reward, packed Lambda helpers, the SF value operator."""
+
+from torchrl_sosf.modules.models import count_parameters, make_sf_mlp, mlp_head
+from torchrl_sosf.modules.packed import (
+    feature_dim_from_packed,
+    pack_symmetric,
+    packed_diagonal,
+    packed_outer,
+    packed_size,
+    packed_trace,
+    packed_trace_weights,
+    unpack_symmetric,
+)
+from torchrl_sosf.modules.reward import SecondOrderReward
+from torchrl_sosf.modules.value_operator import SFValueOperator
+
+__all__ = [
+    "SecondOrderReward",
+    "SFValueOperator",
+    "make_sf_mlp",
+    "mlp_head",
+    "count_parameters",
+    "packed_size",
+    "feature_dim_from_packed",
+    "pack_symmetric",
+    "unpack_symmetric",
+    "packed_outer",
+    "packed_trace",
+    "packed_trace_weights",
+    "packed_diagonal",
+]

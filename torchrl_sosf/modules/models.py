@@ -1,0 +1,165 @@
+"""Factories for the paper's networks (Appendix D)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from tensordict.utils import NestedKey
+from torch import nn
+
+from torchrl_sosf.modules.packed import packed_size
+from torchrl_sosf.modules.reward import SecondOrderReward
+from torchrl_sosf.modules.value_operator import SFValueOperator
+
+__all__ = ["make_sf_mlp", "mlp_head", "count_parameters", "ACTIVATIONS"]
+
+ACTIVATIONS: dict[str, type[nn.Module] | None] = {
+    "relu": nn.ReLU,
+    "tanh": nn.Tanh,
+    "elu": nn.ELU,
+    "none": None,
+}
+
+
+def _activation(name: str | None, field: str) -> nn.Module | None:
+    key = "none" if name is None else name
+    if key not in ACTIVATIONS:
+        raise ValueError(f"{field} must be one of {tuple(ACTIVATIONS)}, got {name!r}")
+    cls = ACTIVATIONS[key]
+    return None if cls is None else cls()
+
+
+def _positive_int(value, field: str) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+        raise ValueError(f"{field} must be a positive int, got {value!r}")
+    return value
+
+
+def mlp_head(
+    in_features: int,
+    out_features: int,
+    hidden_features: int,
+    num_hidden: int = 2,
+    activation: str = "relu",
+) -> nn.Sequential:
+    """``num_hidden`` hidden layers of width ``hidden_features``, then a linear output.
+
+    Examples:
+        >>> mlp_head(8, 32, 16)
+        Sequential(
+          (0): Linear(in_features=8, out_features=16, bias=True)
+          (1): ReLU()
+          (2): Linear(in_features=16, out_features=16, bias=True)
+          (3): ReLU()
+          (4): Linear(in_features=16, out_features=32, bias=True)
+        )
+    """
+    layers: list[nn.Module] = []
+    width = in_features
+    for _ in range(num_hidden):
+        layers.append(nn.Linear(width, hidden_features))
+        act = _activation(activation, "head_activation")
+        if act is not None:
+            layers.append(act)
+        width = hidden_features
+    layers.append(nn.Linear(width, out_features))
+    return nn.Sequential(*layers)
+
+
+def make_sf_mlp(
+    observation_dim: int,
+    num_actions: int,
+    *,
+    feature_dim: int,
+    beta: float = 1.0,
+    z_factor: int = 2,
+    num_hidden: int = 2,
+    rank: int | None = None,
+    encoder_activation: str | None = "relu",
+    head_activation: str = "relu",
+    reconstruction: bool = True,
+    in_keys: Sequence[NestedKey] = ("observation",),
+    action_space: str = "one-hot",
+) -> SFValueOperator:
+    """The paper's MLP successor-feature model for vector observations.
+
+    Appendix D: a one-layer encoder ``Linear(obs, z)`` (the deliberately weak
+    encoder of Section 4), a one-layer decoder ``Linear(z, obs)``, and psi and
+    Lambda pathways with ``num_hidden`` shared hidden layers of width
+    ``z_factor * z`` and one output block per action. The Lambda head outputs the
+    packed upper triangle (``z(z+1)/2`` per action) and is not built when
+    ``beta == 0``.
+
+    Args:
+        observation_dim: size of the (flat) observation.
+        num_actions: number of discrete actions.
+
+    Keyword Args:
+        feature_dim: ``z`` (paper: 8 second-order, 24 linear on Axes and Reacher).
+        beta: ``1`` for the second-order model, ``0`` for the linear SF baseline.
+        z_factor: width multiplier of the psi / Lambda hidden layers.
+        num_hidden: hidden layers in the psi / Lambda pathways.
+        rank: inner dimension of ``A = L R^T`` (``None``: ``rank = z``).
+        encoder_activation: non-linearity on ``phi`` (``"relu"``, ``"tanh"``,
+            ``"elu"`` or ``"none"``).
+        head_activation: non-linearity of the pathways' hidden layers.
+        reconstruction: build the decoder (reconstruction loss).
+
+    Examples:
+        >>> op = make_sf_mlp(4, 4, feature_dim=8, beta=1.0)
+        >>> count_parameters(op) > 0
+        True
+        >>> make_sf_mlp(4, 4, feature_dim=24, beta=0.0).lambda_head is None
+        True
+    """
+    observation_dim = _positive_int(observation_dim, "observation_dim")
+    num_actions = _positive_int(num_actions, "num_actions")
+    z = _positive_int(feature_dim, "feature_dim (z)")
+    z_factor = _positive_int(z_factor, "z_factor")
+    if not isinstance(num_hidden, int) or num_hidden < 0:
+        raise ValueError(f"num_hidden must be an int >= 0, got {num_hidden!r}")
+    hidden = z_factor * z
+
+    encoder_layers: list[nn.Module] = [nn.Linear(observation_dim, z)]
+    act = _activation(encoder_activation, "encoder_activation")
+    if act is not None:
+        encoder_layers.append(act)
+    encoder = nn.Sequential(*encoder_layers)
+    psi_head = mlp_head(z, num_actions * z, hidden, num_hidden, head_activation)
+    lambda_head = (
+        mlp_head(z, num_actions * packed_size(z), hidden, num_hidden, head_activation)
+        if beta != 0
+        else None
+    )
+    decoder = nn.Linear(z, observation_dim) if reconstruction else None
+    return SFValueOperator(
+        encoder=encoder,
+        psi_head=psi_head,
+        lambda_head=lambda_head,
+        reward=SecondOrderReward(z, rank=rank),
+        num_actions=num_actions,
+        beta=beta,
+        decoder=decoder,
+        in_keys=in_keys,
+        action_space=action_space,
+    )
+
+
+def count_parameters(module: nn.Module, *, beta: float | None = None) -> int:
+    """Number of scalar parameters of ``module``.
+
+    For an :class:`SFValueOperator` with ``beta == 0`` the ``L``/``R`` factors of
+    ``A`` are not counted (they never affect the linear model); pass ``beta`` to
+    override the operator's own.
+
+    Examples:
+        >>> count_parameters(nn.Linear(3, 2))
+        8
+    """
+    params = {id(p): p for p in module.parameters()}
+    if isinstance(module, SFValueOperator):
+        beta = module.beta if beta is None else beta
+        if beta == 0:
+            params.pop(id(module.reward.L), None)
+            params.pop(id(module.reward.R), None)
+    return sum(p.numel() for p in params.values())

@@ -1,0 +1,5 @@
+"""Losses: :class:`SecondOrderSFLoss`."""
+
+from torchrl_sosf.objectives.sf_loss import SecondOrderSFLoss
+
+__all__ = ["SecondOrderSFLoss"]

@@ -1,0 +1,397 @@
+"""``SecondOrderSFLoss``: the four losses of second-order successor features."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import dispatch
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import distance_loss
+
+from torchrl_sosf.modules.packed import packed_diagonal, packed_outer
+from torchrl_sosf.modules.value_operator import SFValueOperator
+
+__all__ = ["SecondOrderSFLoss"]
+
+_LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
+_REDUCTIONS = ("mean", "sum", "none")
+
+
+class SecondOrderSFLoss(LossModule):
+    """Losses of the second-order successor-feature model (Section 3.2, Eq. 5-9).
+
+    Given transitions ``(s, a, r, s')`` in TorchRL layout (``("next", "reward")`` is
+    the reward received after ``action`` in ``observation``), it returns:
+
+    * ``loss_reconstruction``: ``|| s - g(phi(s)) ||^2`` (absent without decoder);
+    * ``loss_psi``: ``|| phi^-(s') + gamma (1 - terminated) psi^-(s', a*) - psi(s, a) ||^2``;
+    * ``loss_lambda``: the same for packed ``Lambda`` with cumulant
+      ``phi^-(s') phi^-(s')^T`` (absent when ``beta == 0``);
+    * ``loss_reward``: ``(r - phi(s')^T o - beta phi(s')^T A phi(s'))^2`` (Eq. 8,
+      with the paper's sign; Section 4.4's ``+`` is a typo).
+
+    where ``a* = argmax_a psi^-(s', a)^T o + beta tr(A Lambda^-(s', a))`` and the
+    ``-`` superscript marks the lagged target parameters of encoder, psi and Lambda
+    (``o`` and ``A`` have no target copy). Truncated transitions bootstrap,
+    terminated ones do not.
+
+    Conventions (and why): the cumulant of ``psi`` and ``Lambda`` and the reward
+    regression both use the features of the *next* state ``s'``, matching Eq. 3-4
+    and TorchRL's reward layout; then ``Q(s, a) = psi(s, a)^T o + beta tr(A
+    Lambda(s, a))`` is exactly the expected discounted return of rewards
+    ``r_{t+1} = phi(s_{t+1})^T o + beta phi^T A phi`` (tested on tabular MDPs).
+
+    Gradient routing (Section 3.2): ``loss_psi`` and ``loss_lambda`` see
+    ``phi.detach()`` and never reach the encoder; ``loss_reconstruction`` trains
+    encoder and decoder; ``loss_reward`` trains encoder, ``o`` and ``A``. The sum of
+    the outputs can be minimised jointly, or the two disjoint groups of
+    :meth:`parameter_groups` can be updated alternately as in the paper.
+
+    Transfer (Section 4.4, Appendix E): :meth:`transfer_mode` resets ``o``, ``L``,
+    ``R`` to a constant, freezes everything else and computes only ``loss_reward``.
+
+    Args:
+        value_operator (SFValueOperator): the model.
+
+    Keyword Args:
+        gamma (float): discount in ``[0, 1)``. Defaults to ``0.99``.
+        beta (float, optional): weight of the second-order term; defaults to the
+            operator's ``beta``.
+        delay_value (bool): keep lagged target copies of the encoder, psi and
+            Lambda parameters (update them with ``SoftUpdate`` / ``HardUpdate``).
+            Defaults to ``True``.
+        loss_function (str): ``"l2"`` (default), ``"l1"`` or ``"smooth_l1"``.
+        reduction (str): ``"mean"`` (default), ``"sum"`` or ``"none"`` over the batch.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.objectives import SoftUpdate
+        >>> from torchrl_sosf.modules import make_sf_mlp
+        >>> from torchrl_sosf.objectives import SecondOrderSFLoss
+        >>> op = make_sf_mlp(4, 3, feature_dim=5, beta=1.0)
+        >>> loss = SecondOrderSFLoss(op, gamma=0.9)
+        >>> updater = SoftUpdate(loss, tau=0.01)
+        >>> n = 8
+        >>> data = TensorDict({
+        ...     "observation": torch.randn(n, 4),
+        ...     "action": torch.nn.functional.one_hot(torch.randint(3, (n,)), 3),
+        ...     ("next", "observation"): torch.randn(n, 4),
+        ...     ("next", "reward"): torch.randn(n, 1),
+        ...     ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+        ...     ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
+        ... }, [n])
+        >>> out = loss(data)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_lambda', 'loss_psi', 'loss_reconstruction', 'loss_reward']
+        >>> total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        >>> total.backward()
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Tensordict keys the loss reads and writes (change them with :meth:`set_keys`).
+
+        Attributes:
+            action (NestedKey): action taken. Defaults to ``"action"``.
+            reward (NestedKey): reward, read under ``"next"``. Defaults to ``"reward"``.
+            done (NestedKey): done flag, read under ``"next"``. Defaults to ``"done"``.
+            terminated (NestedKey): termination flag, read under ``"next"``;
+                only termination stops bootstrapping. Defaults to ``"terminated"``.
+            reconstruction_target (NestedKey): what the decoder reconstructs; ``None``
+                means the operator's first ``in_key``. Defaults to ``None``.
+            priority (NestedKey): where the per-sample TD error of the implied
+                Q-value is written. Defaults to ``"td_error"``.
+            priority_weight (NestedKey): importance weights, if present. Defaults
+                to ``"priority_weight"``.
+        """
+
+        action: NestedKey = "action"
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        reconstruction_target: NestedKey | None = None
+        priority: NestedKey = "td_error"
+        priority_weight: NestedKey = "priority_weight"
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    out_keys = ["loss_reconstruction", "loss_psi", "loss_lambda", "loss_reward"]
+
+    encoder_network: nn.Module
+    encoder_network_params: TensorDictParams
+    target_encoder_network_params: TensorDictParams
+    psi_network: nn.Module
+    psi_network_params: TensorDictParams
+    target_psi_network_params: TensorDictParams
+    lambda_network: nn.Module
+    lambda_network_params: TensorDictParams
+    target_lambda_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        value_operator: SFValueOperator,
+        *,
+        gamma: float = 0.99,
+        beta: float | None = None,
+        delay_value: bool = True,
+        loss_function: str = "l2",
+        reduction: str = "mean",
+    ) -> None:
+        if not isinstance(value_operator, SFValueOperator):
+            raise TypeError(
+                "value_operator must be an SFValueOperator, got "
+                f"{type(value_operator).__name__}"
+            )
+        gamma = float(gamma)
+        if not 0.0 <= gamma < 1.0:
+            raise ValueError(f"gamma must be in [0, 1), got {gamma}")
+        beta = value_operator.beta if beta is None else float(beta)
+        if not beta >= 0:
+            raise ValueError(f"beta must be >= 0, got {beta}")
+        if beta != 0 and value_operator.lambda_head is None:
+            raise ValueError(
+                f"beta={beta} needs a lambda_head, but the operator has none"
+            )
+        if loss_function not in _LOSS_FUNCTIONS:
+            raise ValueError(
+                f"loss_function must be one of {_LOSS_FUNCTIONS}, got {loss_function!r}"
+            )
+        if reduction not in _REDUCTIONS:
+            raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
+        super().__init__()
+        self._in_keys = None
+        self.gamma = gamma
+        self.beta = beta
+        self.delay_value = delay_value
+        self.loss_function = loss_function
+        self.reduction = reduction
+        self.transfer = False
+
+        # Kept outside the module tree: its parameters live in the functional
+        # TensorDictParams below (and in the plain reward / decoder children).
+        self.__dict__["value_operator"] = value_operator
+        self.convert_to_functional(
+            value_operator.encoder, "encoder_network", create_target_params=delay_value
+        )
+        self.convert_to_functional(
+            value_operator.psi_head, "psi_network", create_target_params=delay_value
+        )
+        self.has_lambda = beta != 0
+        if self.has_lambda:
+            self.convert_to_functional(
+                value_operator.lambda_head, "lambda_network", create_target_params=delay_value
+            )
+        self.reward_model = value_operator.reward
+        self.decoder = value_operator.decoder
+
+    # -- keys -----------------------------------------------------------------
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._in_keys = None
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if self._in_keys is None:
+            op = self.value_operator
+            keys = [
+                self.tensor_keys.action,
+                ("next", self.tensor_keys.reward),
+                ("next", self.tensor_keys.done),
+                ("next", self.tensor_keys.terminated),
+                *op.in_keys,
+                *[_next_key(key) for key in op.in_keys],
+            ]
+            self._in_keys = list(dict.fromkeys(keys))
+        return self._in_keys
+
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        raise NotImplementedError(
+            "SecondOrderSFLoss builds its own Bellman targets for psi and Lambda; "
+            "pass gamma to the constructor instead of calling make_value_estimator."
+        )
+
+    # -- parameter groups -------------------------------------------------------
+    def parameter_groups(self) -> dict[str, list[nn.Parameter]]:
+        """Disjoint parameter groups for alternating updates.
+
+        ``"features"``: encoder, decoder and reward (``o``, ``L``, ``R``), trained by
+        ``loss_reconstruction + loss_reward``; ``"successor"``: psi and Lambda heads,
+        trained by ``loss_psi + loss_lambda``. In transfer mode: ``{"reward": [o, L, R]}``.
+        """
+        if self.transfer:
+            return {"reward": list(self.reward_model.parameters())}
+        features = list(self.encoder_network_params.values(True, True))
+        if self.decoder is not None:
+            features += list(self.decoder.parameters())
+        features += list(self.reward_model.parameters())
+        successor = list(self.psi_network_params.values(True, True))
+        if self.has_lambda:
+            successor += list(self.lambda_network_params.values(True, True))
+        return {
+            "features": [p for p in features if isinstance(p, nn.Parameter)],
+            "successor": [p for p in successor if isinstance(p, nn.Parameter)],
+        }
+
+    GROUP_LOSSES = {
+        "features": ("loss_reconstruction", "loss_reward"),
+        "successor": ("loss_psi", "loss_lambda"),
+        "reward": ("loss_reward",),
+    }
+
+    # -- transfer -------------------------------------------------------------
+    def transfer_mode(self, init_value: float = 0.1, init_noise: float = 0.0) -> "SecondOrderSFLoss":
+        """Enters transfer mode (Appendix E) in place and returns ``self``.
+
+        ``o``, ``L`` and ``R`` are set to ``init_value`` (plus optional
+        ``N(0, init_noise^2)`` noise), every other parameter of the operator gets
+        ``requires_grad=False``, and :meth:`forward` computes only ``loss_reward``.
+
+        Note: with a constant init, ``L`` and ``R`` have identical columns and
+        gradient descent keeps them identical, so ``A = L R^T`` stays rank one;
+        ``init_noise > 0`` breaks that symmetry.
+        """
+        self.reward_model.reset_constant_(init_value)
+        if init_noise:
+            with torch.no_grad():
+                for p in self.reward_model.parameters():
+                    p.add_(torch.randn_like(p) * init_noise)
+        for p in self.value_operator.parameters():
+            p.requires_grad_(False)
+        for p in self.reward_model.parameters():
+            p.requires_grad_(True)
+        self.transfer = True
+        return self
+
+    # -- forward --------------------------------------------------------------
+    def _select(self, values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Picks ``values[..., a, :]`` for the taken action (one-hot or index)."""
+        if self.value_operator.action_space == "one-hot":
+            return (values * action.unsqueeze(-1).to(values.dtype)).sum(-2)
+        index = action.long()
+        if index.ndim == values.ndim - 1:  # trailing singleton action dim
+            index = index.squeeze(-1)
+        index = index[..., None, None].expand(*index.shape, 1, values.shape[-1])
+        return values.gather(-2, index).squeeze(-2)
+
+    def _reduce(self, per_sample: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
+        if weights is not None:
+            per_sample = per_sample * weights.reshape(per_sample.shape)
+        if self.reduction == "mean":
+            return per_sample.mean()
+        if self.reduction == "sum":
+            return per_sample.sum()
+        return per_sample
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        """Computes the losses on a batch of transitions; see the class docstring."""
+        op = self.value_operator
+        keys = self.tensor_keys
+        obs = [tensordict.get(key) for key in op.in_keys]
+        next_obs = [tensordict.get(_next_key(key)) for key in op.in_keys]
+        reward = tensordict.get(("next", keys.reward))
+        batch_shape = tensordict.shape
+        reward = reward.reshape(batch_shape)
+        weights = tensordict.get(keys.priority_weight, None)
+        out: dict[str, torch.Tensor] = {}
+        beta = self.beta
+
+        if self.transfer:
+            # frozen features of s'; only o and A learn
+            with torch.no_grad(), self.encoder_network_params.to_module(self.encoder_network):
+                phi_next = op.features(*next_obs)
+            reward_pred = self.reward_model(phi_next, beta)
+            err = distance_loss(reward_pred, reward, self.loss_function)
+            out["loss_reward"] = self._reduce(err, weights)
+            out["reward_error"] = (reward_pred - reward).detach().abs().mean()
+            return TensorDict(out, [])
+
+        action = tensordict.get(keys.action)
+        terminated = tensordict.get(("next", keys.terminated)).reshape(*batch_shape, 1)
+        continuing = (~terminated.bool()).to(reward.dtype)
+
+        # Online features of s and s' in one encoder call.
+        with self.encoder_network_params.to_module(self.encoder_network):
+            phi_both = op.features(
+                *(_cat_batch(o, no, len(batch_shape)) for o, no in zip(obs, next_obs))
+            )
+        phi, phi_next = _split_batch(phi_both, batch_shape)
+
+        # Bellman targets from the lagged networks; o and A are the online ones.
+        with torch.no_grad():
+            with self.target_encoder_network_params.to_module(self.encoder_network):
+                phi_next_target = op.features(*next_obs)
+            with self.target_psi_network_params.to_module(self.psi_network):
+                psi_next = op.successor_features(phi_next_target)
+            lambda_next = None
+            if self.has_lambda:
+                with self.target_lambda_network_params.to_module(self.lambda_network):
+                    lambda_next = op.second_moments(phi_next_target)
+            q_next = self.reward_model.value(psi_next, lambda_next, beta)
+            best = q_next.argmax(-1)
+            best_onehot = nn.functional.one_hot(best, op.num_actions)
+            pick = lambda v: (v * best_onehot.unsqueeze(-1).to(v.dtype)).sum(-2)  # noqa: E731
+            psi_target = phi_next_target + self.gamma * continuing * pick(psi_next)
+            if self.has_lambda:
+                lambda_target = packed_outer(phi_next_target) + self.gamma * continuing * pick(lambda_next)
+            q_target = reward + self.gamma * continuing.squeeze(-1) * q_next.gather(-1, best.unsqueeze(-1)).squeeze(-1)
+
+        # psi / Lambda TD losses on detached features: they never reach the encoder.
+        phi_detached = phi.detach()
+        with self.psi_network_params.to_module(self.psi_network):
+            psi = self._select(op.successor_features(phi_detached), action)
+        psi_err = distance_loss(psi, psi_target, self.loss_function).mean(-1)
+        out["loss_psi"] = self._reduce(psi_err, weights)
+        lam = None
+        if self.has_lambda:
+            with self.lambda_network_params.to_module(self.lambda_network):
+                lam = self._select(op.second_moments(phi_detached), action)
+            lambda_err = distance_loss(lam, lambda_target, self.loss_function).mean(-1)
+            out["loss_lambda"] = self._reduce(lambda_err, weights)
+
+        # Reward regression on the features of s' (trains encoder, o and A).
+        reward_pred = self.reward_model(phi_next, beta)
+        reward_err = distance_loss(reward_pred, reward, self.loss_function)
+        out["loss_reward"] = self._reduce(reward_err, weights)
+
+        if self.decoder is not None:
+            target_key = keys.reconstruction_target or op.in_keys[0]
+            target = tensordict.get(target_key)
+            recon = self.decoder(phi)
+            recon_err = distance_loss(recon, target.to(recon.dtype), self.loss_function)
+            out["loss_reconstruction"] = self._reduce(
+                recon_err.reshape(*batch_shape, -1).mean(-1), weights
+            )
+
+        with torch.no_grad():
+            q = self.reward_model.value(psi, lam, beta)
+            td_error = (q - q_target).pow(2)
+            tensordict.set(keys.priority, td_error.unsqueeze(-1), inplace=True)
+            out["td_error"] = td_error.mean()
+            out["td_error_psi"] = (psi - psi_target).abs().mean()
+            if lam is not None:
+                out["td_error_lambda"] = (lam - lambda_target).abs().mean()
+                out["lambda_trace"] = packed_diagonal(lam).sum(-1).mean()
+            out["reward_error"] = (reward_pred - reward).abs().mean()
+            out["psi_norm"] = psi.norm(dim=-1).mean()
+        return TensorDict(out, [])
+
+
+
+def _next_key(key: NestedKey) -> NestedKey:
+    return ("next", key) if isinstance(key, str) else ("next", *key)
+
+
+def _cat_batch(first: torch.Tensor, second: torch.Tensor, batch_ndim: int) -> torch.Tensor:
+    """Flattens the batch dims of two tensors and concatenates them."""
+    return torch.cat([first.flatten(0, batch_ndim - 1), second.flatten(0, batch_ndim - 1)])
+
+
+def _split_batch(both: torch.Tensor, batch_shape: torch.Size):
+    """Inverse of :func:`_cat_batch` for the encoder output."""
+    first, second = both.chunk(2)
+    return first.reshape(*batch_shape, -1), second.reshape(*batch_shape, -1)
