@@ -104,9 +104,12 @@ def main() -> None:
         f"updates_per_batch={cfg0.optim.updates_per_batch}, batch_size={cfg0.optim.batch_size}, "
         f"frames={args.frames}, best of {args.repeats}, torch threads={torch.get_num_threads()}"
     )
-    results = {}
-    for name, (cfg, kind) in variants.items():
-        results[name] = max(run_loop(cfg, kind, args.frames) for _ in range(args.repeats))
+    # interleaved rounds, best of each: a burst of load on the shared cores hits
+    # every variant alike instead of one
+    results = dict.fromkeys(variants, 0.0)
+    for _ in range(args.repeats):
+        for name, (cfg, kind) in variants.items():
+            results[name] = max(results[name], run_loop(cfg, kind, args.frames))
     dqn = results["DQNLoss (MLP, same width)"]
     print(f"{'loop':42s} {'frames/s':>10s} {'vs DQN':>8s}")
     for name, fps in results.items():

@@ -214,6 +214,14 @@ def test_lagged_targets_are_used():
     undelayed = SecondOrderSFLoss(op, gamma=0.9, delay_value=False)(data.clone())["loss_psi"]
     torch.testing.assert_close(undelayed, (psi_now - psi_target_online).pow(2).mean())
     assert not torch.allclose(delayed, undelayed)
+    # once the updater copies the online weights, the targets follow
+    HardUpdate(loss, value_network_update_interval=1).step()
+    torch.testing.assert_close(loss(data.clone())["loss_psi"], undelayed)
+    # and a loaded state dict (e.g. resuming) is what the targets use
+    state = loss.state_dict()
+    fresh = SecondOrderSFLoss(model(seed=5), gamma=0.9)
+    fresh.load_state_dict(state)
+    torch.testing.assert_close(fresh(data.clone())["loss_psi"], undelayed)
 
 
 def test_set_keys():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -267,6 +269,47 @@ class SecondOrderSFLoss(LossModule):
         return self
 
     # -- forward --------------------------------------------------------------
+    def _online(self, name: str):
+        """Context that puts the online parameters of ``name`` into its module.
+
+        The online TensorDictParams normally hold the very Parameter objects of the
+        operator's modules, so the swap is skipped (it costs more than the small
+        networks' forward); it is only done if they were ever replaced.
+        """
+        shared = self.__dict__.setdefault("_online_shared", {})
+        if name not in shared:
+            module = getattr(self, name)
+            params = getattr(self, f"{name}_params")
+            own = dict(module.named_parameters())
+            shared[name] = all(
+                own.get(".".join(k) if isinstance(k, tuple) else k) is v
+                for k, v in params.items(True, True)
+                if isinstance(v, nn.Parameter)
+            )
+        if shared[name]:
+            return contextlib.nullcontext()
+        return getattr(self, f"{name}_params").to_module(getattr(self, name))
+
+    def _target(self, name: str) -> nn.Module:
+        """A copy of module ``name`` bound, once, to its lagged parameters.
+
+        ``SoftUpdate`` / ``HardUpdate`` and ``load_state_dict`` write the target
+        tensors in place, so the copy always sees the current lagged values and
+        no per-call parameter swap is needed.
+        """
+        cache = self.__dict__.setdefault("_target_modules", {})
+        if name not in cache:
+            module = copy.deepcopy(getattr(self, name))
+            getattr(self, f"target_{name}_params").to_module(module)
+            cache[name] = module
+        return cache[name]
+
+    def _apply(self, fn, *args, **kwargs):
+        # a cast / move may create new tensors: re-check and re-bind lazily
+        self.__dict__.pop("_online_shared", None)
+        self.__dict__.pop("_target_modules", None)
+        return super()._apply(fn, *args, **kwargs)
+
     def _select(self, values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Picks ``values[..., a, :]`` for the taken action (one-hot or index)."""
         if self.value_operator.action_space == "one-hot":
@@ -302,7 +345,7 @@ class SecondOrderSFLoss(LossModule):
 
         if self.transfer:
             # frozen features of s'; only o and A learn
-            with torch.no_grad(), self.encoder_network_params.to_module(self.encoder_network):
+            with torch.no_grad(), self._online("encoder_network"):
                 phi_next = op.features(*next_obs)
             reward_pred = self.reward_model(phi_next, beta)
             err = distance_loss(reward_pred, reward, self.loss_function)
@@ -315,7 +358,7 @@ class SecondOrderSFLoss(LossModule):
         continuing = (~terminated.bool()).to(reward.dtype)
 
         # Online features of s and s' in one encoder call.
-        with self.encoder_network_params.to_module(self.encoder_network):
+        with self._online("encoder_network"):
             phi_both = op.features(
                 *(_cat_batch(o, no, len(batch_shape)) for o, no in zip(obs, next_obs))
             )
@@ -323,14 +366,17 @@ class SecondOrderSFLoss(LossModule):
 
         # Bellman targets from the lagged networks; o and A are the online ones.
         with torch.no_grad():
-            with self.target_encoder_network_params.to_module(self.encoder_network):
-                phi_next_target = op.features(*next_obs)
-            with self.target_psi_network_params.to_module(self.psi_network):
-                psi_next = op.successor_features(phi_next_target)
+            phi_next_target = self._target("encoder_network")(*next_obs)
+            psi_next = op._reshape_head(
+                self._target("psi_network")(phi_next_target), op.feature_dim, "psi_head",
+                phi_next_target.shape[:-1],
+            )
             lambda_next = None
             if self.has_lambda:
-                with self.target_lambda_network_params.to_module(self.lambda_network):
-                    lambda_next = op.second_moments(phi_next_target)
+                lambda_next = op._reshape_head(
+                    self._target("lambda_network")(phi_next_target), op.packed_lambda_size,
+                    "lambda_head", phi_next_target.shape[:-1],
+                )
             q_next = self.reward_model.value(psi_next, lambda_next, beta)
             best = q_next.argmax(-1)
             best_onehot = nn.functional.one_hot(best, op.num_actions)
@@ -342,13 +388,13 @@ class SecondOrderSFLoss(LossModule):
 
         # psi / Lambda TD losses on detached features: they never reach the encoder.
         phi_detached = phi.detach()
-        with self.psi_network_params.to_module(self.psi_network):
+        with self._online("psi_network"):
             psi = self._select(op.successor_features(phi_detached), action)
         psi_err = distance_loss(psi, psi_target, self.loss_function).mean(-1)
         out["loss_psi"] = self._reduce(psi_err, weights)
         lam = None
         if self.has_lambda:
-            with self.lambda_network_params.to_module(self.lambda_network):
+            with self._online("lambda_network"):
                 lam = self._select(op.second_moments(phi_detached), action)
             lambda_err = distance_loss(lam, lambda_target, self.loss_function).mean(-1)
             out["loss_lambda"] = self._reduce(lambda_err, weights)
