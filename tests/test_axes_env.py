@@ -114,7 +114,7 @@ def test_specs_content():
     assert set(env.state_spec.keys()) == {"position", "goal_id", "elapsed_steps"}
     assert env.reward_spec.shape == (3, 1)
     assert set(env.done_spec.keys()) == {"done", "terminated", "truncated"}
-    assert AxesEnv(3, "easy").observation_spec["observation"].shape == (3, 8)
+    assert AxesEnv(3, "easy").observation_spec["observation"].shape == (3, 13)
 
 
 def test_docstring_examples():
@@ -131,7 +131,12 @@ def test_easy_observation_is_distance_to_goal_table(goals):
     gen = torch.Generator().manual_seed(0)
     for _ in range(10):
         expected = torch.cdist(td["position"].double(), env.goal_positions.double())
-        torch.testing.assert_close(td["observation"].double(), expected, atol=1e-5, rtol=0)
+        torch.testing.assert_close(td["observation"][:, :8].double(), expected, atol=1e-5, rtol=0)
+        # the active goal's distance, then the one-hot of its slot within its set
+        active = expected.gather(-1, td["goal_id"].unsqueeze(-1))
+        torch.testing.assert_close(td["observation"][:, 8:9].double(), active, atol=1e-5, rtol=0)
+        slot = td["observation"][:, 9:]
+        assert torch.equal(slot, one_hot(td["goal_id"] % 4, env).float())
         assert td["observation"].dtype == torch.float32
         td = step(env, td, one_hot(torch.randint(0, 4, (256,), generator=gen), env))
         td = step_mdp(td)
@@ -198,7 +203,9 @@ def test_single_env_reward_and_observation_values():
     expected = -math.dist(new.tolist(), goal.tolist())
     assert td["next", "reward"].shape == (1,)
     assert td["next", "reward"].item() == pytest.approx(expected, abs=1e-6)
-    assert td["next", "observation"].shape == (8,)
+    assert td["next", "observation"].shape == (13,)
+    # easy: the reward is linear in the observation, -observation[8]
+    assert td["next", "observation"][8].item() == pytest.approx(-expected, abs=1e-6)
 
 
 # -------------------------------------------------------- termination / truncation

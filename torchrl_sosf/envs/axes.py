@@ -112,9 +112,14 @@ class AxesEnv(EnvBase):
 
     **Observations** (``float32``), key ``"observation"``:
 
-    * ``variant="easy"``: the Euclidean distances from the agent to all 8 goals,
-      in goal-table order, shape ``[*batch, 8]``. The reward is then *linear* in the
-      observation (``-observation[goal_id]``).
+    * ``variant="easy"``: the Euclidean distances from the agent to all 8 goals in
+      goal-table order, then the distance to the active goal, then a one-hot of the
+      active goal's slot in its set (``goal_id % 4``), shape ``[*batch, 13]``. The
+      reward is *linear* in it, ``-observation[..., 8]``: the paper's "1-hot reward
+      vector". (The paper's easy state is the 8 distances alone, ``R^8``; these do
+      not say which goal is active, e.g. at the origin all train goals are equally
+      far, so no single policy or reward model could solve several goals from them.
+      Train goal ``k`` and test goal ``4 + k`` share slot ``k``.)
     * ``variant="hard"``: agent ``(x, y)`` followed by the current goal ``(x, y)``,
       shape ``[*batch, 4]``.
 
@@ -205,7 +210,7 @@ class AxesEnv(EnvBase):
         [[4, 0], [0, 4], [-4, 0], [0, -4], [3, 3], [-3, 3], [-3, -3], [3, -3]]
         >>> td = env.reset()
         >>> td["observation"].shape, td["position"].shape, td["goal_id"].shape
-        (torch.Size([4, 8]), torch.Size([4, 2]), torch.Size([4]))
+        (torch.Size([4, 13]), torch.Size([4, 2]), torch.Size([4]))
         >>> bool((td["goal_id"] < 4).all())  # train goals only
         True
         >>> td = env.rand_step(td)
@@ -235,6 +240,7 @@ class AxesEnv(EnvBase):
     GOAL_SETS: tuple[str, ...] = ("train", "test")
     RANDOM_REGIONS: tuple[str | None, ...] = (None, "x>0")
     NUM_GOALS: int = 8
+    GOALS_PER_SET: int = 4
 
     DEFAULT_STEP_SIZE: float = 0.66
     DEFAULT_GOAL_RADIUS: float = 4 * 0.66  # 4 steps = 2.64
@@ -315,6 +321,10 @@ class AxesEnv(EnvBase):
         self.goal_positions: torch.Tensor = goal_cells * step_size
         self._goal_x = self.goal_positions[:, 0].contiguous()
         self._goal_y = self.goal_positions[:, 1].contiguous()
+        # easy-variant goal indicator: goal k -> one-hot of its slot k % 4
+        self._slot_one_hot = torch.eye(
+            self.GOALS_PER_SET, dtype=torch.float32, device=dev
+        ).repeat(2, 1)
         self.train_goal_ids: torch.Tensor = torch.arange(0, 4, device=dev)
         self.test_goal_ids: torch.Tensor = torch.arange(4, 8, device=dev)
         self._goal_set = self.train_goal_ids if goals == "train" else self.test_goal_ids
@@ -349,7 +359,7 @@ class AxesEnv(EnvBase):
     def _make_spec(self) -> None:
         bs = self.batch_size
         dev = self.device
-        obs_dim = 4 if self._hard else self.NUM_GOALS
+        obs_dim = 4 if self._hard else self.NUM_GOALS + 1 + self.GOALS_PER_SET
         state = {
             "position": Unbounded(shape=(*bs, 2), dtype=torch.float32, device=dev),
             "goal_id": Categorical(self.NUM_GOALS, shape=bs, dtype=torch.int64, device=dev),
@@ -400,8 +410,11 @@ class AxesEnv(EnvBase):
             return torch.cat([position, goal_xy], dim=-1), dist
         dx = x - self._goal_x
         dy = y - self._goal_y
-        obs = dx.mul_(dx).addcmul_(dy, dy).sqrt_()
-        return obs, obs.gather(-1, goal_id.unsqueeze(-1))
+        dist = dx.mul_(dx).addcmul_(dy, dy).sqrt_()
+        active = dist.gather(-1, goal_id.unsqueeze(-1))
+        # which goal is active: slot goal_id % 4 in the goal's own set
+        slot = self._slot_one_hot[goal_id]
+        return torch.cat([dist, active, slot], dim=-1), active
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         # A fresh state is drawn for the whole batch; for a partial reset

@@ -164,8 +164,11 @@ def make_optimizers(
     groups = loss.parameter_groups()
     if loss.transfer or cfg.optim.update_scheme == "joint":
         params = [p for group in groups.values() for p in group]
-        return {"all": torch.optim.Adam(params, lr=lr)}
-    return {name: torch.optim.Adam(params, lr=lr) for name, params in groups.items()}
+        return {"all": torch.optim.Adam(params, lr=lr, eps=cfg.optim.adam_eps)}
+    return {
+        name: torch.optim.Adam(params, lr=lr, eps=cfg.optim.adam_eps)
+        for name, params in groups.items()
+    }
 
 
 def make_logger(cfg: TrainConfig, output_dir: Path, name: str) -> Logger | None:

@@ -53,7 +53,7 @@ class ModelConfig:
     name: str = "second_order"
     beta: float = 1.0
     feature_dim: int = 8  # z
-    z_factor: int = 2  # width of the psi / Lambda hidden layers = z_factor * z
+    z_factor: int = 1  # psi / Lambda hidden width = z_factor * z (1: the paper's 2,100 params on Axes)
     num_hidden: int = 2  # hidden layers of the psi / Lambda pathways
     rank: Optional[int] = None  # inner dim f of A = L R^T (None: f = z)
     encoder_activation: str = "relu"  # relu | tanh | elu | none
@@ -71,6 +71,7 @@ class OptimConfig:
     # Appendix D.1 uses 2.5e-4 (with far more frames); 1e-3 reaches the same scores
     # within this default budget of 300k frames (docs/concepts.md#hyper-parameters).
     lr: float = 1e-3
+    adam_eps: float = 1e-8
     batch_size: int = 256
     updates_per_batch: int = 32  # gradient steps per collected batch (1 per 32 frames)
     # "joint": one optimiser on the sum of the four losses (the gradient routing
@@ -149,6 +150,7 @@ class TrainConfig:
     output_dir: Optional[str] = None  # None: Hydra's run dir, else runs/<time>
     metric_window: int = 1_000  # "mean reward per step over the last N steps"
     progress: bool = True  # tqdm progress bar
+    progress_position: int = 0  # tqdm row, when several runs share a terminal
     checkpoint_interval_frames: int = 50_000
 
 
@@ -244,7 +246,7 @@ def validate(cfg: Any) -> None:
     rank = _get(cfg, "model.rank")
     if rank is not None and (not _is_int(rank) or rank <= 0):
         fail("model.rank", "a positive integer or null")
-    for path in ("optim.lr", "transfer.lr_factor"):
+    for path in ("optim.lr", "optim.adam_eps", "transfer.lr_factor"):
         value = _get(cfg, path)
         if not _is_number(value) or value <= 0:
             fail(path, "a number > 0")

@@ -131,6 +131,10 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     target_updater = None if transfer else builders.make_target_updater(cfg, loss)
     optimizers = builders.make_optimizers(cfg, loss, lr)
     group_losses = {name: loss.GROUP_LOSSES.get(name) for name in optimizers}
+    groups = loss.parameter_groups()
+    clip_groups = {
+        name: list(groups.values()) if name == "all" else [groups[name]] for name in optimizers
+    }
     policy, explore = builders.make_exploration(cfg, model)
     collector = builders.make_collector(
         cfg, env, policy, total_frames=cfg.collector.total_frames, device=device
@@ -155,7 +159,8 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     start = time.perf_counter()
     pbar = tqdm(
         total=cfg.collector.total_frames, unit="frame", disable=not cfg.progress,
-        desc=f"{cfg.mode} {cfg.model.name}", dynamic_ncols=True,
+        desc=f"{cfg.mode} {cfg.env.variant} {cfg.model.name} s{cfg.seed}", dynamic_ncols=True,
+        position=cfg.progress_position, leave=cfg.progress_position == 0,
     )
 
     def state() -> dict[str, Any]:
@@ -192,8 +197,10 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                     optim.zero_grad(set_to_none=True)
                     total.backward()
                     if cfg.optim.max_grad_norm is not None:
-                        params = [p for g in optim.param_groups for p in g["params"]]
-                        torch.nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
+                        # clip each loss group on its own: with one global norm the
+                        # large TD gradients would shrink the reward-model's steps
+                        for params in clip_groups[name]:
+                            torch.nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
                     optim.step()
                     if target_updater is not None:
                         target_updater.step()

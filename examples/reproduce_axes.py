@@ -1,0 +1,37 @@
+"""Reproduce the paper's Axes results (Figure 3) with one command.
+
+    python examples/reproduce_axes.py               # 3 seeds, paper's schedule -> docs/results/axes
+    python examples/reproduce_axes.py preset=fast   # reduced size, a few minutes
+    python examples/reproduce_axes.py workers=1 seeds=[0]
+
+Trains Linear SF (beta=0, z=24) and Second-Order SF (beta=1, z=8) on Axes easy and
+hard, transfers each to the test goals (Appendix E), rolls out the random baseline,
+and writes results.md (our figure beside the paper's in every cell), learning-curve
+PNGs, the per-seed CSVs they come from, and every run's resolved config.
+"""
+
+import sys
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_sosf.experiments import ConfigError
+from torchrl_sosf.experiments.reproduce import ReproduceConfig, reproduce
+
+ConfigStore.instance().store(name="reproduce_schema", node=ReproduceConfig)
+
+
+@hydra.main(config_path="configs", config_name="reproduce", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    try:
+        table = reproduce(OmegaConf.to_object(cfg))
+    except (ConfigError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(table.read_text())
+    print(f"results written to {table.parent}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,64 @@
+"""The reproduction pipeline (fast preset): every output exists and is well-formed.
+
+This checks the pipeline, not the paper's numbers (those are in docs/results/axes).
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def fast_reproduction(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "reproduce_axes.py"), "preset=fast",
+         f"output_dir={out}", "progress=false", "workers=2"],
+        capture_output=True, text=True, cwd=ROOT, timeout=900,
+        env=dict(os.environ, PYTHONWARNINGS="ignore"),
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, proc
+
+
+def test_table_has_every_cell_beside_the_paper(fast_reproduction):
+    out, proc = fast_reproduction
+    table = (out / "results.md").read_text()
+    assert table in proc.stdout
+    rows = {line.split("|")[1].strip(): line for line in table.splitlines() if line.startswith("| ")}
+    for model, paper in [("Random", "(-3.43)"), ("Linear SF", "(-1.58)"), ("Second-Order SF", "(-1.31)")]:
+        assert model in rows
+        cells = [c.strip() for c in rows[model].split("|")[2:-1]]
+        assert len(cells) == 4 and all("+-" in c for c in cells), rows[model]
+    assert "(-1.58)" in rows["Linear SF"] and "(-1.31)" in rows["Second-Order SF"]
+    assert "Parameters" in table and "2,100" in table
+
+
+def test_curves_and_raw_metrics(fast_reproduction):
+    out, _ = fast_reproduction
+    for variant in ("easy", "hard"):
+        for phase in ("train", "transfer"):
+            png = out / f"curves_{variant}_{phase}.png"
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with open(out / "curves.csv") as f:
+        rows = list(csv.DictReader(f))
+    keys = {(r["variant"], r["model"], r["phase"], r["seed"]) for r in rows}
+    assert len(keys) == 2 * 3 * 2 * 2  # variants x models (incl. random) x phases x seeds
+    assert all(-30 < float(r["reward_per_step_last1000"]) <= 0 for r in rows)
+    with open(out / "cells.csv") as f:
+        cells = list(csv.DictReader(f))
+    assert len(cells) == 24
+    for cell in cells:
+        if cell["model"] != "random":
+            run_dir = Path(cell["run_dir"])
+            assert (run_dir / "config.yaml").is_file() and (run_dir / "summary.json").is_file()
+            assert int(cell["num_parameters"]) > 0
+    assert (out / "reproduce_config.json").is_file()

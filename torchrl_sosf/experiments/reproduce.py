@@ -1,0 +1,297 @@
+"""Reproduction of the paper's Axes table (Figure 3): Random, Linear SF, Second-Order SF.
+
+For every variant (easy, hard), model and seed: train on the train goals, then
+transfer to the test goals (Appendix E); the uniform-random baseline is rolled out
+on both goal sets. Writes, under ``output_dir``:
+
+* ``results.md``: the table in the paper's layout, ours (mean +- std over seeds)
+  beside the paper's figure in every cell, plus the parameter counts;
+* ``curves_<variant>_<phase>.png``: learning curves (mean line, std shading);
+* ``curves.csv``: the per-seed metrics the curves are drawn from;
+* ``cells.csv``: one row per (variant, model, phase, seed) with its score;
+* ``runs/<cell>/``: each run's resolved ``config.yaml``, ``summary.json``,
+  ``metrics.csv`` and checkpoint, so any cell can be re-run alone with
+  ``python examples/train.py --config-path <abs run dir> --config-name config``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import multiprocessing as mp
+import statistics
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm.auto import tqdm
+
+from torchrl_sosf.experiments.config import TrainConfig, as_dict
+
+__all__ = ["ReproduceConfig", "PAPER_AXES", "reproduce"]
+
+# Figure 3 of the paper, Axes columns: (variant, phase) -> model -> score
+PAPER_AXES: dict[tuple[str, str], dict[str, float]] = {
+    ("easy", "train"): {"random": -3.43, "linear": -1.28, "second_order": -1.30},
+    ("easy", "transfer"): {"random": -3.43, "linear": -1.29, "second_order": -1.45},
+    ("hard", "train"): {"random": -3.43, "linear": -1.58, "second_order": -1.33},
+    ("hard", "transfer"): {"random": -3.43, "linear": -1.60, "second_order": -1.31},
+}
+MODEL_LABELS = {"random": "Random", "linear": "Linear SF", "second_order": "Second-Order SF"}
+MODELS = {
+    "linear": {"name": "linear", "beta": 0.0, "feature_dim": 24},
+    "second_order": {"name": "second_order", "beta": 1.0, "feature_dim": 8},
+}
+
+
+@dataclass
+class ReproduceConfig:
+    """What to run; ``preset=fast`` shrinks everything for CI."""
+
+    output_dir: str = "docs/results/axes"
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    variants: list[str] = field(default_factory=lambda: ["easy", "hard"])
+    models: list[str] = field(default_factory=lambda: ["linear", "second_order"])
+    workers: int = 2  # parallel runs (each single-threaded)
+    train_frames: int = 300_000
+    transfer_frames: int = 250_000
+    train_annealing_frames: int = 250_000  # Appendix D
+    transfer_annealing_frames: int = 200_000  # Appendix E
+    random_steps: int = 2_000  # per env, for the random baseline
+    # any TrainConfig field, as dotted overrides applied to every run
+    overrides: dict[str, Any] = field(default_factory=dict)
+    progress: bool = True
+
+
+def _base_config(rc: ReproduceConfig, variant: str, model: str, seed: int, out: Path) -> TrainConfig:
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.structured(TrainConfig)
+    cfg.env.variant = variant
+    for k, v in MODELS[model].items():
+        cfg.model[k] = v
+    cfg.seed = seed
+    cfg.logger.backend = "none"
+    cfg.output_dir = str(out)
+    for key, value in rc.overrides.items():
+        OmegaConf.update(cfg, key, value, merge=False)
+    return OmegaConf.to_object(cfg)
+
+
+def _run_chain(args: tuple) -> list[dict[str, Any]]:
+    """Trains one (variant, model, seed) then transfers it; returns two result rows."""
+    rc, variant, model, seed, slot, root = args
+    from torchrl_sosf.experiments.loop import run
+
+    torch.set_num_threads(1)
+    rows = []
+    train_dir = root / "runs" / f"{variant}_{model}_seed{seed}_train"
+    cfg = _base_config(rc, variant, model, seed, train_dir)
+    cfg.collector.total_frames = rc.train_frames
+    cfg.exploration.annealing_frames = rc.train_annealing_frames
+    cfg.progress = rc.progress
+    cfg.progress_position = slot + 1
+    result = run(cfg)
+    rows.append(_row(variant, model, "train", seed, result))
+
+    transfer_dir = root / "runs" / f"{variant}_{model}_seed{seed}_transfer"
+    tcfg = _base_config(rc, variant, model, seed, transfer_dir)
+    tcfg.mode = "transfer"
+    tcfg.env.goals = "test"
+    tcfg.transfer.checkpoint = str(result.checkpoint)
+    tcfg.collector.total_frames = rc.transfer_frames
+    tcfg.exploration.annealing_frames = rc.transfer_annealing_frames
+    tcfg.progress = rc.progress
+    tcfg.progress_position = slot + 1
+    rows.append(_row(variant, model, "transfer", seed, run(tcfg)))
+    return rows
+
+
+def _row(variant, model, phase, seed, result) -> dict[str, Any]:
+    return {
+        "variant": variant,
+        "model": model,
+        "phase": phase,
+        "seed": seed,
+        "score": result.score,
+        "eval_score": result.eval_score,
+        "num_parameters": result.num_parameters,
+        "run_dir": str(result.output_dir),
+    }
+
+
+def _random_baseline(rc: ReproduceConfig, variant: str, goals: str, seed: int, root: Path):
+    """Uniform-random policy: the same metric, and a flat curve for the plots."""
+    from torchrl_sosf.envs import AxesEnv
+
+    cfg = TrainConfig()
+    env = AxesEnv(batch_size=(cfg.env.num_envs,), variant=variant, goals=goals, seed=seed)
+    torch.manual_seed(seed)
+    rollout = env.rollout(rc.random_steps, break_when_any_done=False)
+    rewards = rollout["next", "reward"].squeeze(-1).transpose(0, 1).reshape(-1)  # time-major
+    window = cfg.metric_window
+    score = rewards[-window:].mean().item()
+    per_batch = cfg.collector.frames_per_batch
+    curve = [
+        (min((i + 1) * per_batch, len(rewards)), rewards[max(0, (i + 1) * per_batch - window):(i + 1) * per_batch].mean().item())
+        for i in range(math.ceil(len(rewards) / per_batch))
+    ]
+    return score, curve
+
+
+def _read_curve(run_dir: str) -> list[tuple[int, float]]:
+    with open(Path(run_dir) / "metrics.csv") as f:
+        return [(int(r["frames"]), float(r["train/reward_per_step"])) for r in csv.DictReader(f)]
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    mean = statistics.fmean(values)
+    std = statistics.stdev(values) if len(values) > 1 else 0.0
+    return mean, std
+
+
+def _plot(curves, variant, phase, path: Path, random_score: float | None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for model, per_seed in curves.items():
+        frames = np.array([f for f, _ in per_seed[0]])
+        n = min(len(c) for c in per_seed)
+        values = np.array([[v for _, v in c[:n]] for c in per_seed])
+        mean, std = values.mean(0), values.std(0, ddof=1) if len(per_seed) > 1 else 0 * values[0]
+        ax.plot(frames[:n], mean, label=f"{MODEL_LABELS[model]} ({len(per_seed)} seeds)")
+        ax.fill_between(frames[:n], mean - std, mean + std, alpha=0.25)
+    if random_score is not None:
+        ax.axhline(random_score, color="gray", ls="--", label="Random")
+    ax.set_xlabel("frames")
+    ax.set_ylabel("mean reward per step (last 1000 steps)")
+    ax.set_title(f"Axes-{variant}, {phase}")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def reproduce(rc: ReproduceConfig) -> Path:
+    """Runs every cell and writes the table, curves and raw metrics; returns the table path."""
+    root = Path(rc.output_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    chains = [
+        (v, m, s) for v in rc.variants for m in rc.models for s in rc.seeds
+    ]
+    rows: list[dict[str, Any]] = []
+    random_curves: dict[tuple[str, str], list] = {}
+    for v in rc.variants:
+        for phase, goals in (("train", "train"), ("transfer", "test")):
+            for s in rc.seeds:
+                score, curve = _random_baseline(rc, v, goals, s, root)
+                rows.append({"variant": v, "model": "random", "phase": phase, "seed": s,
+                             "score": score, "eval_score": score, "num_parameters": 0, "run_dir": ""})
+                random_curves.setdefault((v, phase), []).append(curve)
+
+    workers = max(1, min(rc.workers, len(chains)))
+    overall = tqdm(total=len(chains), desc="reproduction (train+transfer chains)", position=0,
+                   disable=not rc.progress, dynamic_ncols=True)
+    args = [(rc, v, m, s, i % workers, root) for i, (v, m, s) in enumerate(chains)]
+    if workers == 1:
+        for a in args:
+            rows += _run_chain(a)
+            overall.update(1)
+    else:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(workers, initializer=tqdm.set_lock, initargs=(tqdm.get_lock(),)) as pool:
+            for chain_rows in pool.imap_unordered(_run_chain, args):
+                rows += chain_rows
+                overall.update(1)
+    overall.close()
+    elapsed = time.perf_counter() - start
+
+    # -- raw results ---------------------------------------------------------------
+    fields = ["variant", "model", "phase", "seed", "score", "eval_score", "num_parameters", "run_dir"]
+    rows.sort(key=lambda r: (r["variant"], r["phase"], r["model"], r["seed"]))
+    with open(root / "cells.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    curves: dict[tuple[str, str], dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    with open(root / "curves.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["variant", "model", "phase", "seed", "frames", "reward_per_step_last1000"])
+        for r in rows:
+            curve = (
+                _read_curve(r["run_dir"]) if r["model"] != "random"
+                else random_curves[(r["variant"], r["phase"])][rc.seeds.index(r["seed"])]
+            )
+            if r["model"] != "random":
+                curves[(r["variant"], r["phase"])][r["model"]].append(curve)
+            for frames, value in curve:
+                w.writerow([r["variant"], r["model"], r["phase"], r["seed"], frames, f"{value:.5f}"])
+
+    scores: dict[tuple[str, str, str], list[float]] = defaultdict(list)
+    params: dict[tuple[str, str], int] = {}
+    for r in rows:
+        scores[(r["variant"], r["phase"], r["model"])].append(r["score"])
+        if r["model"] != "random":
+            params[(r["variant"], r["model"])] = r["num_parameters"]
+
+    # -- curves --------------------------------------------------------------------
+    for (v, phase), per_model in curves.items():
+        random_score = _mean_std(scores[(v, phase, "random")])[0]
+        _plot(per_model, v, phase, root / f"curves_{v}_{phase}.png", random_score)
+
+    # -- table ---------------------------------------------------------------------
+    cols = [(v, p) for v in rc.variants for p in ("train", "transfer")]
+    lines = [
+        "# Axes: reproduction of Figure 3",
+        "",
+        "Mean reward per step over the last 1000 steps, mean +- std over seeds "
+        f"{rc.seeds}; paper's figure in brackets.",
+        "",
+        "| Model | " + " | ".join(f"{v.capitalize()} {p}" for v, p in cols) + " |",
+        "|---|" + "---|" * len(cols),
+    ]
+    for model in ["random", *rc.models]:
+        cells = []
+        for v, p in cols:
+            vals = scores.get((v, p, model))
+            if not vals:
+                cells.append("-")
+                continue
+            mean, std = _mean_std(vals)
+            cells.append(f"{mean:.2f} +- {std:.2f} ({PAPER_AXES[(v, p)][model]:.2f})")
+        lines.append(f"| {MODEL_LABELS[model]} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Parameters (ours; the paper reports 2,100 second-order and 5,704 linear):",
+        "",
+        "| Model | " + " | ".join(f"Axes-{v}" for v in rc.variants) + " |",
+        "|---|" + "---|" * len(rc.variants),
+    ]
+    for model in rc.models:
+        lines.append(
+            f"| {MODEL_LABELS[model]} | "
+            + " | ".join(f"{params.get((v, model), 0):,}" for v in rc.variants)
+            + " |"
+        )
+    lines += [
+        "",
+        f"Wall time: {elapsed / 60:.1f} min with {workers} worker(s); "
+        f"{rc.train_frames:,} training and {rc.transfer_frames:,} transfer frames per run.",
+        "",
+        "Curves: " + ", ".join(f"[{v} {p}](curves_{v}_{p}.png)" for v, p in cols),
+        "",
+    ]
+    table = root / "results.md"
+    table.write_text("\n".join(lines))
+    (root / "reproduce_config.json").write_text(json.dumps(as_dict(rc), indent=2))
+    return table
