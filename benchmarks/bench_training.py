@@ -11,7 +11,7 @@ loss -> Adam -> HardUpdate) runs with
 
 and prints frames/s and the ratio to DQN (target: second-order >= 0.75x).
 
-    python benchmarks/bench_training.py [--frames 60000] [--repeats 2]
+    python benchmarks/bench_training.py [--frames 60000] [--repeats 2] [--threads 1]
 """
 
 from __future__ import annotations
@@ -85,7 +85,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=60_000)
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument(
+        "--threads", type=int, default=1,
+        help="torch threads (1: small nets gain nothing from more, and a shared machine "
+        "makes multi-threaded timings erratic)",
+    )
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
 
     variants = {}
     base = TrainConfig()

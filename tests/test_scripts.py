@@ -133,3 +133,16 @@ def test_validate_names_the_field(path, value):
 
 def test_default_config_is_valid():
     validate(TrainConfig())
+
+
+def test_train_script_runs_on_reacher(tmp_path):
+    pytest.importorskip("metaworld", reason="needs the reacher extra")
+    proc = _script(
+        "train.py", "env=reacher", *SMALL, "collector.total_frames=2048", f"output_dir={tmp_path}",
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert ckpt["config"]["env"]["name"] == "reacher"
+    assert ckpt["config"]["optim"]["lr"] == 5e-4 and ckpt["config"]["exploration"]["eps_end"] == 0.05
+    assert ckpt["model"]["encoder.0.weight"].shape[1] == 6  # hard: ee xyz + goal xyz
+    assert ckpt["model"]["psi_head.4.bias"].shape[0] == 9 * 8  # 9 actions x z
