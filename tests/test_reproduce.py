@@ -33,7 +33,8 @@ def test_table_has_every_cell_beside_the_paper(fast_reproduction):
     out, proc = fast_reproduction
     table = (out / "results.md").read_text()
     assert table in proc.stdout
-    rows = {line.split("|")[1].strip(): line for line in table.splitlines() if line.startswith("| ")}
+    scores = table.split("Parameters")[0]
+    rows = {line.split("|")[1].strip(): line for line in scores.splitlines() if line.startswith("| ")}
     for model, paper in [("Random", "(-3.43)"), ("Linear SF", "(-1.58)"), ("Second-Order SF", "(-1.31)")]:
         assert model in rows
         cells = [c.strip() for c in rows[model].split("|")[2:-1]]

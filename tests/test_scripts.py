@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -27,8 +28,10 @@ SMALL = [
 
 def _script(name: str, *overrides: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, HYDRA_FULL_ERROR="0", PYTHONWARNINGS="ignore")
+    # keep Hydra's own run folder (.hydra/, logs) out of the repository
+    hydra_dir = tempfile.mkdtemp(prefix="hydra-")
     return subprocess.run(
-        [sys.executable, str(ROOT / "examples" / name), *overrides],
+        [sys.executable, str(ROOT / "examples" / name), *overrides, f"hydra.run.dir={hydra_dir}"],
         capture_output=True, text=True, cwd=ROOT, env=env, timeout=600,
     )
 

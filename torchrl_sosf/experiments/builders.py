@@ -15,7 +15,7 @@ from torchrl.objectives import HardUpdate, SoftUpdate
 from torchrl.record.loggers import Logger, get_logger
 
 from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig
-from torchrl_sosf.modules import SFValueOperator, make_sf_mlp
+from torchrl_sosf.modules import PixelReplayTransform, SFValueOperator, make_sf_conv, make_sf_mlp
 from torchrl_sosf.objectives import SecondOrderSFLoss
 
 __all__ = [
@@ -73,7 +73,37 @@ def make_env(
             seed=seed,
             device=device,
         )
-    raise ConfigError(f"env.name must be one of ('axes', 'reacher') here, got {cfg.name!r}")
+    if cfg.name == "doom":
+        return _make_doom(cfg, num_envs=num_envs, seed=seed, device=device)
+    raise ConfigError(f"env.name must be one of ('axes', 'reacher', 'doom') here, got {cfg.name!r}")
+
+
+def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> EnvBase:
+    """``make_doom_env`` (uint8 pixels ``(12, 84, 84)``, ``max_steps`` per episode).
+
+    One env is returned as is; ``num_envs > 1`` copies run in a ``SerialEnv`` (or a
+    ``ParallelEnv`` with ``cfg.parallel``), each with its own seed ``seed + i``.
+    The pixels stay ``uint8``: the pixel encoder divides by 255 and the replay
+    buffer's :class:`PixelReplayTransform` converts sampled batches to float.
+    """
+    import functools
+
+    from torchrl.envs import ParallelEnv, SerialEnv
+
+    from torchrl_sosf.envs.doom import make_doom_env
+
+    def factory(i: int, env_device):
+        kwargs = {} if env_device is None else {"device": env_device}
+        return functools.partial(
+            make_doom_env, max_steps=cfg.max_steps, pixels_dtype=torch.uint8,
+            seed=None if seed is None else seed + i, **kwargs,
+        )
+
+    if num_envs == 1:
+        return factory(0, device)()
+    # the games run on CPU; the batched env moves their outputs to `device`
+    batched = ParallelEnv if cfg.parallel else SerialEnv
+    return batched(num_envs, [factory(i, None) for i in range(num_envs)], device=device)
 
 
 def _observation_dim(env: EnvBase) -> int:
@@ -85,9 +115,42 @@ def _num_actions(env: EnvBase) -> int:
     return int(env.full_action_spec[env.action_key].shape[-1])
 
 
+def _is_pixel_env(env: EnvBase) -> bool:
+    keys = env.observation_spec.keys()
+    return "pixels" in keys and "observation" not in keys
+
+
 def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
-    """The paper's MLP SF model sized for ``env``'s observation and actions."""
+    """The paper's MLP SF model sized for ``env``'s observation and actions.
+
+    Pixel envs (a ``"pixels"`` and no ``"observation"`` entry, i.e. Doom) get the
+    conv model of Appendix D.3 (:func:`make_sf_conv`): its conv stacks follow
+    ``model.name`` when it is ``linear`` / ``second_order``, else ``model.beta``.
+    """
     m = cfg.model
+    if _is_pixel_env(env):
+        preset = m.name if m.name in ("linear", "second_order") else (
+            "linear" if m.beta == 0 else "second_order"
+        )
+        n_conv = 3 if preset == "linear" else 2
+        n_deconv = 5 if preset == "linear" else 2
+        strides = {} if m.conv_strides == "dqn" else {
+            "strides": (1,) * n_conv, "decoder_strides": (1,) * n_deconv, "decoder_padding": 0,
+        }
+        return make_sf_conv(
+            tuple(env.observation_spec["pixels"].shape[-3:]),
+            _num_actions(env),
+            preset=preset,
+            feature_dim=m.feature_dim,
+            beta=m.beta,
+            z_factor=m.z_factor,
+            num_hidden=m.num_hidden,
+            rank=m.rank,
+            encoder_activation=m.encoder_activation,
+            reconstruction=m.reconstruction,
+            in_keys=("pixels",),
+            **strides,
+        )
     return make_sf_mlp(
         _observation_dim(env),
         _num_actions(env),
@@ -97,6 +160,7 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
         num_hidden=m.num_hidden,
         rank=m.rank,
         encoder_activation=m.encoder_activation,
+        encoder_hidden=m.encoder_hidden_factor * _observation_dim(env),
         reconstruction=m.reconstruction,
     )
 
@@ -151,9 +215,12 @@ def make_collector(cfg: TrainConfig, env: EnvBase, policy, *, total_frames: int,
 def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer:
     # Uniform sampling: torchrl 0.14.1's C++ extension (needed by PrioritizedSampler)
     # does not load next to torch 2.13.
+    # Doom: store uint8 pixels without the policy outputs, sample float pixels
+    transform = PixelReplayTransform() if cfg.env.name == "doom" else None
     return TensorDictReplayBuffer(
         storage=LazyTensorStorage(cfg.buffer.size, device=device),
         batch_size=cfg.optim.batch_size,
+        transform=transform,
     )
 
 

@@ -44,6 +44,7 @@ class EnvConfig:
     goals: str = "train"  # train | test (transfer uses the test goals)
     num_envs: int = 64  # batch size of the (natively batched) env
     max_steps: int = 25  # episode time limit (Axes: 25, Reacher: 150)
+    parallel: bool = False  # doom with num_envs > 1: ParallelEnv (one process each) instead of SerialEnv
 
 
 @dataclass
@@ -57,7 +58,13 @@ class ModelConfig:
     num_hidden: int = 2  # hidden layers of the psi / Lambda pathways
     rank: Optional[int] = None  # inner dim f of A = L R^T (None: f = z)
     encoder_activation: str = "relu"  # relu | tanh | elu | none
+    # 0: one-layer encoder Linear(obs, z) (Section 4's weak encoder); k > 0: one ReLU
+    # hidden layer of k x the observation size before it (Appendix D: "double the raw state size")
+    encoder_hidden_factor: int = 0
     reconstruction: bool = True  # decoder + reconstruction loss
+    # pixel (Doom) model only: "dqn" strides (4, 2, 1) or "one" (stride 1 everywhere,
+    # the reading of Appendix D.3 that matches the paper's 343M parameters)
+    conv_strides: str = "dqn"
 
 
 @dataclass
@@ -92,7 +99,7 @@ class TargetConfig:
 class CollectorConfig:
     total_frames: int = 300_000
     frames_per_batch: int = 1_024  # = num_envs x steps per env per batch
-    init_random_frames: int = 5_000  # uniform-random actions before learning starts
+    init_random_frames: int = 5_000  # frames collected before the first update (eps is ~1 then)
 
 
 @dataclass
@@ -159,6 +166,7 @@ _CHOICES: dict[str, tuple[Any, ...]] = {
     "env.variant": ("easy", "hard"),
     "env.goals": ("train", "test"),
     "model.encoder_activation": ("relu", "tanh", "elu", "none"),
+    "model.conv_strides": ("dqn", "one"),
     "loss.loss_function": ("l2", "l1", "smooth_l1"),
     "optim.update_scheme": ("alternating", "joint"),
     "target.kind": ("hard", "soft"),
@@ -184,7 +192,7 @@ _POSITIVE_INTS = (
     "metric_window",
     "checkpoint_interval_frames",
 )
-_NON_NEGATIVE_INTS = ("model.num_hidden", "collector.init_random_frames", "eval.interval_frames")
+_NON_NEGATIVE_INTS = ("model.num_hidden", "model.encoder_hidden_factor", "collector.init_random_frames", "eval.interval_frames")
 _UNIT_INTERVAL = ("exploration.eps_init", "exploration.eps_end")
 
 

@@ -181,6 +181,38 @@ def _plot(curves, variant, phase, path: Path, random_score: float | None) -> Non
     plt.close(fig)
 
 
+def _checks(scores, elapsed: float) -> list[str]:
+    """The issue's acceptance checks, each PASS / FAIL with the numbers behind it."""
+    ms = {k: _mean_std(v) for k, v in scores.items() if v}
+    out = ["", "Checks (the reproduction issue's criteria):", "",
+           "| Check | Ours | Result |", "|---|---|---|"]
+
+    def add(name, detail, ok):
+        out.append(f"| {name} | {detail} | {'PASS' if ok else 'FAIL'} |")
+
+    for phase in ("train", "transfer"):
+        so, lin = ms.get(("hard", phase, "second_order")), ms.get(("hard", phase, "linear"))
+        if so:
+            add(f"Second-Order SF, hard {phase}: mean >= -1.45", f"{so[0]:.3f}", so[0] >= -1.45)
+        if so and lin:
+            margin = max(so[1], lin[1])
+            add(f"Second-Order beats Linear SF, hard {phase}, by > max std",
+                f"{so[0] - lin[0]:+.3f} vs {margin:.3f}", so[0] - lin[0] > margin)
+    for model in ("linear", "second_order"):
+        for phase in ("train", "transfer"):
+            ours = ms.get(("easy", phase, model))
+            if ours:
+                paper = PAPER_AXES[("easy", phase)][model]
+                add(f"{MODEL_LABELS[model]}, easy {phase}: within 0.15 of {paper:.2f}",
+                    f"{ours[0]:.3f}", abs(ours[0] - paper) <= 0.15)
+    for (variant, phase, model), (mean, _) in sorted(ms.items()):
+        if model == "random":
+            add(f"Random, {variant} {phase}: within 0.1 of -3.43", f"{mean:.3f}",
+                abs(mean + 3.43) <= 0.1)
+    add("Wall time < 60 min (goal < 20)", f"{elapsed / 60:.1f} min", elapsed < 3600)
+    return out
+
+
 def reproduce(rc: ReproduceConfig) -> Path:
     """Runs every cell and writes the table, curves and raw metrics; returns the table path."""
     root = Path(rc.output_dir)
@@ -209,7 +241,7 @@ def reproduce(rc: ReproduceConfig) -> Path:
             overall.update(1)
     else:
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=tqdm.set_lock, initargs=(tqdm.get_lock(),)) as pool:
+        with ctx.Pool(workers) as pool:
             for chain_rows in pool.imap_unordered(_run_chain, args):
                 rows += chain_rows
                 overall.update(1)
@@ -283,6 +315,7 @@ def reproduce(rc: ReproduceConfig) -> Path:
             + " | ".join(f"{params.get((v, model), 0):,}" for v in rc.variants)
             + " |"
         )
+    lines += _checks(scores, elapsed)
     lines += [
         "",
         f"Wall time: {elapsed / 60:.1f} min with {workers} worker(s); "

@@ -1,6 +1,13 @@
 """TensorDict modules: the second-order reward, packed Lambda helpers, the SF value operator."""
 
 from torchrl_sosf.modules.models import count_parameters, make_sf_mlp, mlp_head
+from torchrl_sosf.modules.conv import (
+    PixelDecoder,
+    PixelEncoder,
+    PixelReplayTransform,
+    make_sf_conv,
+    parameter_breakdown,
+)
 from torchrl_sosf.modules.packed import (
     feature_dim_from_packed,
     pack_symmetric,
@@ -18,6 +25,11 @@ __all__ = [
     "SecondOrderReward",
     "SFValueOperator",
     "make_sf_mlp",
+    "make_sf_conv",
+    "PixelEncoder",
+    "PixelDecoder",
+    "PixelReplayTransform",
+    "parameter_breakdown",
     "mlp_head",
     "count_parameters",
     "packed_size",

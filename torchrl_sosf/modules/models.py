@@ -76,6 +76,7 @@ def make_sf_mlp(
     num_hidden: int = 2,
     rank: int | None = None,
     encoder_activation: str | None = "relu",
+    encoder_hidden: int = 0,
     head_activation: str = "relu",
     reconstruction: bool = True,
     in_keys: Sequence[NestedKey] = ("observation",),
@@ -102,6 +103,10 @@ def make_sf_mlp(
         rank: inner dimension of ``A = L R^T`` (``None``: ``rank = z``).
         encoder_activation: non-linearity on ``phi`` (``"relu"``, ``"tanh"``,
             ``"elu"`` or ``"none"``).
+        encoder_hidden: width of one ReLU hidden layer in the encoder,
+            ``Linear(obs, h) -> ReLU -> Linear(h, z)`` (Appendix D's first reading:
+            "one hidden layer with an embedding size equal to double the raw state
+            size"); ``0`` (default) keeps the one-layer encoder ``Linear(obs, z)``.
         head_activation: non-linearity of the pathways' hidden layers.
         reconstruction: build the decoder (reconstruction loss).
 
@@ -120,7 +125,14 @@ def make_sf_mlp(
         raise ValueError(f"num_hidden must be an int >= 0, got {num_hidden!r}")
     hidden = z_factor * z
 
-    encoder_layers: list[nn.Module] = [nn.Linear(observation_dim, z)]
+    if not isinstance(encoder_hidden, int) or isinstance(encoder_hidden, bool) or encoder_hidden < 0:
+        raise ValueError(f"encoder_hidden must be an int >= 0, got {encoder_hidden!r}")
+    if encoder_hidden:
+        encoder_layers: list[nn.Module] = [
+            nn.Linear(observation_dim, encoder_hidden), nn.ReLU(), nn.Linear(encoder_hidden, z)
+        ]
+    else:
+        encoder_layers = [nn.Linear(observation_dim, z)]
     act = _activation(encoder_activation, "encoder_activation")
     if act is not None:
         encoder_layers.append(act)

@@ -1,0 +1,19 @@
+# Train an SF model on Doom (Appendix C.3 / D.3) with the same loop as train.py.
+#   python examples/train_doom.py                                   # preset=cpu, second-order
+#   python examples/train_doom.py preset=cpu model=doom_cpu_linear  # small linear baseline
+#   python examples/train_doom.py preset=paper                      # paper sizes, GPU
+#   python examples/train_doom.py preset=paper model=doom_linear
+# The presets (cpu, paper) are defined in examples/train_doom.py; each picks a
+# default model (doom_cpu_second_order / doom_second_order) that model=... overrides.
+defaults:
+  - train_schema
+  - env: doom
+  - model: doom_cpu_second_order
+  - _self_
+  - preset: cpu
+
+hydra:
+  run:
+    dir: runs/${now:%Y%m%d-%H%M%S}_train_doom_${model.name}_z${model.feature_dim}_seed${seed}
+  job:
+    chdir: false

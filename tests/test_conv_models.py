@@ -1,0 +1,208 @@
+"""The pixel (Doom) SF models of Appendix D.3: shapes, parameter counts, gradient routing."""
+
+from __future__ import annotations
+
+import doctest
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+import torchrl_sosf.modules.conv as conv
+from torchrl_sosf.modules import (
+    PixelReplayTransform,
+    count_parameters,
+    make_sf_conv,
+    packed_size,
+    parameter_breakdown,
+)
+from torchrl_sosf.objectives import SecondOrderSFLoss
+
+torch.set_num_threads(1)
+OBS = (12, 84, 84)
+
+
+def _conv(c_in, c_out, k):
+    return c_out * (c_in * k * k + 1)
+
+
+def _linear(n_in, n_out):
+    return n_out * (n_in + 1)
+
+
+def _head(z, out, hidden, num_hidden=2):
+    return _linear(z, hidden) + (num_hidden - 1) * _linear(hidden, hidden) + _linear(hidden, out)
+
+
+def _deconv(c_in, c_out, k):
+    return c_in * c_out * k * k + c_out  # ConvTranspose2d weight (in, out, k, k)
+
+
+def expected_counts(preset, z, z_factor, actions=4, strided=True):
+    """Parameter counts by formula (the spatial sizes are worked out by hand)."""
+    h = z_factor * z
+    if preset == "linear":
+        # 84 -(8, s4)-> 20 -(4, s2)-> 9 -(3, s1)-> 7; stride 1: 77, 74, 72
+        side = 7 if strided else 72
+        encoder = _conv(12, 32, 8) + _conv(32, 64, 4) + _conv(64, 64, 3) + _linear(64 * side**2, z)
+        # seed 7x7 (strided, solved backwards from 84) or 70x70 (84 - 3 - 3 - 3 - 3 - 2)
+        seed = 7 if strided else 70
+        decoder = _linear(z, 64 * seed**2) + sum(
+            _deconv(c_in, c_out, k)
+            for c_in, c_out, k in ((64, 256, 4), (256, 128, 4), (128, 64, 4), (64, 32, 4), (32, 12, 3))
+        )
+        lam, reward = 0, z  # beta = 0: no Lambda head, only o counts
+    else:
+        # 84 -(8, s4)-> 20 -(4, s2)-> 9; stride 1: 77, 74 (the seed mirrors it)
+        side = 9 if strided else 74
+        encoder = _conv(12, 16, 8) + _conv(16, 32, 4) + _linear(32 * side**2, z)
+        decoder = _linear(z, 32 * side**2) + _deconv(32, 16, 4) + _deconv(16, 12, 8)
+        lam = _head(z, actions * packed_size(z), h)
+        reward = z + 2 * z * z  # o, and L, R of rank z
+    psi = _head(z, actions * z, h)
+    return {"encoder": encoder, "decoder": decoder, "psi_head": psi, "lambda_head": lam,
+            "reward": reward, "total": encoder + decoder + psi + lam + reward}
+
+
+@pytest.mark.parametrize("preset, z", [("linear", 512), ("second_order", 256)])
+def test_paper_presets_shapes(preset, z):
+    op = make_sf_conv(OBS, 4, preset=preset)
+    assert op.feature_dim == z and op.beta == (0.0 if preset == "linear" else 1.0)
+    pixels = torch.rand(3, *OBS)
+    td = op(TensorDict({"pixels": pixels}, [3]))
+    assert td["phi"].shape == (3, z)
+    assert td["psi"].shape == (3, 4, z)
+    assert td["action_value"].shape == (3, 4) and td["action"].shape == (3, 4)
+    if preset == "second_order":
+        assert td["lambda"].shape == (3, 4, 32_896)  # z(z+1)/2 for z = 256
+        assert op.lambda_head[-1].out_features == 4 * 32_896
+    else:
+        assert op.lambda_head is None and "lambda" not in td.keys()
+    # decoder reproduces the observation shape, all 12 channels
+    assert op.decoder(td["phi"]).shape == (3, *OBS)
+
+
+@pytest.mark.parametrize("preset", ["linear", "second_order"])
+@pytest.mark.parametrize("shape", [OBS, (3, 64, 64), (12, 60, 80), (4, 96, 72)])
+@pytest.mark.parametrize("strided", [True, False])
+def test_decoder_reproduces_input_shape(preset, shape, strided):
+    kw = {} if strided else {"strides": 1, "decoder_strides": 1, "decoder_padding": 0}
+    op = make_sf_conv(shape, 3, preset=preset, feature_dim=8, **kw)
+    lead = (2, 3) if strided else (1, 1)  # two leading batch dims (stride 1 is slow on CPU)
+    phi = op.encoder(torch.rand(*lead, *shape))
+    assert phi.shape == (*lead, 8)
+    assert op.decoder(phi).shape == (*lead, *shape)
+
+
+def test_uint8_and_unbatched_pixels():
+    op = make_sf_conv(OBS, 4, feature_dim=8)
+    x = torch.randint(0, 256, OBS, dtype=torch.uint8)
+    torch.testing.assert_close(op.encoder(x), op.encoder(x.float() / 255))
+    assert op.encoder(x).shape == (8,)
+
+
+def test_shape_mismatches_raise_clear_errors():
+    op = make_sf_conv(OBS, 4, feature_dim=8)
+    with pytest.raises(ValueError, match=r"expects pixels of shape \[\.\.\., 12, 84, 84\], got \(2, 3, 84, 84\)"):
+        op(TensorDict({"pixels": torch.rand(2, 3, 84, 84)}, [2]))
+    with pytest.raises(ValueError, match=r"encoder layer 2 \(kernel 3, stride 1\) does not fit its 2x2 input"):
+        make_sf_conv((12, 30, 30), 4, preset="linear")
+    with pytest.raises(ValueError, match="observation_shape must be"):
+        make_sf_conv((84, 84), 4)
+    with pytest.raises(ValueError, match="preset must be one of"):
+        make_sf_conv(OBS, 4, preset="big")
+    with pytest.raises(ValueError, match="strides must be an int or 2 ints"):
+        make_sf_conv(OBS, 4, strides=(4, 2, 1))
+    with pytest.raises(TypeError, match="pixels must be uint8 or floating point"):
+        conv.to_float_pixels(torch.zeros(2, dtype=torch.int64))
+
+
+@pytest.mark.parametrize(
+    "preset, z, z_factor, strided",
+    [("linear", 512, 1, True), ("second_order", 256, 1, True), ("second_order", 16, 2, True),
+     ("linear", 512, 4, False), ("second_order", 256, 8, True), ("second_order", 256, 4, False)],
+)
+def test_parameter_counts_match_formula(preset, z, z_factor, strided):
+    kw = {} if strided else {"strides": 1, "decoder_strides": 1, "decoder_padding": 0}
+    with torch.device("meta"):  # the stride-1 models have ~230-340M parameters
+        op = make_sf_conv(OBS, 4, preset=preset, feature_dim=z, z_factor=z_factor, **kw)
+    parts = parameter_breakdown(op)
+    assert parts == expected_counts(preset, z, z_factor, strided=strided)
+    assert parts["total"] == count_parameters(op)
+
+
+def test_lambda_head_dominates_the_second_order_model():
+    with torch.device("meta"):
+        op = make_sf_conv(OBS, 4, preset="second_order", z_factor=8)
+    parts = parameter_breakdown(op)
+    assert parts["lambda_head"] > 0.95 * parts["total"]
+    assert parts["lambda_head"] > 2048 * 4 * 32_896  # hidden width x 4 x 32,896 (+ the rest)
+
+
+def _pixel_batch(batch=6, dtype=torch.float32):
+    def pix():
+        x = torch.randint(0, 256, (batch, *OBS), dtype=torch.uint8)
+        return x if dtype == torch.uint8 else x.float() / 255
+
+    return TensorDict(
+        {
+            "pixels": pix(),
+            "action": torch.nn.functional.one_hot(torch.randint(4, (batch,)), 4),
+            "next": {
+                "pixels": pix(),
+                "reward": torch.full((batch, 1), -0.01),
+                "done": torch.zeros(batch, 1, dtype=torch.bool),
+                "terminated": torch.zeros(batch, 1, dtype=torch.bool),
+            },
+        },
+        [batch],
+    )
+
+
+@pytest.mark.parametrize("preset", ["linear", "second_order"])
+def test_gradient_routing_with_conv_encoder(preset):
+    op = make_sf_conv(OBS, 4, preset=preset, feature_dim=16)
+    loss = SecondOrderSFLoss(op, gamma=0.99)
+    out = loss(_pixel_batch())
+    enc = list(loss.encoder_network_params.values(True, True))
+    dec = list(op.decoder.parameters())
+    heads = [p for k in ("psi_network_params", "lambda_network_params") if hasattr(loss, k)
+             for p in getattr(loss, k).values(True, True)]
+    names = ["loss_psi", "loss_reward", "loss_reconstruction"] + (["loss_lambda"] if preset != "linear" else [])
+    grads = {
+        name: torch.autograd.grad(out[name], enc + dec + heads, allow_unused=True, retain_graph=True)
+        for name in names
+    }
+    touched = lambda gs: [g is not None and g.abs().sum() > 0 for g in gs]  # noqa: E731
+    n_enc, n_dec = len(enc), len(dec)
+    for name in ("loss_psi", "loss_lambda"):
+        if name in grads:
+            t = touched(grads[name])
+            assert not any(t[: n_enc + n_dec]), f"{name} reached the encoder / decoder"
+            assert any(t[n_enc + n_dec:])
+    assert all(touched(grads["loss_reconstruction"])[: n_enc + n_dec])
+    assert any(touched(grads["loss_reward"])[:n_enc])
+
+
+def test_loss_forward_backward_on_uint8_pixel_batch():
+    """uint8 pixels as stored by the replay buffer, converted on sampling."""
+    op = make_sf_conv(OBS, 4, preset="second_order", feature_dim=16, z_factor=2)
+    loss = SecondOrderSFLoss(op, gamma=0.99)
+    t = PixelReplayTransform()
+    stored = t.inv(op(_pixel_batch(dtype=torch.uint8)))
+    assert "lambda" not in stored.keys() and stored["pixels"].dtype == torch.uint8
+    batch = t(stored)
+    assert batch["pixels"].dtype == batch["next", "pixels"].dtype == torch.float32
+    assert 0 <= batch["pixels"].min() and batch["pixels"].max() <= 1
+    out = loss(batch)
+    total = sum(out[k] for k in ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction"))
+    assert torch.isfinite(total)
+    total.backward()
+    assert op.encoder.conv[0].weight.grad is not None
+    assert op.decoder.deconv[-1].weight.grad is not None
+    assert op.lambda_head[-1].weight.grad is not None
+
+
+def test_docstring_examples():
+    result = doctest.testmod(conv, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0

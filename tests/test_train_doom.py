@@ -1,0 +1,72 @@
+"""Smoke tests of examples/train_doom.py: a few hundred Doom frames, 1-2 updates."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("vizdoom", reason="needs the doom extra")
+
+import torch  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = [
+    "collector.total_frames=256",
+    "collector.frames_per_batch=64",
+    "collector.init_random_frames=192",  # updates after batches 3 and 4
+    "optim.updates_per_batch=1",
+    "buffer.size=512",
+    "eval.steps=20",
+    "progress=false",
+]
+
+
+def _train_doom(*overrides: str, tmp_path: Path) -> subprocess.CompletedProcess:
+    env = dict(
+        os.environ, HYDRA_FULL_ERROR="1", PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1",
+        TORCHRL_SOSF_DOOM_CACHE=str(tmp_path / "doom_cache"),
+    )
+    return subprocess.run(
+        # hydra.run.dir keeps Hydra's own run folder out of the repository
+        [sys.executable, str(ROOT / "examples" / "train_doom.py"), *overrides,
+         f"hydra.run.dir={tmp_path / 'hydra'}"],
+        capture_output=True, text=True, cwd=ROOT, env=env, timeout=120,
+    )
+
+
+def test_train_doom_cpu_preset(tmp_path):
+    out = tmp_path / "run"
+    # two games in a SerialEnv
+    proc = _train_doom("preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}", tmp_path=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "369,772 parameters" in proc.stdout  # z = 32 second-order conv model, printed at start
+    for name in ("metrics.csv", "checkpoint.pt", "summary.json", "config.yaml"):
+        assert (out / name).is_file(), name
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert int(rows[-1]["frames"]) == 256 and int(rows[-1]["updates"]) == 2
+    assert float(rows[-1]["train/loss_reconstruction"]) > 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["env"]["name"] == "doom" and summary["model"]["feature_dim"] == 32
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert ckpt["model"]["encoder.conv.0.weight"].shape == (16, 12, 8, 8)  # 12 input channels
+    assert ckpt["config"]["buffer"]["size"] == 512
+
+
+def test_train_doom_linear_model_choice(tmp_path):
+    """preset=cpu model=doom_cpu_linear: the 3-layer encoder, no Lambda head."""
+    out = tmp_path / "run"
+    proc = _train_doom(
+        "preset=cpu", "model=doom_cpu_linear", *TINY, "collector.init_random_frames=256",
+        f"output_dir={out}", tmp_path=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert ckpt["config"]["model"]["beta"] == 0.0
+    assert "encoder.conv.4.weight" in ckpt["model"]  # third conv layer
+    assert not any(k.startswith("lambda_head") for k in ckpt["model"])

@@ -1,0 +1,412 @@
+"""Pixel encoder / decoder of the paper's Doom models (Appendix D.3) and ``make_sf_conv``.
+
+Appendix D.3 lists each convolution as ``(c, o, s)``: ``c`` input channels, ``o``
+filters, ``s`` the filter (kernel) size. It gives no strides, paddings or
+activations; the choices made here are:
+
+* **input channels**: the paper's first layer reads ``3c`` (one RGB frame), but
+  the agent sees 4 stacked RGB frames (App. C.3), so the first layer reads
+  ``observation_shape[0] = 12`` channels;
+* **strides** like the DQN encoder (Mnih et al., 2015): 4, 2, 1 for the 8x8, 4x4
+  and 3x3 filters (``84 -> 20 -> 9 -> 7``), no padding, ReLU after every layer,
+  then ``Linear(flat -> z)`` and the feature activation (ReLU);
+* **decoder**: ``Linear(z -> C x h x w)`` seeds the first transposed convolution
+  (``C`` = its input channels, 64 or 32), ReLU between layers and a linear output.
+  The seed size ``h x w`` and the ``output_padding`` of each layer are solved
+  backwards from the observation size, so the output is exactly the observation
+  shape (``(12, 84, 84)``) for any image size;
+* **reconstruction of all 12 channels**: the paper's last decoder layer has 3
+  outputs (one RGB frame); here it has ``observation_shape[0] = 12``, so the
+  reconstruction target of :class:`~torchrl_sosf.objectives.SecondOrderSFLoss`
+  stays the model's input (``"pixels"``) with no extra key.
+
+``strides=(1, 1, 1)`` (and ``decoder_strides`` of 1) are the other reading of the
+appendix: they reproduce the paper's 343M / 276M parameter counts much more closely
+(see ``docs/envs/doom.md#training``).
+
+Pixels may be ``float`` in ``[0, 1]`` or ``uint8`` in ``[0, 255]``
+(``make_doom_env(pixels_dtype=torch.uint8)``): the encoder divides ``uint8`` input
+by 255. The decoder always predicts ``[0, 1]`` pixels, so the loss must see float
+pixels; :class:`PixelReplayTransform` converts them when a replay buffer is sampled.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.envs.transforms import Transform
+
+from torchrl_sosf.modules.models import _activation, _positive_int, mlp_head
+from torchrl_sosf.modules.packed import packed_size
+from torchrl_sosf.modules.reward import SecondOrderReward
+from torchrl_sosf.modules.value_operator import SFValueOperator
+
+__all__ = [
+    "CONV_PRESETS",
+    "PixelEncoder",
+    "PixelDecoder",
+    "PixelReplayTransform",
+    "make_sf_conv",
+    "parameter_breakdown",
+    "to_float_pixels",
+]
+
+# Appendix D.3: (out_channels, kernel) of each layer; the input channels chain.
+CONV_PRESETS: dict[str, dict] = {
+    "linear": {
+        "feature_dim": 512,
+        "beta": 0.0,
+        "encoder": ((32, 8), (64, 4), (64, 3)),
+        "encoder_strides": (4, 2, 1),
+        # the last layer's out channels are replaced by the observation channels
+        "decoder": ((256, 4), (128, 4), (64, 4), (32, 4), (3, 3)),
+        "decoder_strides": (1, 2, 2, 2, 1),
+        "decoder_padding": (0, 1, 1, 1, 0),
+    },
+    "second_order": {
+        "feature_dim": 256,
+        "beta": 1.0,
+        "encoder": ((16, 8), (32, 4)),
+        "encoder_strides": (4, 2),
+        "decoder": ((16, 4), (3, 8)),
+        "decoder_strides": (2, 4),
+        "decoder_padding": (0, 0),
+    },
+}
+
+
+def to_float_pixels(x: torch.Tensor) -> torch.Tensor:
+    """``uint8`` ``[0, 255]`` -> ``float32`` ``[0, 1]``; float tensors pass through."""
+    if x.dtype == torch.uint8:
+        return x.to(torch.float32).div_(255.0)
+    if not torch.is_floating_point(x):
+        raise TypeError(f"pixels must be uint8 or floating point, got {x.dtype}")
+    return x
+
+
+def _check_shape(shape, name: str = "observation_shape") -> tuple[int, int, int]:
+    shape = tuple(shape)
+    if len(shape) != 3 or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape):
+        raise ValueError(f"{name} must be (channels, height, width) of positive ints, got {shape!r}")
+    return shape  # type: ignore[return-value]
+
+
+def _conv_out(size: int, kernel: int, stride: int, padding: int = 0) -> int:
+    return (size + 2 * padding - kernel) // stride + 1
+
+
+def _seq(value, n: int, name: str) -> tuple[int, ...]:
+    if isinstance(value, int) and not isinstance(value, bool):
+        value = (value,) * n
+    value = tuple(value)
+    if len(value) != n or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+        raise ValueError(f"{name} must be an int or {n} ints, got {value!r}")
+    return value
+
+
+class PixelEncoder(nn.Module):
+    """``[..., C, H, W]`` pixels -> ``[..., z]`` features: convolutions, flatten, Linear.
+
+    Args:
+        observation_shape: ``(C, H, W)`` of one observation (``(12, 84, 84)``).
+        feature_dim: ``z``.
+        layers: ``(out_channels, kernel)`` per convolution (Appendix D.3).
+        strides: one stride per convolution.
+        activation: applied to ``phi`` (``"relu"``, ``"tanh"``, ``"elu"``, ``"none"``).
+
+    Any number of leading batch dimensions is accepted; ``uint8`` input is divided by
+    255. A wrong trailing shape raises a ``ValueError`` naming both shapes.
+
+    Examples:
+        >>> enc = PixelEncoder((12, 84, 84), 32, layers=((16, 8), (32, 4)), strides=(4, 2))
+        >>> enc.conv_output_shape
+        (32, 9, 9)
+        >>> enc(torch.zeros(5, 2, 12, 84, 84, dtype=torch.uint8)).shape
+        torch.Size([5, 2, 32])
+    """
+
+    def __init__(
+        self,
+        observation_shape: Sequence[int],
+        feature_dim: int,
+        *,
+        layers: Sequence[tuple[int, int]],
+        strides: Sequence[int],
+        activation: str | None = "relu",
+    ) -> None:
+        super().__init__()
+        self.observation_shape = _check_shape(observation_shape)
+        z = _positive_int(feature_dim, "feature_dim (z)")
+        strides = _seq(strides, len(layers), "strides")
+        channels, h, w = self.observation_shape
+        convs: list[nn.Module] = []
+        for i, ((out_ch, kernel), stride) in enumerate(zip(layers, strides)):
+            h_next, w_next = _conv_out(h, kernel, stride), _conv_out(w, kernel, stride)
+            if h_next < 1 or w_next < 1:
+                raise ValueError(
+                    f"encoder layer {i} (kernel {kernel}, stride {stride}) does not fit its "
+                    f"{h}x{w} input (observation_shape={self.observation_shape})"
+                )
+            convs += [nn.Conv2d(channels, out_ch, kernel, stride), nn.ReLU()]
+            channels, h, w = out_ch, h_next, w_next
+        self.conv = nn.Sequential(*convs)
+        self.conv_output_shape = (channels, h, w)
+        self.fc = nn.Linear(channels * h * w, z)
+        act = _activation(activation, "encoder_activation")
+        self.activation = act if act is not None else nn.Identity()
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        if tuple(pixels.shape[-3:]) != self.observation_shape:
+            raise ValueError(
+                f"PixelEncoder expects pixels of shape [..., {', '.join(map(str, self.observation_shape))}], "
+                f"got {tuple(pixels.shape)}"
+            )
+        lead = pixels.shape[:-3]
+        x = to_float_pixels(pixels).reshape(-1, *self.observation_shape)
+        x = self.conv(x).flatten(1)
+        return self.activation(self.fc(x)).reshape(*lead, -1)
+
+
+class PixelDecoder(nn.Module):
+    """``[..., z]`` features -> ``[..., C, H, W]`` pixels: Linear seed, transposed convs.
+
+    The seed size and each layer's ``output_padding`` are solved backwards from
+    ``observation_shape``, so the output has exactly that shape. The last layer
+    outputs ``observation_shape[0]`` channels (all stacked frames).
+
+    Args:
+        observation_shape: ``(C, H, W)`` to reconstruct.
+        feature_dim: ``z``.
+        in_channels: channels of the seed (input of the first transposed conv).
+        layers: ``(out_channels, kernel)`` per transposed convolution; the last
+            ``out_channels`` is replaced by ``C``.
+        strides, padding: one per layer.
+
+    Examples:
+        >>> dec = PixelDecoder((12, 84, 84), 32, in_channels=32, layers=((16, 4), (3, 8)),
+        ...                    strides=(2, 4), padding=(0, 0))
+        >>> dec.seed_shape
+        (32, 9, 9)
+        >>> dec(torch.zeros(3, 32)).shape
+        torch.Size([3, 12, 84, 84])
+    """
+
+    def __init__(
+        self,
+        observation_shape: Sequence[int],
+        feature_dim: int,
+        *,
+        in_channels: int,
+        layers: Sequence[tuple[int, int]],
+        strides: Sequence[int],
+        padding: Sequence[int] | int = 0,
+    ) -> None:
+        super().__init__()
+        self.observation_shape = _check_shape(observation_shape)
+        z = _positive_int(feature_dim, "feature_dim (z)")
+        in_channels = _positive_int(in_channels, "decoder in_channels")
+        n = len(layers)
+        strides = _seq(strides, n, "decoder_strides")
+        padding = _seq(padding, n, "decoder_padding")
+        out_ch, out_h, out_w = self.observation_shape
+        # backwards: out = (in - 1) * s - 2 p + k + op, 0 <= op < s
+        sizes = [(out_h, out_w)]
+        pads_out: list[tuple[int, int]] = []
+        for i in reversed(range(n)):
+            kernel, stride, pad = layers[i][1], strides[i], padding[i]
+            h, w = sizes[0]
+            dims = []
+            for size in (h, w):
+                rest = size + 2 * pad - kernel
+                if rest < 0:
+                    raise ValueError(
+                        f"decoder layer {i} (kernel {kernel}, stride {stride}, padding {pad}) "
+                        f"cannot produce a {h}x{w} output (observation_shape={self.observation_shape})"
+                    )
+                dims.append((rest // stride + 1, rest % stride))
+            sizes.insert(0, (dims[0][0], dims[1][0]))
+            pads_out.insert(0, (dims[0][1], dims[1][1]))
+        self.seed_shape = (in_channels, *sizes[0])
+        self.fc = nn.Linear(z, math.prod(self.seed_shape))
+        blocks: list[nn.Module] = []
+        channels = in_channels
+        for i, (((out, kernel), stride), pad) in enumerate(zip(zip(layers, strides), padding)):
+            last = i == n - 1
+            out = out_ch if last else out
+            blocks.append(
+                nn.ConvTranspose2d(channels, out, kernel, stride, padding=pad, output_padding=pads_out[i])
+            )
+            if not last:
+                blocks.append(nn.ReLU())
+            channels = out
+        self.deconv = nn.Sequential(nn.ReLU(), *blocks)
+
+    def forward(self, phi: torch.Tensor) -> torch.Tensor:
+        lead = phi.shape[:-1]
+        x = self.fc(phi).reshape(-1, *self.seed_shape)
+        x = self.deconv(x)
+        if tuple(x.shape[-3:]) != self.observation_shape:  # pragma: no cover - solved above
+            raise RuntimeError(f"decoder produced {tuple(x.shape[-3:])}, not {self.observation_shape}")
+        return x.reshape(*lead, *self.observation_shape)
+
+
+def make_sf_conv(
+    observation_shape: Sequence[int] = (12, 84, 84),
+    num_actions: int = 4,
+    *,
+    preset: str = "second_order",
+    feature_dim: int | None = None,
+    beta: float | None = None,
+    z_factor: int = 1,
+    num_hidden: int = 2,
+    rank: int | None = None,
+    strides: Sequence[int] | None = None,
+    decoder_strides: Sequence[int] | None = None,
+    decoder_padding: Sequence[int] | None = None,
+    encoder_activation: str | None = "relu",
+    head_activation: str = "relu",
+    reconstruction: bool = True,
+    in_keys: Sequence[NestedKey] = ("pixels",),
+    action_space: str = "one-hot",
+) -> SFValueOperator:
+    """The paper's pixel SF model for Doom (Appendix D.3).
+
+    ``preset="linear"``: ``z = 512``, ``beta = 0``, a 3-layer conv encoder
+    ``(32, 8x8), (64, 4x4), (64, 3x3)`` and a 5-layer transposed-conv decoder
+    ``(256, 4), (128, 4), (64, 4), (32, 4), (C, 3)``. ``preset="second_order"``:
+    ``z = 256``, ``beta = 1``, encoder ``(16, 8x8), (32, 4x4)``, decoder
+    ``(16, 4), (C, 8)``. The psi and Lambda pathways are :func:`mlp_head` with
+    ``num_hidden`` hidden layers of width ``z_factor * z``; Lambda outputs the packed
+    upper triangle, ``num_actions * z(z+1)/2`` values (``4 x 32,896`` for ``z = 256``)
+    and is not built when ``beta == 0``.
+
+    Args:
+        observation_shape: ``(C, H, W)``; ``(12, 84, 84)`` for 4 stacked RGB frames.
+        num_actions: number of discrete actions.
+
+    Keyword Args:
+        preset: ``"second_order"`` or ``"linear"`` (the conv stacks and defaults).
+        feature_dim: ``z`` (``None``: the preset's 256 / 512).
+        beta: ``None``: the preset's (1 / 0).
+        z_factor, num_hidden, rank: as in :func:`~torchrl_sosf.modules.make_sf_mlp`.
+        strides, decoder_strides, decoder_padding: override the preset's (DQN-like
+            strides; ``1`` everywhere is the stride-free reading of the appendix).
+        reconstruction: build the decoder.
+        in_keys: the pixel key (default ``("pixels",)``).
+
+    Examples:
+        >>> op = make_sf_conv(feature_dim=16, z_factor=1)
+        >>> op.encoder.conv_output_shape, op.decoder.seed_shape
+        ((32, 9, 9), (32, 9, 9))
+        >>> op.lambda_head[-1].out_features == 4 * 16 * 17 // 2
+        True
+    """
+    if preset not in CONV_PRESETS:
+        raise ValueError(f"preset must be one of {tuple(CONV_PRESETS)}, got {preset!r}")
+    p = CONV_PRESETS[preset]
+    observation_shape = _check_shape(observation_shape)
+    num_actions = _positive_int(num_actions, "num_actions")
+    z = _positive_int(p["feature_dim"] if feature_dim is None else feature_dim, "feature_dim (z)")
+    beta = p["beta"] if beta is None else beta
+    z_factor = _positive_int(z_factor, "z_factor")
+    if not isinstance(num_hidden, int) or isinstance(num_hidden, bool) or num_hidden < 0:
+        raise ValueError(f"num_hidden must be an int >= 0, got {num_hidden!r}")
+    hidden = z_factor * z
+
+    encoder = PixelEncoder(
+        observation_shape, z, layers=p["encoder"],
+        strides=p["encoder_strides"] if strides is None else strides,
+        activation=encoder_activation,
+    )
+    decoder = None
+    if reconstruction:
+        decoder = PixelDecoder(
+            observation_shape, z, in_channels=p["encoder"][-1][0], layers=p["decoder"],
+            strides=p["decoder_strides"] if decoder_strides is None else decoder_strides,
+            padding=p["decoder_padding"] if decoder_padding is None else decoder_padding,
+        )
+    psi_head = mlp_head(z, num_actions * z, hidden, num_hidden, head_activation)
+    lambda_head = (
+        mlp_head(z, num_actions * packed_size(z), hidden, num_hidden, head_activation)
+        if beta != 0
+        else None
+    )
+    return SFValueOperator(
+        encoder=encoder,
+        psi_head=psi_head,
+        lambda_head=lambda_head,
+        reward=SecondOrderReward(z, rank=rank),
+        num_actions=num_actions,
+        beta=beta,
+        decoder=decoder,
+        in_keys=in_keys,
+        action_space=action_space,
+    )
+
+
+def parameter_breakdown(op: SFValueOperator) -> dict[str, int]:
+    """Parameters per part (``encoder``, ``decoder``, ``psi_head``, ``lambda_head``,
+    ``reward``, ``total``); ``L``/``R`` are not counted when ``beta == 0``.
+
+    Examples:
+        >>> parameter_breakdown(make_sf_conv(feature_dim=8))["lambda_head"]  # 8*8+8 + 8*8+8 + 8*144+144
+        1440
+    """
+    count = lambda m: 0 if m is None else sum(p.numel() for p in m.parameters())  # noqa: E731
+    parts = {
+        "encoder": count(op.encoder),
+        "decoder": count(op.decoder),
+        "psi_head": count(op.psi_head),
+        "lambda_head": count(op.lambda_head),
+        "reward": op.reward.o.numel() + (0 if op.beta == 0 else op.reward.L.numel() + op.reward.R.numel()),
+    }
+    parts["total"] = sum(parts.values())
+    return parts
+
+
+class PixelReplayTransform(Transform):
+    """Replay-buffer transform for pixel observations.
+
+    * on ``extend`` (``inv``): drops the policy outputs that the loss recomputes
+      (``phi``, ``psi``, ``lambda``, ``action_value``, ``chosen_action_value``): the
+      packed ``lambda`` alone is ``4 x 32,896`` floats per frame for ``z = 256``;
+    * on ``sample`` (``forward``): converts ``uint8`` pixels (root and ``"next"``)
+      to ``float32`` in ``[0, 1]``, so the reconstruction target matches the
+      decoder's output scale while the storage keeps ``uint8`` (4x smaller).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> t = PixelReplayTransform()
+        >>> td = TensorDict({"pixels": torch.full((2, 3, 4, 4), 255, dtype=torch.uint8),
+        ...                  "lambda": torch.zeros(2, 5)}, [2])
+        >>> stored = t.inv(td)
+        >>> "lambda" in stored.keys(), t(stored)["pixels"].max().item()
+        (False, 1.0)
+    """
+
+    DROP_KEYS = ("phi", "psi", "lambda", "action_value", "chosen_action_value")
+
+    def __init__(self, pixel_keys: Sequence[NestedKey] = ("pixels",), drop_keys: Sequence[NestedKey] | None = None):
+        super().__init__(in_keys=[], out_keys=[])
+        keys = [pixel_keys] if isinstance(pixel_keys, str) else list(pixel_keys)
+        self.pixel_keys = keys + [("next", k) if isinstance(k, str) else ("next", *k) for k in keys]
+        self.drop_keys = list(self.DROP_KEYS if drop_keys is None else drop_keys)
+
+    def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict.exclude(*self.drop_keys)
+
+    _inv_call = inv  # what Compose (the buffer's wrapper) calls
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        for key in self.pixel_keys:
+            value = tensordict.get(key, None)
+            if value is not None and value.dtype == torch.uint8:
+                tensordict.set(key, to_float_pixels(value))
+        return tensordict
+
+    _call = forward
