@@ -9,12 +9,10 @@ The loop itself (Collector -> replay buffer -> SecondOrderSFLoss -> Adam -> targ
 update, with epsilon-greedy and greedy evaluation) is torchrl_sosf.experiments.run.
 """
 
-import sys
-
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_sosf.experiments import ConfigError, run
+from torchrl_sosf.experiments.cli import run_from_cli
 from torchrl_sosf.experiments.config import register_configs
 
 register_configs()
@@ -22,18 +20,7 @@ register_configs()
 
 @hydra.main(config_path="configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    try:
-        result = run(cfg)
-    except (ConfigError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(
-        f"score: {result.score:.3f} mean reward per step over the last "
-        f"{cfg.metric_window} training steps (greedy eval: {result.eval_score:.3f})\n"
-        f"results written to {result.output_dir} (metrics.csv, summary.json, "
-        f"checkpoint.pt, config.yaml, logs/)"
-    )
-    return result.score
+    return run_from_cli(cfg, label="score")
 
 
 if __name__ == "__main__":

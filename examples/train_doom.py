@@ -21,13 +21,11 @@ model/doom_*.yaml; the two presets are defined below.
   are our choices.
 """
 
-import sys
-
 import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig
 
-from torchrl_sosf.experiments import ConfigError, run
+from torchrl_sosf.experiments.cli import run_from_cli
 from torchrl_sosf.experiments.config import register_configs
 
 PRESETS = {
@@ -67,19 +65,7 @@ for _name, _node in PRESETS.items():
 
 @hydra.main(config_path="configs", config_name="train_doom", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    try:
-        result = run(cfg)
-    except (ConfigError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(
-        f"score: {result.score:.4f} mean reward per step over the last "
-        f"{cfg.metric_window} training steps (greedy eval: {result.eval_score:.4f}); "
-        f"{result.num_parameters:,} parameters\n"
-        f"results written to {result.output_dir} (metrics.csv, summary.json, "
-        f"checkpoint.pt, config.yaml, logs/)"
-    )
-    return result.score
+    return run_from_cli(cfg, label="score", digits=4)
 
 
 if __name__ == "__main__":

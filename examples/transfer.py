@@ -7,12 +7,10 @@ rate is doubled and epsilon re-anneals from 1 to 0.1 over 200k frames
 (examples/configs/transfer.yaml). The architecture is read from the checkpoint.
 """
 
-import sys
-
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_sosf.experiments import ConfigError, run
+from torchrl_sosf.experiments.cli import run_from_cli
 from torchrl_sosf.experiments.config import register_configs
 
 register_configs()
@@ -20,17 +18,7 @@ register_configs()
 
 @hydra.main(config_path="configs", config_name="transfer", version_base="1.3")
 def main(cfg: DictConfig) -> float:
-    try:
-        result = run(cfg)
-    except (ConfigError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(
-        f"transfer score: {result.score:.3f} mean reward per step over the last "
-        f"{cfg.metric_window} steps (greedy eval: {result.eval_score:.3f})\n"
-        f"results written to {result.output_dir}"
-    )
-    return result.score
+    return run_from_cli(cfg, label="transfer score")
 
 
 if __name__ == "__main__":

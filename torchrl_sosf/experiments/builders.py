@@ -51,21 +51,12 @@ def make_env(
 ) -> EnvBase:
     """The environment named by ``cfg.name``, batched over ``num_envs`` copies."""
     num_envs = cfg.num_envs if num_envs is None else num_envs
-    if cfg.name == "axes":
-        from torchrl_sosf.envs import AxesEnv
+    if cfg.name in ("axes", "reacher"):
+        # natively batched envs with the same signature; Reacher needs its extra
+        from torchrl_sosf import envs
 
-        return AxesEnv(
-            batch_size=(num_envs,),
-            variant=cfg.variant,
-            goals=cfg.goals,
-            max_steps=cfg.max_steps,
-            seed=seed,
-            device=device,
-        )
-    if cfg.name == "reacher":
-        from torchrl_sosf.envs import ReacherEnv
-
-        return ReacherEnv(
+        env_cls = envs.AxesEnv if cfg.name == "axes" else envs.ReacherEnv
+        return env_cls(
             batch_size=(num_envs,),
             variant=cfg.variant,
             goals=cfg.goals,

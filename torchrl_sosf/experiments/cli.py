@@ -1,0 +1,33 @@
+"""What the example scripts share: run a config, report user errors in one paragraph."""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from torchrl_sosf.experiments.config import ConfigError
+from torchrl_sosf.experiments.loop import run
+
+__all__ = ["run_from_cli"]
+
+
+def run_from_cli(cfg: Any, label: str = "score", digits: int = 3) -> float:
+    """Runs ``cfg`` and prints its score and output folder.
+
+    A bad config value or a missing checkpoint is a user error: it is printed as
+    one ``error: ...`` line naming the field, and the process exits with status 2
+    instead of showing a traceback.
+    """
+    try:
+        result = run(cfg)
+    except (ConfigError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(
+        f"{label}: {result.score:.{digits}f} mean reward per step over the last "
+        f"{cfg.metric_window} steps (greedy eval: {result.eval_score:.{digits}f}); "
+        f"{result.num_parameters:,} parameters\n"
+        f"results written to {result.output_dir} (metrics.csv, summary.json, "
+        f"checkpoint.pt, config.yaml)"
+    )
+    return result.score
