@@ -5,6 +5,7 @@
 defaults:
   - reproduce_schema
   - preset: full
+  - override hydra/job_logging: disabled  # no .log file among the results
   - _self_
 
 hydra:

@@ -125,7 +125,8 @@ def _row(variant, model, phase, seed, result) -> dict[str, Any]:
 
 
 def _random_baseline(rc: ReproduceConfig, variant: str, goals: str, seed: int, root: Path):
-    """Uniform-random policy: the same metric, and a flat curve for the plots."""
+    """Uniform-random policy: mean reward per step over the whole rollout, and a curve
+    of the 1000-step windows for the plots."""
     from torchrl_sosf.envs import AxesEnv
 
     cfg = TrainConfig()
@@ -134,7 +135,9 @@ def _random_baseline(rc: ReproduceConfig, variant: str, goals: str, seed: int, r
     rollout = env.rollout(rc.random_steps, break_when_any_done=False)
     rewards = rollout["next", "reward"].squeeze(-1).transpose(0, 1).reshape(-1)  # time-major
     window = cfg.metric_window
-    score = rewards[-window:].mean().item()
+    # the policy is stationary, so average every step (random_steps x num_envs of them):
+    # the last-1000-step window alone swings by +-0.3 between seeds
+    score = rewards.mean().item()
     per_batch = cfg.collector.frames_per_batch
     curve = [
         (min((i + 1) * per_batch, len(rewards)), rewards[max(0, (i + 1) * per_batch - window):(i + 1) * per_batch].mean().item())

@@ -6,3 +6,9 @@ train_frames: 300000
 transfer_frames: 250000
 train_annealing_frames: 250000
 transfer_annealing_frames: 200000
+overrides:
+  # Transfer init: Appendix E sets o, L, R to the constant 0.1, Section 4.4 says the
+  # reward weights are "randomly initialize[d]". With L = R constant, A = L R^T is rank
+  # one and gradient descent keeps it so; N(0, 0.1^2) noise on top breaks the symmetry
+  # (Second-Order SF hard transfer, seed 0: -3.51 -> -2.11). See docs/results/axes/README.md.
+  transfer.init_noise: 0.1
