@@ -1,7 +1,8 @@
 """Training-loop throughput: SecondOrderSFLoss vs TorchRL's DQNLoss, side by side.
 
 The same loop (Collector on a batched AxesEnv -> TensorDictReplayBuffer ->
-loss -> Adam -> HardUpdate) runs with
+loss -> Adam -> target update, with the default config's optimiser and target
+updater) runs with
 
 * ``DQNLoss`` + ``QValueActor`` over an MLP of the SF model's width
   (obs -> z -> z_factor*z -> z_factor*z -> actions),
@@ -21,7 +22,7 @@ import time
 
 import torch
 from torchrl.modules import MLP, QValueActor
-from torchrl.objectives import DQNLoss, HardUpdate
+from torchrl.objectives import DQNLoss
 
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import TrainConfig
@@ -38,8 +39,14 @@ def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
         model = QValueActor(mlp, in_keys=["observation"], spec=env.full_action_spec["action"])
         loss = DQNLoss(model, action_space=env.full_action_spec["action"])
         loss.make_value_estimator(gamma=cfg.loss.gamma)
-        updater = HardUpdate(loss, value_network_update_interval=100)
-        optimizers = {"all": torch.optim.Adam(loss.parameters(), lr=cfg.optim.lr)}
+        # same target updater and optimiser settings as the SF loop
+        updater = builders.make_target_updater(cfg, loss)
+        optimizers = {
+            "all": torch.optim.Adam(
+                loss.parameters(), lr=cfg.optim.lr, eps=cfg.optim.adam_eps,
+                fused=cfg.optim.fused or None,
+            )
+        }
         group_keys = {"all": None}
         action_spec = env.full_action_spec["action"]
     else:
@@ -66,7 +73,9 @@ def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
         counted += data.numel()
         explore.step(data.numel())
         buffer.extend(data.reshape(-1))
-        for _ in range(cfg.optim.updates_per_batch):
+        for step in range(cfg.optim.updates_per_batch):
+            if kind != "dqn":  # as in the training loop: diagnostics for the logged update only
+                loss.diagnostics = step == cfg.optim.updates_per_batch - 1
             out = loss(buffer.sample())
             name = names[updates % len(names)]
             keys = group_keys[name] or [k for k in out.keys() if k.startswith("loss")]

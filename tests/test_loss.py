@@ -275,3 +275,17 @@ def test_bad_arguments():
         SecondOrderSFLoss(model(beta=0.0), beta=1.0)
     with pytest.raises(TypeError, match="SFValueOperator"):
         SecondOrderSFLoss(nn.Linear(2, 2))
+
+
+def test_diagnostics_switch():
+    loss = SecondOrderSFLoss(model(), gamma=0.9)
+    data = batch()
+    full = loss(data)
+    assert {"td_error_psi", "lambda_trace", "psi_norm"} <= set(full.keys())
+    loss.diagnostics = False
+    data = batch()
+    lean = loss(data)
+    assert set(lean.keys()) == {"loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction"}
+    assert data["td_error"].shape == (16, 1)  # the priority is still written
+    for key in lean.keys():
+        torch.testing.assert_close(lean[key], full[key])

@@ -220,13 +220,11 @@ def make_optimizers(
 ) -> dict[str, torch.optim.Optimizer]:
     """One Adam per parameter group (alternating) or a single one (joint)."""
     groups = loss.parameter_groups()
+    kwargs = {"lr": lr, "eps": cfg.optim.adam_eps, "fused": cfg.optim.fused or None}
     if loss.transfer or cfg.optim.update_scheme == "joint":
         params = [p for group in groups.values() for p in group]
-        return {"all": torch.optim.Adam(params, lr=lr, eps=cfg.optim.adam_eps)}
-    return {
-        name: torch.optim.Adam(params, lr=lr, eps=cfg.optim.adam_eps)
-        for name, params in groups.items()
-    }
+        return {"all": torch.optim.Adam(params, **kwargs)}
+    return {name: torch.optim.Adam(params, **kwargs) for name, params in groups.items()}
 
 
 def make_logger(cfg: TrainConfig, output_dir: Path, name: str) -> Logger | None:

@@ -79,6 +79,7 @@ class OptimConfig:
     # within this default budget of 300k frames (docs/concepts.md#hyper-parameters).
     lr: float = 1e-3
     adam_eps: float = 1e-8
+    fused: bool = True  # fused Adam kernel: many small parameter tensors, less Python per step
     batch_size: int = 256
     updates_per_batch: int = 32  # gradient steps per collected batch (1 per 32 frames)
     # "joint": one optimiser on the sum of the four losses (the gradient routing

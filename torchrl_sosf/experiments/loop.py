@@ -31,6 +31,12 @@ from torchrl_sosf.modules import count_parameters
 
 __all__ = ["RunResult", "run", "save_checkpoint", "load_checkpoint", "evaluate"]
 
+# columns of metrics.csv besides the per-batch ones (absent before learning starts)
+_LOGGED_LOSS_KEYS = (
+    "loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction",
+    "td_error", "td_error_psi", "td_error_lambda", "lambda_trace", "reward_error", "psi_norm",
+)
+
 
 @dataclass
 class RunResult:
@@ -185,9 +191,12 @@ def run(cfg: TrainConfig | Any) -> RunResult:
             buffer.extend(data.reshape(-1))
 
             sums: dict[str, float] = collections.defaultdict(float)
+            last: dict[str, float] = {}
             if frames >= cfg.collector.init_random_frames:
-                for _ in range(cfg.optim.updates_per_batch):
+                for step in range(cfg.optim.updates_per_batch):
                     batch = buffer.sample().to(device)
+                    # monitoring values only for the update whose values are logged
+                    loss.diagnostics = step == cfg.optim.updates_per_batch - 1
                     out = loss(batch)
                     _check_finite(out, updates)
                     name = list(optimizers)[updates % len(optimizers)]
@@ -206,7 +215,10 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                         target_updater.step()
                     updates += 1
                     for k, v in out.items():
-                        sums[k] += v.item()
+                        if k.startswith("loss_"):
+                            sums[k] += v.item()
+                        else:  # diagnostics: from the last update of the batch
+                            last[k] = v.item()
             collector.update_policy_weights_()
 
             row: dict[str, Any] = {
@@ -220,13 +232,15 @@ def run(cfg: TrainConfig | Any) -> RunResult:
             steps_done = cfg.optim.updates_per_batch if sums else 0
             for k, v in sums.items():
                 row[f"train/{k}"] = v / steps_done
+            for k, v in last.items():
+                row[f"train/{k}"] = v
             if frames >= next_eval or frames >= cfg.collector.total_frames:
                 eval_score = evaluate(model, eval_env, cfg.eval.steps)
                 next_eval += cfg.eval.interval_frames
             row["eval/reward_per_step"] = eval_score
             if writer is None:  # columns fixed by the first row (+ losses absent before learning)
                 fields = sorted(
-                    set(row) | {f"train/{k}" for k in ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction")},
+                    set(row) | {f"train/{k}" for k in _LOGGED_LOSS_KEYS},
                     key=lambda k: (k != "frames", k != "updates", k),
                 )
                 writer = csv.DictWriter(metrics_file, fieldnames=fields, extrasaction="ignore")

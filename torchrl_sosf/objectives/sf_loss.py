@@ -68,6 +68,11 @@ class SecondOrderSFLoss(LossModule):
             Defaults to ``True``.
         loss_function (str): ``"l2"`` (default), ``"l1"`` or ``"smooth_l1"``.
         reduction (str): ``"mean"`` (default), ``"sum"`` or ``"none"`` over the batch.
+        diagnostics (bool): also return detached monitoring values (``td_error``,
+            ``td_error_psi``, ``td_error_lambda``, ``lambda_trace``, ``reward_error``,
+            ``psi_norm``). They cost about 10% of an update on small models; a
+            training loop can switch the attribute on only for the updates it logs.
+            Defaults to ``True``.
 
     Examples:
         >>> import torch
@@ -143,6 +148,7 @@ class SecondOrderSFLoss(LossModule):
         delay_value: bool = True,
         loss_function: str = "l2",
         reduction: str = "mean",
+        diagnostics: bool = True,
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
@@ -173,6 +179,7 @@ class SecondOrderSFLoss(LossModule):
         self.loss_function = loss_function
         self.reduction = reduction
         self.transfer = False
+        self.diagnostics = diagnostics
 
         # Kept outside the module tree: its parameters live in the functional
         # TensorDictParams below (and in the plain reward / decoder children).
@@ -414,9 +421,12 @@ class SecondOrderSFLoss(LossModule):
             )
 
         with torch.no_grad():
+            # per-sample priority: squared TD error of the implied Q-value
             q = self.reward_model.value(psi, lam, beta)
             td_error = (q - q_target).pow(2)
             tensordict.set(keys.priority, td_error.unsqueeze(-1), inplace=True)
+            if not self.diagnostics:
+                return TensorDict(out, [])
             out["td_error"] = td_error.mean()
             out["td_error_psi"] = (psi - psi_target).abs().mean()
             if lam is not None:
