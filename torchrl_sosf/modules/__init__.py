@@ -1,6 +1,11 @@
 """TensorDict modules: the second-order reward, packed Lambda helpers, the SF value operator."""
 
-from torchrl_sosf.modules.models import count_parameters, make_sf_mlp, mlp_head
+from torchrl_sosf.modules.models import (
+    count_parameters,
+    make_sf_mlp,
+    mlp_head,
+    sf_operator_from_encoder,
+)
 from torchrl_sosf.modules.conv import (
     PixelDecoder,
     PixelEncoder,
@@ -25,6 +30,7 @@ __all__ = [
     "SecondOrderReward",
     "SFValueOperator",
     "make_sf_mlp",
+    "sf_operator_from_encoder",
     "make_sf_conv",
     "PixelEncoder",
     "PixelDecoder",

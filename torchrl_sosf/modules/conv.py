@@ -41,9 +41,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs.transforms import Transform
 
-from torchrl_sosf.modules.models import _activation, _positive_int, mlp_head
-from torchrl_sosf.modules.packed import packed_size
-from torchrl_sosf.modules.reward import SecondOrderReward
+from torchrl_sosf.modules.models import _activation, _positive_int, sf_operator_from_encoder
 from torchrl_sosf.modules.value_operator import SFValueOperator
 
 __all__ = [
@@ -280,7 +278,7 @@ def make_sf_conv(
     ``(32, 8x8), (64, 4x4), (64, 3x3)`` and a 5-layer transposed-conv decoder
     ``(256, 4), (128, 4), (64, 4), (32, 4), (C, 3)``. ``preset="second_order"``:
     ``z = 256``, ``beta = 1``, encoder ``(16, 8x8), (32, 4x4)``, decoder
-    ``(16, 4), (C, 8)``. The psi and Lambda pathways are :func:`mlp_head` with
+    ``(16, 4), (C, 8)``. The psi and Lambda pathways are :func:`~torchrl_sosf.modules.models.mlp_head` with
     ``num_hidden`` hidden layers of width ``z_factor * z``; Lambda outputs the packed
     upper triangle, ``num_actions * z(z+1)/2`` values (``4 x 32,896`` for ``z = 256``)
     and is not built when ``beta == 0``.
@@ -330,22 +328,10 @@ def make_sf_conv(
             strides=p["decoder_strides"] if decoder_strides is None else decoder_strides,
             padding=p["decoder_padding"] if decoder_padding is None else decoder_padding,
         )
-    psi_head = mlp_head(z, num_actions * z, hidden, num_hidden, head_activation)
-    lambda_head = (
-        mlp_head(z, num_actions * packed_size(z), hidden, num_hidden, head_activation)
-        if beta != 0
-        else None
-    )
-    return SFValueOperator(
-        encoder=encoder,
-        psi_head=psi_head,
-        lambda_head=lambda_head,
-        reward=SecondOrderReward(z, rank=rank),
-        num_actions=num_actions,
-        beta=beta,
-        decoder=decoder,
-        in_keys=in_keys,
-        action_space=action_space,
+    return sf_operator_from_encoder(
+        encoder, decoder, feature_dim=z, num_actions=num_actions, beta=beta,
+        hidden_features=hidden, num_hidden=num_hidden, rank=rank,
+        head_activation=head_activation, in_keys=in_keys, action_space=action_space,
     )
 
 

@@ -11,7 +11,7 @@ from torchrl_sosf.modules.packed import packed_size
 from torchrl_sosf.modules.reward import SecondOrderReward
 from torchrl_sosf.modules.value_operator import SFValueOperator
 
-__all__ = ["make_sf_mlp", "mlp_head", "count_parameters", "ACTIVATIONS"]
+__all__ = ["make_sf_mlp", "sf_operator_from_encoder", "mlp_head", "count_parameters", "ACTIVATIONS"]
 
 ACTIVATIONS: dict[str, type[nn.Module] | None] = {
     "relu": nn.ReLU,
@@ -137,13 +137,48 @@ def make_sf_mlp(
     if act is not None:
         encoder_layers.append(act)
     encoder = nn.Sequential(*encoder_layers)
-    psi_head = mlp_head(z, num_actions * z, hidden, num_hidden, head_activation)
+    decoder = nn.Linear(z, observation_dim) if reconstruction else None
+    return sf_operator_from_encoder(
+        encoder, decoder, feature_dim=z, num_actions=num_actions, beta=beta,
+        hidden_features=hidden, num_hidden=num_hidden, rank=rank,
+        head_activation=head_activation, in_keys=in_keys, action_space=action_space,
+    )
+
+
+def sf_operator_from_encoder(
+    encoder: nn.Module,
+    decoder: nn.Module | None,
+    *,
+    feature_dim: int,
+    num_actions: int,
+    beta: float,
+    hidden_features: int,
+    num_hidden: int = 2,
+    rank: int | None = None,
+    head_activation: str = "relu",
+    in_keys: Sequence[NestedKey] = ("observation",),
+    action_space: str = "one-hot",
+) -> SFValueOperator:
+    """The paper's psi / Lambda pathways and reward model around any encoder.
+
+    Both pathways have ``num_hidden`` shared hidden layers of width
+    ``hidden_features`` and one output block per action; the Lambda pathway
+    outputs the packed upper triangle and is not built when ``beta == 0``.
+
+    Examples:
+        >>> op = sf_operator_from_encoder(
+        ...     nn.Linear(5, 3), None, feature_dim=3, num_actions=2, beta=1.0, hidden_features=6
+        ... )
+        >>> op.lambda_head[-1].out_features  # 2 actions x 3 * 4 / 2 packed entries
+        12
+    """
+    z = feature_dim
+    psi_head = mlp_head(z, num_actions * z, hidden_features, num_hidden, head_activation)
     lambda_head = (
-        mlp_head(z, num_actions * packed_size(z), hidden, num_hidden, head_activation)
+        mlp_head(z, num_actions * packed_size(z), hidden_features, num_hidden, head_activation)
         if beta != 0
         else None
     )
-    decoder = nn.Linear(z, observation_dim) if reconstruction else None
     return SFValueOperator(
         encoder=encoder,
         psi_head=psi_head,
