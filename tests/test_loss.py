@@ -289,3 +289,17 @@ def test_diagnostics_switch():
     assert data["td_error"].shape == (16, 1)  # the priority is still written
     for key in lean.keys():
         torch.testing.assert_close(lean[key], full[key])
+
+
+@pytest.mark.parametrize("trailing_dim", [False, True])
+def test_categorical_actions_give_the_one_hot_losses(trailing_dim):
+    one_hot_op = model()
+    categorical_op = make_sf_mlp(N_OBS, N_ACT, feature_dim=4, beta=1.0, z_factor=2, action_space="categorical")
+    categorical_op.load_state_dict(one_hot_op.state_dict())
+    data = batch()
+    expected = SecondOrderSFLoss(one_hot_op, gamma=0.9)(data.clone())
+    index = data["action"].argmax(-1)
+    data["action"] = index.unsqueeze(-1) if trailing_dim else index
+    out = SecondOrderSFLoss(categorical_op, gamma=0.9)(data)
+    for key in ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction"):
+        torch.testing.assert_close(out[key], expected[key])

@@ -317,15 +317,18 @@ class SecondOrderSFLoss(LossModule):
         self.__dict__.pop("_target_modules", None)
         return super()._apply(fn, *args, **kwargs)
 
-    def _select(self, values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Picks ``values[..., a, :]`` for the taken action (one-hot or index)."""
+    def _action_index(self, action: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
+        """Index [*batch] of the taken action (one-hot, or categorical with or
+        without a trailing singleton dim)."""
         if self.value_operator.action_space == "one-hot":
-            return (values * action.unsqueeze(-1).to(values.dtype)).sum(-2)
-        index = action.long()
-        if index.ndim == values.ndim - 1:  # trailing singleton action dim
-            index = index.squeeze(-1)
-        index = index[..., None, None].expand(*index.shape, 1, values.shape[-1])
-        return values.gather(-2, index).squeeze(-2)
+            return action.argmax(-1)
+        return action.long().reshape(batch_shape)
+
+    @staticmethod
+    def _pick(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        """``values[..., index, :]`` for values [..., A, width] and index [...]."""
+        gather_index = index[..., None, None].expand(*index.shape, 1, values.shape[-1])
+        return values.gather(-2, gather_index).squeeze(-2)
 
     def _reduce(self, per_sample: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
         if weights is not None:
@@ -386,23 +389,23 @@ class SecondOrderSFLoss(LossModule):
                 )
             q_next = self.reward_model.value(psi_next, lambda_next, beta)
             best = q_next.argmax(-1)
-            best_onehot = nn.functional.one_hot(best, op.num_actions)
-            pick = lambda v: (v * best_onehot.unsqueeze(-1).to(v.dtype)).sum(-2)  # noqa: E731
-            psi_target = phi_next_target + self.gamma * continuing * pick(psi_next)
+            discount = self.gamma * continuing
+            psi_target = phi_next_target + discount * self._pick(psi_next, best)
             if self.has_lambda:
-                lambda_target = packed_outer(phi_next_target) + self.gamma * continuing * pick(lambda_next)
+                lambda_target = packed_outer(phi_next_target) + discount * self._pick(lambda_next, best)
             q_target = reward + self.gamma * continuing.squeeze(-1) * q_next.gather(-1, best.unsqueeze(-1)).squeeze(-1)
 
         # psi / Lambda TD losses on detached features: they never reach the encoder.
         phi_detached = phi.detach()
+        taken = self._action_index(action, batch_shape)
         with self._online("psi_network"):
-            psi = self._select(op.successor_features(phi_detached), action)
+            psi = self._pick(op.successor_features(phi_detached), taken)
         psi_err = distance_loss(psi, psi_target, self.loss_function).mean(-1)
         out["loss_psi"] = self._reduce(psi_err, weights)
         lam = None
         if self.has_lambda:
             with self._online("lambda_network"):
-                lam = self._select(op.second_moments(phi_detached), action)
+                lam = self._pick(op.second_moments(phi_detached), taken)
             lambda_err = distance_loss(lam, lambda_target, self.loss_function).mean(-1)
             out["loss_lambda"] = self._reduce(lambda_err, weights)
 
