@@ -119,6 +119,16 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
     ``model.name`` when it is ``linear`` / ``second_order``, else ``model.beta``.
     """
     m = cfg.model
+    # settings both factories take from the model config
+    shared = dict(
+        feature_dim=m.feature_dim,
+        beta=m.beta,
+        z_factor=m.z_factor,
+        num_hidden=m.num_hidden,
+        rank=m.rank,
+        encoder_activation=m.encoder_activation,
+        reconstruction=m.reconstruction,
+    )
     if _is_pixel_env(env):
         preset = m.name if m.name in ("linear", "second_order") else (
             "linear" if m.beta == 0 else "second_order"
@@ -132,27 +142,15 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
             tuple(env.observation_spec["pixels"].shape[-3:]),
             _num_actions(env),
             preset=preset,
-            feature_dim=m.feature_dim,
-            beta=m.beta,
-            z_factor=m.z_factor,
-            num_hidden=m.num_hidden,
-            rank=m.rank,
-            encoder_activation=m.encoder_activation,
-            reconstruction=m.reconstruction,
             in_keys=("pixels",),
+            **shared,
             **strides,
         )
     return make_sf_mlp(
         _observation_dim(env),
         _num_actions(env),
-        feature_dim=m.feature_dim,
-        beta=m.beta,
-        z_factor=m.z_factor,
-        num_hidden=m.num_hidden,
-        rank=m.rank,
-        encoder_activation=m.encoder_activation,
         encoder_hidden=m.encoder_hidden_factor * _observation_dim(env),
-        reconstruction=m.reconstruction,
+        **shared,
     )
 
 
