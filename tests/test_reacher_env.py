@@ -50,7 +50,7 @@ def step(env, td, action):
 def test_check_env_specs(batch_size, variant):
     env = ReacherEnv(batch_size, variant, seed=0)
     check_env_specs(env, seed=0)
-    obs_dim = 8 if variant == "easy" else 6
+    obs_dim = 13 if variant == "easy" else 6
     assert env.observation_spec["observation"].shape == (*batch_size, obs_dim)
     assert env.observation_spec["observation"].dtype == torch.float32
     assert env.observation_spec["position"].shape == (*batch_size, 3)
@@ -201,7 +201,10 @@ def test_observations_and_reward(variant):
         pos, gid = nxt["position"], nxt["goal_id"]
         assert set(gid.tolist()) <= set(TEST_GOAL_IDS)
         if variant == "easy":
-            expected = (pos[:, None, :] - goals[None]).norm(dim=-1)
+            dists = (pos[:, None, :] - goals[None]).norm(dim=-1)
+            active = dists.gather(-1, gid[:, None])
+            slot = torch.nn.functional.one_hot(gid % 4, 4).float()
+            expected = torch.cat([dists, active, slot], -1)
         else:
             expected = torch.cat([pos, goals[gid]], -1)
         torch.testing.assert_close(nxt["observation"], expected, atol=1e-5, rtol=0)

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def fast_reproduction(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "reproduce_axes.py"), "preset=fast",
+        [sys.executable, str(ROOT / "examples" / "reproduce.py"), "preset=fast",
          f"output_dir={out}", "progress=false", "workers=2"],
         capture_output=True, text=True, cwd=ROOT, timeout=900,
         env=dict(os.environ, PYTHONWARNINGS="ignore"),
@@ -63,3 +63,44 @@ def test_curves_and_raw_metrics(fast_reproduction):
             assert (run_dir / "config.yaml").is_file() and (run_dir / "summary.json").is_file()
             assert int(cell["num_parameters"]) > 0
     assert (out / "reproduce_config.json").is_file()
+
+
+@pytest.mark.slow
+def test_reacher_pipeline_reports_episode_returns(tmp_path):
+    """preset=reacher_fast: the same table, in returns per episode, beside the Reacher columns."""
+    pytest.importorskip("metaworld")
+    out = tmp_path / "reacher"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "reproduce.py"), "preset=reacher_fast",
+         f"output_dir={out}", "progress=false", "workers=2"],
+        capture_output=True, text=True, cwd=ROOT, timeout=900,
+        env=dict(os.environ, PYTHONWARNINGS="ignore", MUJOCO_GL="egl"),
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    table = (out / "results.md").read_text()
+    assert table.startswith("# Reacher") and "Mean return per episode" in table
+    assert "(-78.48)" in table and "(-10.25)" in table and "(-6.87)" in table
+    assert "7,318" in table  # the paper's parameter count beside ours
+    with open(out / "curves.csv") as f:
+        rows = list(csv.DictReader(f))
+    values = [float(r["episode_return_last1000"]) for r in rows]
+    finite = [v for v in values if v == v]
+    # returns of 150-step episodes at -0.1..-0.6 m per step; nan only before the first episode ends
+    assert len(finite) > 0.8 * len(values) and all(-151 < v < 0 for v in finite)
+    with open(out / "cells.csv") as f:
+        cells = list(csv.DictReader(f))
+    assert len(cells) == 24
+    assert all(-151 < float(c["score"]) < 0 for c in cells)
+    for variant in ("easy", "hard"):
+        for phase in ("train", "transfer"):
+            assert (out / f"curves_{variant}_{phase}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_rejects_an_unknown_environment(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "reproduce.py"), "environment=doom",
+         f"output_dir={tmp_path}", "progress=false"],
+        capture_output=True, text=True, cwd=ROOT, timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "environment must be one of ('axes', 'reacher'), got 'doom'" in proc.stderr

@@ -1,7 +1,9 @@
-# Reproduce the paper's Axes table (Figure 3): 3 seeds x {linear, second-order} x
+# Reproduce the paper's Figure 3 table: 3 seeds x {linear, second-order} x
 # {easy, hard}, train then transfer, plus the random baseline.
-#   python examples/reproduce_axes.py                 # full: docs/results/axes
-#   python examples/reproduce_axes.py preset=fast     # a few minutes, for CI
+#   python examples/reproduce.py                  # Axes (preset=full): docs/results/axes
+#   python examples/reproduce.py preset=fast      # Axes, a few minutes, for CI
+#   python examples/reproduce.py preset=reacher   # Reacher: docs/results/reacher
+#   python examples/reproduce.py preset=reacher_fast
 defaults:
   - reproduce_schema
   - preset: full

@@ -14,8 +14,11 @@ over Metaworld's ``SawyerReachEnvV3`` MuJoCo model.
   set of joint torques (the paper says "torque"): its first three entries move the mocap target
   welded to the hand by 1 cm per unit per step, the fourth is the gripper command. The two
   gripper actions therefore leave the hand (nearly) where it is.
-* ``variant="easy"``: ``observation`` = distances from the end-effector to all eight goals (R^8,
-  goal-table order). ``variant="hard"``: ``observation`` = end-effector xyz and goal xyz (R^6).
+* ``variant="easy"``: ``observation`` = distances from the end-effector to all eight goals
+  (goal-table order), the distance to the active goal, and a one-hot of the active goal's slot
+  in its set (``goal_id % 4``): R^13, as in :class:`~torchrl_sosf.envs.AxesEnv`. The paper's
+  R^8 does not say which goal is active, so no single policy could serve several goals from it.
+  ``variant="hard"``: ``observation`` = end-effector xyz and goal xyz (R^6).
   Both variants also expose ``position`` (end-effector xyz) and ``goal_id``.
 
 The "end-effector" is Metaworld's hand body (``SawyerXYZEnv.get_endeff_pos()``, the first three
@@ -193,7 +196,8 @@ class ReacherEnv(EnvBase):
 
     Args:
         batch_size: batch shape; one MuJoCo ``MjData`` per element (``()`` is a single env).
-        variant: ``"easy"`` (observation = distances to the 8 goals, R^8) or ``"hard"``
+        variant: ``"easy"`` (observation = distances to the 8 goals, the active goal's distance
+            and a one-hot of its slot ``goal_id % 4``, R^13) or ``"hard"``
             (observation = end-effector xyz + goal xyz, R^6).
         goals: ``"train"`` or ``"test"``: the set each episode's goal is drawn from
             (uniformly).
@@ -338,7 +342,7 @@ class ReacherEnv(EnvBase):
 
     def _make_specs(self):
         bs = self.batch_size
-        obs_dim = 8 if self.variant == "easy" else 6
+        obs_dim = 13 if self.variant == "easy" else 6
         self.observation_spec = Composite(
             observation=Unbounded(shape=(*bs, obs_dim), dtype=torch.float32, device=self.device),
             position=Unbounded(shape=(*bs, 3), dtype=torch.float32, device=self.device),
@@ -466,11 +470,14 @@ class ReacherEnv(EnvBase):
         return self._make_td(obs, dist, terminated, truncated, with_reward=True)
 
     def _observe(self):
-        """Observation [n, 8|6] and distance to the current goal [n] (float64 numpy)."""
+        """Observation [n, 13|6] and distance to the current goal [n] (float64 numpy)."""
         pos, gids = self._pos, self._goal_ids
         if self._easy:
-            obs = np.sqrt(np.square(pos[:, None, :] - self._goals_np[None]).sum(-1))
-            return obs, obs[self._arange, gids]
+            dists = np.sqrt(np.square(pos[:, None, :] - self._goals_np[None]).sum(-1))
+            active = dists[self._arange, gids]
+            # which goal is active: its slot in its own set (train k and test 4 + k share slot k)
+            slot = np.eye(4)[gids % 4]
+            return np.concatenate([dists, active[:, None], slot], axis=-1), active
         goal = self._goals_np[gids]
         return np.concatenate([pos, goal], axis=-1), np.sqrt(np.square(pos - goal).sum(-1))
 

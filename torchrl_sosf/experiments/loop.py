@@ -27,9 +27,12 @@ from tqdm.auto import tqdm
 
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import ModelConfig, TrainConfig, as_dict, validate
+from torchrl_sosf.experiments.episodes import EpisodeReturns
 from torchrl_sosf.modules import count_parameters
 
-__all__ = ["RunResult", "run", "save_checkpoint", "load_checkpoint", "evaluate"]
+__all__ = [
+    "RunResult", "run", "save_checkpoint", "load_checkpoint", "evaluate", "evaluate_episodes",
+]
 
 # columns of metrics.csv besides the per-batch ones (absent before learning starts)
 _LOGGED_LOSS_KEYS = (
@@ -49,6 +52,10 @@ class RunResult:
     num_parameters: int
     checkpoint: Path
     metrics: Path
+    # mean return of the episodes that ended in the last `metric_window` training steps,
+    # and of the greedy evaluation's finished episodes (nan if none finished)
+    episode_return: float = math.nan
+    eval_episode_return: float = math.nan
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
@@ -70,11 +77,19 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 @torch.no_grad()
-def evaluate(model, env, steps: int) -> float:
-    """Mean reward per step of the greedy policy over ``steps`` steps of each env."""
+def evaluate_episodes(model, env, steps: int) -> tuple[float, float]:
+    """Greedy rollout of ``steps`` steps of each env: (mean reward per step, mean return
+    of the episodes that finished in it; nan if none did)."""
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(steps, policy=model, break_when_any_done=False)
-    return rollout["next", "reward"].mean().item()
+    returns = EpisodeReturns(window=rollout.numel())
+    returns.update(rollout if rollout.dim() > 1 else rollout.unsqueeze(0))
+    return rollout["next", "reward"].mean().item(), returns.mean()
+
+
+def evaluate(model, env, steps: int) -> float:
+    """Mean reward per step of the greedy policy over ``steps`` steps of each env."""
+    return evaluate_episodes(model, env, steps)[0]
 
 
 def _default_output_dir(cfg: TrainConfig) -> Path:
@@ -161,7 +176,8 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     frames = updates = 0
     next_eval = cfg.eval.interval_frames if cfg.eval.interval_frames else math.inf
     next_ckpt = cfg.checkpoint_interval_frames
-    eval_score = float("nan")
+    eval_score = eval_return = float("nan")
+    episodes = EpisodeReturns(cfg.metric_window)
     start = time.perf_counter()
     pbar = tqdm(
         total=cfg.collector.total_frames, unit="frame", disable=not cfg.progress,
@@ -188,6 +204,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
             explore.step(n)
             # time-major so that the window holds the most recent steps
             window.extend(data["next", "reward"].transpose(0, 1).reshape(-1).tolist())
+            episodes.update(data)
             buffer.extend(data.reshape(-1))
 
             sums: dict[str, float] = collections.defaultdict(float)
@@ -226,6 +243,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                 "updates": updates,
                 "train/reward_per_step": sum(window) / len(window),
                 "train/batch_reward_per_step": data["next", "reward"].mean().item(),
+                "train/episode_return": episodes.mean(),
                 "train/epsilon": explore.eps.item(),
                 "train/fps": frames / (time.perf_counter() - start),
             }
@@ -235,9 +253,10 @@ def run(cfg: TrainConfig | Any) -> RunResult:
             for k, v in last.items():
                 row[f"train/{k}"] = v
             if frames >= next_eval or frames >= cfg.collector.total_frames:
-                eval_score = evaluate(model, eval_env, cfg.eval.steps)
+                eval_score, eval_return = evaluate_episodes(model, eval_env, cfg.eval.steps)
                 next_eval += cfg.eval.interval_frames
             row["eval/reward_per_step"] = eval_score
+            row["eval/episode_return"] = eval_return
             if writer is None:  # columns fixed by the first row (+ losses absent before learning)
                 fields = sorted(
                     set(row) | {f"train/{k}" for k in _LOGGED_LOSS_KEYS},
@@ -272,11 +291,15 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         num_parameters=num_parameters,
         checkpoint=ckpt_path,
         metrics=metrics_path,
+        episode_return=episodes.mean(),
+        eval_episode_return=eval_return,
     )
     summary = {
         "score_reward_per_step_last_window": score,
         "metric_window": cfg.metric_window,
         "eval_reward_per_step": eval_score,
+        "episode_return_last_window": episodes.mean(),
+        "eval_episode_return": eval_return,
         "frames": frames,
         "updates": updates,
         "num_parameters": num_parameters,

@@ -1,10 +1,10 @@
-"""Reproduction of the paper's Axes table (Figure 3): Random, Linear SF, Second-Order SF.
+"""Reproduction of the paper's Figure 3 table (Axes, Reacher): Random, Linear SF, Second-Order SF.
 
 For every variant (easy, hard), model and seed: train on the train goals, then
 transfer to the test goals (Appendix E); the uniform-random baseline is rolled out
 on both goal sets. Writes, under ``output_dir``:
 
-* ``results.md``: the table in the paper's layout, ours (mean +- std over seeds)
+* ``results.md``: the table in the paper's layout (one environment), ours (mean +- std over seeds)
   beside the paper's figure in every cell, plus the parameter counts;
 * ``curves_<variant>_<phase>.png``: learning curves (mean line, std shading);
 * ``curves.csv``: the per-seed metrics the curves are drawn from;
@@ -30,9 +30,9 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
-from torchrl_sosf.experiments.config import TrainConfig, as_dict
+from torchrl_sosf.experiments.config import ConfigError, TrainConfig, as_dict
 
-__all__ = ["ReproduceConfig", "PAPER_AXES", "reproduce"]
+__all__ = ["ReproduceConfig", "PAPER", "PAPER_AXES", "PAPER_REACHER", "reproduce"]
 
 # Figure 3 of the paper, Axes columns: (variant, phase) -> model -> score
 PAPER_AXES: dict[tuple[str, str], dict[str, float]] = {
@@ -41,6 +41,30 @@ PAPER_AXES: dict[tuple[str, str], dict[str, float]] = {
     ("hard", "train"): {"random": -3.43, "linear": -1.58, "second_order": -1.33},
     ("hard", "transfer"): {"random": -3.43, "linear": -1.60, "second_order": -1.31},
 }
+# Reacher columns. Returns per episode (sum of -distance in metres), not per-step means:
+# the scripted greedy reach scores -6.4 per episode here, the paper's easy runs -6.3.
+PAPER_REACHER: dict[tuple[str, str], dict[str, float]] = {
+    ("easy", "train"): {"random": -78.48, "linear": -6.29, "second_order": -6.31},
+    ("easy", "transfer"): {"random": -78.48, "linear": -6.25, "second_order": -6.33},
+    ("hard", "train"): {"random": -78.48, "linear": -10.25, "second_order": -6.87},
+    ("hard", "transfer"): {"random": -78.48, "linear": -10.15, "second_order": -7.29},
+}
+PAPER = {"axes": PAPER_AXES, "reacher": PAPER_REACHER}
+# the paper's parameter counts, (linear, second-order)
+PAPER_PARAMETERS = {"axes": (5_704, 2_100), "reacher": (16_710, 7_318)}
+# what a cell's score is: (metrics.csv column, RunResult attribute, description)
+SCORES = {
+    "axes": (
+        "train/reward_per_step", "score",
+        "Mean reward per step over the last 1000 steps",
+    ),
+    "reacher": (
+        "train/episode_return", "episode_return",
+        "Mean return per episode (the sum of -distance in metres over the episode) of the "
+        "episodes that ended in the last 1000 steps",
+    ),
+}
+ENV_LABELS = {"axes": "Axes", "reacher": "Reacher"}
 MODEL_LABELS = {"random": "Random", "linear": "Linear SF", "second_order": "Second-Order SF"}
 MODELS = {
     "linear": {"name": "linear", "beta": 0.0, "feature_dim": 24},
@@ -52,6 +76,7 @@ MODELS = {
 class ReproduceConfig:
     """What to run; ``preset=fast`` shrinks everything for CI."""
 
+    environment: str = "axes"  # axes | reacher (`env` is a Hydra config group of train.py)
     output_dir: str = "docs/results/axes"
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     variants: list[str] = field(default_factory=lambda: ["easy", "hard"])
@@ -71,6 +96,7 @@ def _base_config(rc: ReproduceConfig, variant: str, model: str, seed: int, out: 
     from omegaconf import OmegaConf
 
     cfg = OmegaConf.structured(TrainConfig)
+    cfg.env.name = rc.environment
     cfg.env.variant = variant
     for k, v in MODELS[model].items():
         cfg.model[k] = v
@@ -96,7 +122,7 @@ def _run_chain(args: tuple) -> list[dict[str, Any]]:
     cfg.progress = rc.progress
     cfg.progress_position = slot + 1
     result = run(cfg)
-    rows.append(_row(variant, model, "train", seed, result))
+    rows.append(_row(variant, model, "train", seed, result, rc.environment))
 
     transfer_dir = root / "runs" / f"{variant}_{model}_seed{seed}_transfer"
     tcfg = _base_config(rc, variant, model, seed, transfer_dir)
@@ -107,48 +133,62 @@ def _run_chain(args: tuple) -> list[dict[str, Any]]:
     tcfg.exploration.annealing_frames = rc.transfer_annealing_frames
     tcfg.progress = rc.progress
     tcfg.progress_position = slot + 1
-    rows.append(_row(variant, model, "transfer", seed, run(tcfg)))
+    rows.append(_row(variant, model, "transfer", seed, run(tcfg), rc.environment))
     return rows
 
 
-def _row(variant, model, phase, seed, result) -> dict[str, Any]:
+def _row(variant, model, phase, seed, result, env: str = "axes") -> dict[str, Any]:
+    episodic = SCORES[env][1] == "episode_return"
     return {
         "variant": variant,
         "model": model,
         "phase": phase,
         "seed": seed,
-        "score": result.score,
-        "eval_score": result.eval_score,
+        "score": getattr(result, SCORES[env][1]),
+        "eval_score": result.eval_episode_return if episodic else result.eval_score,
         "num_parameters": result.num_parameters,
         "run_dir": str(result.output_dir),
     }
 
 
 def _random_baseline(rc: ReproduceConfig, variant: str, goals: str, seed: int, root: Path):
-    """Uniform-random policy: mean reward per step over the whole rollout, and a curve
-    of the 1000-step windows for the plots."""
-    from torchrl_sosf.envs import AxesEnv
+    """Uniform-random policy: its score over the whole rollout, and a curve of the
+    1000-step windows for the plots."""
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.episodes import EpisodeReturns
 
-    cfg = TrainConfig()
-    env = AxesEnv(batch_size=(cfg.env.num_envs,), variant=variant, goals=goals, seed=seed)
+    cfg = _base_config(rc, variant, "linear", seed, root)
+    cfg.env.goals = goals
+    env = builders.make_env(cfg.env, seed=seed)
     torch.manual_seed(seed)
-    rollout = env.rollout(rc.random_steps, break_when_any_done=False)
+    rollout = env.rollout(rc.random_steps, break_when_any_done=False)  # [num_envs, T]
+    env.close()
+    window, per_batch = cfg.metric_window, cfg.collector.frames_per_batch
+    steps_per_batch = max(1, per_batch // cfg.env.num_envs)
+    if SCORES[rc.environment][1] == "episode_return":
+        # every finished episode of the rollout, and the windowed mean batch by batch
+        score = EpisodeReturns(window=rollout.numel())
+        score.update(rollout)
+        curve, tracker = [], EpisodeReturns(window=window)
+        for i, chunk in enumerate(rollout.split(steps_per_batch, dim=1)):
+            tracker.update(chunk)
+            curve.append((min((i + 1) * per_batch, rollout.numel()), tracker.mean()))
+        return score.mean(), curve
     rewards = rollout["next", "reward"].squeeze(-1).transpose(0, 1).reshape(-1)  # time-major
-    window = cfg.metric_window
     # the policy is stationary, so average every step (random_steps x num_envs of them):
     # the last-1000-step window alone swings by +-0.3 between seeds
     score = rewards.mean().item()
-    per_batch = cfg.collector.frames_per_batch
     curve = [
-        (min((i + 1) * per_batch, len(rewards)), rewards[max(0, (i + 1) * per_batch - window):(i + 1) * per_batch].mean().item())
+        (min((i + 1) * per_batch, len(rewards)),
+         rewards[max(0, (i + 1) * per_batch - window):(i + 1) * per_batch].mean().item())
         for i in range(math.ceil(len(rewards) / per_batch))
     ]
     return score, curve
 
 
-def _read_curve(run_dir: str) -> list[tuple[int, float]]:
+def _read_curve(run_dir: str, column: str) -> list[tuple[int, float]]:
     with open(Path(run_dir) / "metrics.csv") as f:
-        return [(int(r["frames"]), float(r["train/reward_per_step"])) for r in csv.DictReader(f)]
+        return [(int(r["frames"]), float(r[column])) for r in csv.DictReader(f)]
 
 
 def _mean_std(values: list[float]) -> tuple[float, float]:
@@ -157,7 +197,7 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     return mean, std
 
 
-def _plot(curves, variant, phase, path: Path, random_score: float | None) -> None:
+def _plot(curves, variant, phase, path: Path, random_score: float | None, env: str = "axes") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -175,8 +215,11 @@ def _plot(curves, variant, phase, path: Path, random_score: float | None) -> Non
     if random_score is not None:
         ax.axhline(random_score, color="gray", ls="--", label="Random")
     ax.set_xlabel("frames")
-    ax.set_ylabel("mean reward per step (last 1000 steps)")
-    ax.set_title(f"Axes-{variant}, {phase}")
+    ax.set_ylabel(
+        "mean return per episode (last 1000 steps)" if SCORES[env][1] == "episode_return"
+        else "mean reward per step (last 1000 steps)"
+    )
+    ax.set_title(f"{ENV_LABELS[env]}-{variant}, {phase}")
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right")
     fig.tight_layout()
@@ -184,9 +227,15 @@ def _plot(curves, variant, phase, path: Path, random_score: float | None) -> Non
     plt.close(fig)
 
 
-def _checks(scores, elapsed: float) -> list[str]:
-    """The issue's acceptance checks, each PASS / FAIL with the numbers behind it."""
+def _checks(scores, elapsed: float, env: str = "axes") -> list[str]:
+    """The issue's acceptance checks, each PASS / FAIL with the numbers behind it.
+
+    Axes: the reproduction issue's thresholds. Reacher has none in its issue; the same
+    claims are checked at the same relative tolerance (0.15 / 1.3, about 12 %)."""
     ms = {k: _mean_std(v) for k, v in scores.items() if v}
+    paper = PAPER[env]
+    if env == "reacher":
+        return _relative_checks(ms, paper, elapsed)
     out = ["", "Checks (the reproduction issue's criteria):", "",
            "| Check | Ours | Result |", "|---|---|---|"]
 
@@ -205,9 +254,9 @@ def _checks(scores, elapsed: float) -> list[str]:
         for phase in ("train", "transfer"):
             ours = ms.get(("easy", phase, model))
             if ours:
-                paper = PAPER_AXES[("easy", phase)][model]
-                add(f"{MODEL_LABELS[model]}, easy {phase}: within 0.15 of {paper:.2f}",
-                    f"{ours[0]:.3f}", abs(ours[0] - paper) <= 0.15)
+                ref = paper[("easy", phase)][model]
+                add(f"{MODEL_LABELS[model]}, easy {phase}: within 0.15 of {ref:.2f}",
+                    f"{ours[0]:.3f}", abs(ours[0] - ref) <= 0.15)
     for (variant, phase, model), (mean, _) in sorted(ms.items()):
         if model == "random":
             add(f"Random, {variant} {phase}: within 0.1 of -3.43", f"{mean:.3f}",
@@ -216,8 +265,35 @@ def _checks(scores, elapsed: float) -> list[str]:
     return out
 
 
+def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list[str]:
+    out = ["", f"Checks (the paper's claims, each within {tolerance:.0%} of its figure):", "",
+           "| Check | Ours | Result |", "|---|---|---|"]
+
+    def add(name, detail, ok):
+        out.append(f"| {name} | {detail} | {'PASS' if ok else 'FAIL'} |")
+
+    for phase in ("train", "transfer"):
+        so, lin = ms.get(("hard", phase, "second_order")), ms.get(("hard", phase, "linear"))
+        if so and lin:
+            margin = max(so[1], lin[1])
+            add(f"Second-Order beats Linear SF, hard {phase}, by > max std",
+                f"{so[0] - lin[0]:+.2f} vs {margin:.2f}", so[0] - lin[0] > margin)
+    for (variant, phase, model), (mean, _) in sorted(ms.items()):
+        ref = paper[(variant, phase)][model]
+        add(f"{MODEL_LABELS[model]}, {variant} {phase}: within {tolerance:.0%} of {ref:.2f}",
+            f"{mean:.2f}", abs(mean - ref) <= tolerance * abs(ref))
+    add("Wall time < 60 min", f"{elapsed / 60:.1f} min", elapsed < 3600)
+    return out
+
+
 def reproduce(rc: ReproduceConfig) -> Path:
     """Runs every cell and writes the table, curves and raw metrics; returns the table path."""
+    if rc.environment not in PAPER:
+        raise ConfigError(f"environment must be one of {tuple(PAPER)}, got {rc.environment!r}")
+    for name, allowed in (("variants", ("easy", "hard")), ("models", tuple(MODELS))):
+        bad = [v for v in getattr(rc, name) if v not in allowed]
+        if bad or not getattr(rc, name):
+            raise ConfigError(f"{name} must be a non-empty list of {allowed}, got {getattr(rc, name)!r}")
     root = Path(rc.output_dir)
     root.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -261,10 +337,14 @@ def reproduce(rc: ReproduceConfig) -> Path:
     curves: dict[tuple[str, str], dict[str, list]] = defaultdict(lambda: defaultdict(list))
     with open(root / "curves.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["variant", "model", "phase", "seed", "frames", "reward_per_step_last1000"])
+        value_name = (
+            "episode_return_last1000" if SCORES[rc.environment][1] == "episode_return"
+            else "reward_per_step_last1000"
+        )
+        w.writerow(["variant", "model", "phase", "seed", "frames", value_name])
         for r in rows:
             curve = (
-                _read_curve(r["run_dir"]) if r["model"] != "random"
+                _read_curve(r["run_dir"], SCORES[rc.environment][0]) if r["model"] != "random"
                 else random_curves[(r["variant"], r["phase"])][rc.seeds.index(r["seed"])]
             )
             if r["model"] != "random":
@@ -282,14 +362,14 @@ def reproduce(rc: ReproduceConfig) -> Path:
     # -- curves --------------------------------------------------------------------
     for (v, phase), per_model in curves.items():
         random_score = _mean_std(scores[(v, phase, "random")])[0]
-        _plot(per_model, v, phase, root / f"curves_{v}_{phase}.png", random_score)
+        _plot(per_model, v, phase, root / f"curves_{v}_{phase}.png", random_score, rc.environment)
 
     # -- table ---------------------------------------------------------------------
     cols = [(v, p) for v in rc.variants for p in ("train", "transfer")]
     lines = [
-        "# Axes: reproduction of Figure 3",
+        f"# {ENV_LABELS[rc.environment]}: reproduction of Figure 3",
         "",
-        "Mean reward per step over the last 1000 steps, mean +- std over seeds "
+        f"{SCORES[rc.environment][2]}, mean +- std over seeds "
         f"{rc.seeds}; paper's figure in brackets.",
         "",
         "| Model | " + " | ".join(f"{v.capitalize()} {p}" for v, p in cols) + " |",
@@ -303,13 +383,14 @@ def reproduce(rc: ReproduceConfig) -> Path:
                 cells.append("-")
                 continue
             mean, std = _mean_std(vals)
-            cells.append(f"{mean:.2f} +- {std:.2f} ({PAPER_AXES[(v, p)][model]:.2f})")
+            cells.append(f"{mean:.2f} +- {std:.2f} ({PAPER[rc.environment][(v, p)][model]:.2f})")
         lines.append(f"| {MODEL_LABELS[model]} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Parameters (ours; the paper reports 2,100 second-order and 5,704 linear):",
+        f"Parameters (ours; the paper reports {PAPER_PARAMETERS[rc.environment][1]:,} second-order "
+        f"and {PAPER_PARAMETERS[rc.environment][0]:,} linear):",
         "",
-        "| Model | " + " | ".join(f"Axes-{v}" for v in rc.variants) + " |",
+        "| Model | " + " | ".join(f"{ENV_LABELS[rc.environment]}-{v}" for v in rc.variants) + " |",
         "|---|" + "---|" * len(rc.variants),
     ]
     for model in rc.models:
@@ -318,7 +399,7 @@ def reproduce(rc: ReproduceConfig) -> Path:
             + " | ".join(f"{params.get((v, model), 0):,}" for v in rc.variants)
             + " |"
         )
-    lines += _checks(scores, elapsed)
+    lines += _checks(scores, elapsed, rc.environment)
     lines += [
         "",
         f"Wall time: {elapsed / 60:.1f} min with {workers} worker(s); "

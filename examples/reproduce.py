@@ -1,11 +1,13 @@
-"""Reproduce the paper's Axes results (Figure 3) with one command.
+"""Reproduce the paper's Figure 3 table (Axes or Reacher) with one command.
 
-    python examples/reproduce_axes.py               # 3 seeds, paper's schedule -> docs/results/axes
-    python examples/reproduce_axes.py preset=fast   # reduced size, a few minutes
-    python examples/reproduce_axes.py workers=1 seeds=[0]
+    python examples/reproduce.py                       # Axes, 3 seeds -> docs/results/axes
+    python examples/reproduce.py preset=fast           # Axes, reduced size, a few minutes
+    python examples/reproduce.py preset=reacher        # Reacher, 3 seeds -> docs/results/reacher
+    python examples/reproduce.py preset=reacher_fast   # Reacher, reduced size
+    python examples/reproduce.py workers=1 seeds=[0]
 
-Trains Linear SF (beta=0, z=24) and Second-Order SF (beta=1, z=8) on Axes easy and
-hard, transfers each to the test goals (Appendix E), rolls out the random baseline,
+Trains Linear SF (beta=0, z=24) and Second-Order SF (beta=1, z=8) on the easy and
+hard variants, transfers each to the test goals (Appendix E), rolls out the random baseline,
 and writes results.md (our figure beside the paper's in every cell), learning-curve
 PNGs, the per-seed CSVs they come from, and every run's resolved config.
 """

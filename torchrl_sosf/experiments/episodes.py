@@ -1,0 +1,95 @@
+"""Per-episode returns of a batched collector's output.
+
+The paper reports Reacher (and Doom) scores as returns: the sum of the rewards of an
+episode, averaged over the episodes that ended in the last 1000 steps. A TorchRL
+collector hands out ``[num_envs, T]`` batches whose episodes straddle batch
+boundaries, so :class:`EpisodeReturns` keeps one running sum per env across batches.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import torch
+from tensordict import TensorDictBase
+
+__all__ = ["EpisodeReturns"]
+
+
+class EpisodeReturns:
+    """Running per-env sums of reward; the returns of the episodes that ended recently.
+
+    Args:
+        window: a return counts for :meth:`mean` if its episode ended within the last
+            ``window`` frames (all envs together), like the per-step reward window.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> tracker = EpisodeReturns(window=1000)
+        >>> reward = torch.tensor([[1.0, 1.0, 1.0], [2.0, 2.0, 2.0]]).unsqueeze(-1)
+        >>> done = torch.tensor([[False, True, False], [False, False, False]]).unsqueeze(-1)
+        >>> batch = TensorDict({"next": {"reward": reward, "done": done}}, batch_size=[2, 3])
+        >>> tracker.update(batch)
+        >>> tracker.mean()  # env 0 finished an episode of two steps
+        2.0
+        >>> tracker.update(batch)  # env 0: 1 + 1 + 1 (carried over), then 1 + 1 + 1 ...
+        >>> tracker.returns()
+        [2.0, 3.0]
+    """
+
+    def __init__(self, window: int = 1000) -> None:
+        if window <= 0:
+            raise ValueError(f"window must be a positive integer, got {window!r}")
+        self.window = window
+        self._running: torch.Tensor | None = None
+        self._frames = 0
+        # (frame count when the episode ended, its return), oldest first
+        self._ended: collections.deque[tuple[int, float]] = collections.deque()
+
+    def update(self, batch: TensorDictBase) -> None:
+        """Adds a collector batch of shape ``[num_envs, T]`` (or ``[T]`` for one env)."""
+        reward = batch.get(("next", "reward"))
+        done = batch.get(("next", "done"))
+        if reward.shape[-1] == 1:
+            reward, done = reward.squeeze(-1), done.squeeze(-1)
+        if reward.dim() == 1:
+            reward, done = reward.unsqueeze(0), done.unsqueeze(0)
+        reward = reward.detach().to("cpu", torch.float64)
+        done = done.to("cpu")
+        num_envs, steps = reward.shape
+        if self._running is None or self._running.shape[0] != num_envs:
+            self._running = torch.zeros(num_envs, dtype=torch.float64)
+        for t in range(steps):  # T is short (frames_per_batch / num_envs)
+            self._running += reward[:, t]
+            ended = done[:, t].nonzero().flatten()
+            frame = self._frames + (t + 1) * num_envs
+            for i in ended.tolist():
+                self._ended.append((frame, float(self._running[i])))
+            self._running[ended] = 0.0
+        self._frames += num_envs * steps
+        while self._ended and self._ended[0][0] <= self._frames - self.window:
+            self._ended.popleft()
+
+    def returns(self) -> list[float]:
+        """Returns of the episodes that ended within the last ``window`` frames."""
+        return [r for _, r in self._ended]
+
+    def mean(self) -> float:
+        """Their mean; ``nan`` while no episode ended in the window."""
+        values = self.returns()
+        return sum(values) / len(values) if values else math.nan
+
+    def state_dict(self) -> dict:
+        """What a checkpoint needs to continue the running sums exactly."""
+        return {
+            "running": None if self._running is None else self._running.clone(),
+            "frames": self._frames,
+            "ended": list(self._ended),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self._running = None if state["running"] is None else state["running"].clone()
+        self._frames = int(state["frames"])
+        self._ended = collections.deque((int(f), float(r)) for f, r in state["ended"])
