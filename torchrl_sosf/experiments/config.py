@@ -156,7 +156,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # cpu | cuda | cuda:N | auto
     output_dir: Optional[str] = None  # None: Hydra's run dir, else runs/<time>
-    metric_window: int = 1_000  # "mean reward per step over the last N steps"
+    metric_window: int = 1_000  # "mean reward per step over the last N steps" (episode returns: N steps per env)
     progress: bool = True  # tqdm progress bar
     progress_position: int = 0  # tqdm row, when several runs share a terminal
     checkpoint_interval_frames: int = 50_000

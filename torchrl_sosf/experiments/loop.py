@@ -52,7 +52,7 @@ class RunResult:
     num_parameters: int
     checkpoint: Path
     metrics: Path
-    # mean return of the episodes that ended in the last `metric_window` training steps,
+    # mean return of the episodes that ended in the last `metric_window` steps of each env,
     # and of the greedy evaluation's finished episodes (nan if none finished)
     episode_return: float = math.nan
     eval_episode_return: float = math.nan
@@ -177,7 +177,9 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     next_eval = cfg.eval.interval_frames if cfg.eval.interval_frames else math.inf
     next_ckpt = cfg.checkpoint_interval_frames
     eval_score = eval_return = float("nan")
-    episodes = EpisodeReturns(cfg.metric_window)
+    # episodes that ended in the last `metric_window` steps of each env: a window of
+    # `metric_window` frames would often hold none when the envs truncate in lockstep
+    episodes = EpisodeReturns(cfg.metric_window * cfg.env.num_envs)
     start = time.perf_counter()
     pbar = tqdm(
         total=cfg.collector.total_frames, unit="frame", disable=not cfg.progress,

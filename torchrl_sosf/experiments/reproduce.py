@@ -61,7 +61,7 @@ SCORES = {
     "reacher": (
         "train/episode_return", "episode_return",
         "Mean return per episode (the sum of -distance in metres over the episode) of the "
-        "episodes that ended in the last 1000 steps",
+        "episodes that ended in the last 1000 steps of each training env",
     ),
 }
 ENV_LABELS = {"axes": "Axes", "reacher": "Reacher"}
