@@ -232,5 +232,5 @@ def make_logger(cfg: TrainConfig, output_dir: Path, name: str) -> Logger | None:
     kwargs = {}
     if backend == "wandb":
         os.environ.setdefault("WANDB_MODE", cfg.logger.wandb_mode)
-        kwargs = {"project": cfg.logger.project, "offline": cfg.logger.wandb_mode == "offline"}
+        kwargs = {"wandb_kwargs": {"project": cfg.logger.project, "offline": cfg.logger.wandb_mode == "offline"}}
     return get_logger(backend, logger_name=str(output_dir / "logs"), experiment_name=name, **kwargs)
