@@ -1,0 +1,67 @@
+"""`sosf-plot` / examples/plot_run.py: a real run's metrics.csv becomes PNG plots."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib.image
+import pytest
+
+from torchrl_sosf.experiments import TrainConfig, run
+from torchrl_sosf.experiments.plots import main, plot_run, read_metrics
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    cfg = TrainConfig()
+    cfg.env.num_envs = 16
+    cfg.collector.total_frames, cfg.collector.frames_per_batch = 4 * 256, 256
+    cfg.collector.init_random_frames = 512
+    cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
+    cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 512, 4, 5
+    cfg.output_dir, cfg.progress, cfg.logger.backend = str(out), False, "none"
+    run(cfg)
+    return out
+
+
+def test_script_writes_the_standard_plots(run_dir, tmp_path):
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "plot_run.py"), str(run_dir), "--out", str(tmp_path)],
+        capture_output=True, text=True, check=True,
+    )
+    printed = [Path(line) for line in proc.stdout.split()]
+    names = sorted(p.name for p in printed)
+    assert names == ["diagnostics.png", "learning_curve.png", "losses.png"]
+    for p in printed:
+        img = matplotlib.image.imread(p)
+        assert p.parent == tmp_path and img.ndim == 3 and img.shape[0] > 200
+        assert img[..., :3].std() > 0.01  # not a blank canvas
+
+
+def test_read_metrics_matches_the_csv(run_dir):
+    m = read_metrics(run_dir / "metrics.csv")
+    rows = list(csv.DictReader(open(run_dir / "metrics.csv")))
+    assert m["frames"] == [256.0, 512.0, 768.0, 1024.0]
+    assert m["train/loss_psi"][1] == float(rows[1]["train/loss_psi"])
+    # no update before init_random_frames: the first batch has no loss
+    assert m["train/loss_psi"][0] != m["train/loss_psi"][0]  # nan
+
+
+def test_default_out_dir_and_skips_empty_plots(tmp_path):
+    (tmp_path / "metrics.csv").write_text("frames,train/reward_per_step\n10,-3\n20,-2\n")
+    paths = main([str(tmp_path)])
+    assert [p.relative_to(tmp_path).as_posix() for p in paths] == ["plots/learning_curve.png"]
+
+
+def test_bad_input_names_the_problem(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no metrics.csv"):
+        plot_run(tmp_path)
+    (tmp_path / "metrics.csv").write_text("frames,foo\n1,2\n")
+    with pytest.raises(ValueError, match="no reward or loss values"):
+        plot_run(tmp_path)

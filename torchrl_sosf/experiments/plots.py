@@ -1,0 +1,159 @@
+"""Standard plots of one run: its ``metrics.csv`` -> learning curve, losses, diagnostics PNGs.
+
+Command line (installed as ``sosf-plot``; also ``python examples/plot_run.py``)::
+
+    sosf-plot runs/<run>                 # writes runs/<run>/plots/*.png
+    sosf-plot runs/<run>/metrics.csv --out figures/
+
+Examples:
+    >>> import csv, tempfile
+    >>> from pathlib import Path
+    >>> run_dir = Path(tempfile.mkdtemp())
+    >>> with open(run_dir / "metrics.csv", "w", newline="") as f:
+    ...     w = csv.writer(f)
+    ...     w.writerow(["frames", "train/reward_per_step", "eval/reward_per_step", "train/loss_psi"])
+    ...     w.writerows([[1024, -3.4, "nan", ""], [2048, -2.0, -1.5, 0.3], [3072, -1.4, -1.2, 0.1]])
+    >>> paths = plot_run(run_dir)
+    >>> sorted(p.name for p in paths)
+    ['learning_curve.png', 'losses.png']
+    >>> read_metrics(run_dir / "metrics.csv")["train/loss_psi"]  # empty cells -> nan
+    [nan, 0.3, 0.1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["read_metrics", "plot_run", "main", "LOSS_KEYS", "DIAGNOSTIC_KEYS"]
+
+LOSS_KEYS = ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction")
+DIAGNOSTIC_KEYS = (
+    "td_error_psi", "td_error_lambda", "lambda_trace", "reward_error", "psi_norm", "epsilon", "fps",
+)
+
+
+def _float(cell: str) -> float:
+    try:
+        return float(cell)
+    except ValueError:  # empty cell: the value was not logged for that batch
+        return math.nan
+
+
+def read_metrics(path: str | Path) -> dict[str, list[float]]:
+    """Reads a run's ``metrics.csv`` into ``{column: values}`` (missing cells are nan)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"metrics: no metrics.csv at {str(path)!r}")
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows or "frames" not in rows[0]:
+        raise ValueError(f"metrics: {str(path)!r} has no rows or no 'frames' column")
+    return {key: [_float(r[key] or "") for r in rows] for key in rows[0]}
+
+
+def _has_data(values: Sequence[float]) -> bool:
+    return any(math.isfinite(v) for v in values)
+
+
+def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120) -> list[Path]:
+    """Writes the standard plots of a run; returns the PNG paths.
+
+    Args:
+        run: a run folder (holding ``metrics.csv``) or the CSV itself.
+        out_dir: where the PNGs go. Default ``<run folder>/plots``.
+        dpi: resolution of the PNGs.
+
+    Writes ``learning_curve.png`` (mean training reward per step over the last
+    ``metric_window`` steps, the paper's metric, and the greedy evaluation),
+    ``losses.png`` (the four loss terms, log scale) and, where the run logged them,
+    ``diagnostics.png`` (TD errors, tr(Lambda), reward-prediction error, ||psi||,
+    epsilon, frames/s). Plots without data are skipped.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display needed
+    import matplotlib.pyplot as plt
+
+    run = Path(run)
+    csv_path = run if run.suffix == ".csv" else run / "metrics.csv"
+    out = Path(out_dir) if out_dir is not None else csv_path.parent / "plots"
+    out.mkdir(parents=True, exist_ok=True)
+    m = read_metrics(csv_path)
+    frames = m["frames"]
+    title = csv_path.parent.name
+    written: list[Path] = []
+
+    def save(fig, name: str) -> None:
+        fig.suptitle(title, fontsize=9)
+        fig.tight_layout()
+        path = out / name
+        fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+        written.append(path)
+
+    curves = [(k, lbl) for k, lbl in (
+        ("train/reward_per_step", "train (epsilon-greedy, last window)"),
+        ("eval/reward_per_step", "greedy evaluation"),
+    ) if k in m and _has_data(m[k])]
+    if curves:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for key, label in curves:
+            pts = [(f, v) for f, v in zip(frames, m[key]) if math.isfinite(v)]
+            ax.plot(*zip(*pts), label=label, marker="o" if key.startswith("eval") else None)
+        ax.set_xlabel("frames")
+        ax.set_ylabel("mean reward per step")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        save(fig, "learning_curve.png")
+
+    losses = [k for k in LOSS_KEYS if _has_data(m.get(f"train/{k}", []))]
+    if losses:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for key in losses:
+            ax.plot(frames, m[f"train/{key}"], label=key)
+        ax.set_yscale("log")
+        ax.set_xlabel("frames")
+        ax.set_ylabel("loss (mean over the batch's updates)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        save(fig, "losses.png")
+
+    diags = [k for k in DIAGNOSTIC_KEYS if _has_data(m.get(f"train/{k}", []))]
+    if diags:
+        cols = 3
+        rows = math.ceil(len(diags) / cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), squeeze=False)
+        for ax, key in zip(axes.flat, diags):
+            ax.plot(frames, m[f"train/{key}"])
+            ax.set_title(key, fontsize=9)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+        for ax in list(axes.flat)[len(diags):]:
+            ax.axis("off")
+        save(fig, "diagnostics.png")
+    if not written:
+        raise ValueError(f"metrics: {str(csv_path)!r} has no reward or loss values to plot")
+    return written
+
+
+def main(argv: Sequence[str] | None = None) -> list[Path]:
+    """``sosf-plot RUN [--out DIR]``: plots a run and prints the PNG paths."""
+    parser = argparse.ArgumentParser(
+        prog="sosf-plot", description="Plot a torchrl-sosf run's metrics.csv as PNGs."
+    )
+    parser.add_argument("run", help="run folder (holding metrics.csv) or the CSV file")
+    parser.add_argument("--out", default=None, help="output folder (default: <run>/plots)")
+    parser.add_argument("--dpi", type=int, default=120)
+    args = parser.parse_args(argv)
+    paths = plot_run(args.run, args.out, dpi=args.dpi)
+    for p in paths:
+        print(p)
+    return paths
+
+
+if __name__ == "__main__":
+    main()
