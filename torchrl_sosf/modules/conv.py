@@ -183,7 +183,8 @@ class PixelDecoder(nn.Module):
         in_channels: channels of the seed (input of the first transposed conv).
         layers: ``(out_channels, kernel)`` per transposed convolution; the last
             ``out_channels`` is replaced by ``C``.
-        strides, padding: one per layer.
+        strides: one per layer.
+        padding: one per layer.
 
     Examples:
         >>> dec = PixelDecoder((12, 84, 84), 32, in_channels=32, layers=((16, 4), (3, 8)),

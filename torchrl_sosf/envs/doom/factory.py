@@ -45,7 +45,8 @@ def make_doom_env(
         max_steps: agent steps before truncation. Default 500 (2,500 tics, ~71 s).
         frame_stack: frames stacked. Default 4.
         size: output side (or ``(width, height)``). Default 84.
-        resize_mode, antialias: see :class:`TorchResize`.
+        resize_mode: see :class:`TorchResize`.
+        antialias: see :class:`TorchResize`.
         resize_uint8: resize the ``uint8`` frame before ``ToTensorImage`` (default,
             ~3x cheaper: PyTorch's channels-last ``uint8`` bilinear kernel). ``False``
             converts to float first and resizes the float image (``ToTensorImage``
