@@ -129,6 +129,15 @@ def make_metaworld_reach_env(goal: np.ndarray | None = None, inert_puck: bool = 
     checked to be far from the goal (which rules out ``reset_model``'s endless loop) and, if
     ``inert_puck``, made inert (no contacts, gravity compensated, invisible). The site Metaworld
     uses to show its goal is hidden. ``max_path_length`` is lifted so ``step()`` never raises.
+
+    Examples:
+        >>> env = make_metaworld_reach_env(GOAL_POSITIONS[3])
+        >>> bool(np.allclose(env._target_pos, GOAL_POSITIONS[3]))
+        True
+        >>> obs, reward, *_ = env.step(np.zeros(4, dtype=np.float32))
+        >>> obs.shape
+        (39,)
+        >>> env.close()
     """
     goal = GOAL_POSITIONS[0] if goal is None else np.asarray(goal, dtype=np.float64)
     _check_puck_clear(goal[None])

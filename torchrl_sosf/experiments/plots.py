@@ -11,7 +11,7 @@ Examples:
     >>> run_dir = Path(tempfile.mkdtemp())
     >>> with open(run_dir / "metrics.csv", "w", newline="") as f:
     ...     w = csv.writer(f)
-    ...     w.writerow(["frames", "train/reward_per_step", "eval/reward_per_step", "train/loss_psi"])
+    ...     _ = w.writerow(["frames", "train/reward_per_step", "eval/reward_per_step", "train/loss_psi"])
     ...     w.writerows([[1024, -3.4, "nan", ""], [2048, -2.0, -1.5, 0.3], [3072, -1.4, -1.2, 0.1]])
     >>> paths = plot_run(run_dir)
     >>> sorted(p.name for p in paths)
@@ -44,7 +44,16 @@ def _float(cell: str) -> float:
 
 
 def read_metrics(path: str | Path) -> dict[str, list[float]]:
-    """Reads a run's ``metrics.csv`` into ``{column: values}`` (missing cells are nan)."""
+    r"""Reads a run's ``metrics.csv`` into ``{column: values}`` (missing cells are nan).
+
+    Examples:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> path = Path(tempfile.mkdtemp()) / "metrics.csv"
+        >>> _ = path.write_text("frames,train/loss_psi\n1024,\n2048,0.5\n")
+        >>> read_metrics(path)
+        {'frames': [1024.0, 2048.0], 'train/loss_psi': [nan, 0.5]}
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"metrics: no metrics.csv at {str(path)!r}")
@@ -60,7 +69,7 @@ def _has_data(values: Sequence[float]) -> bool:
 
 
 def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120) -> list[Path]:
-    """Writes the standard plots of a run; returns the PNG paths.
+    r"""Writes the standard plots of a run; returns the PNG paths.
 
     Args:
         run: a run folder (holding ``metrics.csv``) or the CSV itself.
@@ -72,6 +81,15 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
     ``losses.png`` (the four loss terms, log scale) and, where the run logged them,
     ``diagnostics.png`` (TD errors, tr(Lambda), reward-prediction error, ||psi||,
     epsilon, frames/s). Plots without data are skipped.
+
+    Examples:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> run_dir = Path(tempfile.mkdtemp())
+        >>> _ = (run_dir / "metrics.csv").write_text(
+        ...     "frames,train/reward_per_step,train/psi_norm\n1024,-3.4,1.0\n2048,-2.1,2.5\n")
+        >>> [p.relative_to(run_dir).as_posix() for p in plot_run(run_dir)]
+        ['plots/learning_curve.png', 'plots/diagnostics.png']
     """
     import matplotlib
 
@@ -141,7 +159,16 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
 
 
 def main(argv: Sequence[str] | None = None) -> list[Path]:
-    """``sosf-plot RUN [--out DIR]``: plots a run and prints the PNG paths."""
+    r"""``sosf-plot RUN [--out DIR]``: plots a run and prints the PNG paths.
+
+    Examples:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> run_dir = Path(tempfile.mkdtemp())
+        >>> _ = (run_dir / "metrics.csv").write_text("frames,train/loss_psi\n1,0.5\n2,0.25\n")
+        >>> paths = main([str(run_dir), "--out", str(run_dir / "figs")])  # doctest: +ELLIPSIS
+        /.../figs/losses.png
+    """
     parser = argparse.ArgumentParser(
         prog="sosf-plot", description="Plot a torchrl-sosf run's metrics.csv as PNGs."
     )

@@ -79,7 +79,15 @@ CONV_PRESETS: dict[str, dict] = {
 
 
 def to_float_pixels(x: torch.Tensor) -> torch.Tensor:
-    """``uint8`` ``[0, 255]`` -> ``float32`` ``[0, 1]``; float tensors pass through."""
+    """``uint8`` ``[0, 255]`` -> ``float32`` ``[0, 1]``; float tensors pass through.
+
+    Examples:
+        >>> to_float_pixels(torch.tensor([0, 51, 255], dtype=torch.uint8))
+        tensor([0.0000, 0.2000, 1.0000])
+        >>> x = torch.rand(3)
+        >>> to_float_pixels(x) is x
+        True
+    """
     if x.dtype == torch.uint8:
         return x.to(torch.float32).div_(255.0)
     if not torch.is_floating_point(x):

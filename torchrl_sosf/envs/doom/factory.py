@@ -57,6 +57,15 @@ def make_doom_env(
             divide by 255 in the model). ``uint8`` needs ``resize_uint8=True``.
         reward_sum: add ``RewardSum``. Default ``True``.
         **env_kwargs: passed to :class:`DoomEnv` (``map_name``, ``goal``, ``seed``...).
+
+    Examples:
+        >>> env = make_doom_env(max_steps=10, seed=0)
+        >>> td = env.rollout(3)
+        >>> td["pixels"].shape, td["pixels"].dtype  # 4 stacked RGB frames, channels first
+        (torch.Size([3, 12, 84, 84]), torch.float32)
+        >>> td["next", "step_count"][-1].item()
+        3
+        >>> env.close()
     """
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
         raise ValueError(f"max_steps must be an int >= 1; got {max_steps!r}")

@@ -60,7 +60,15 @@ _DOOR_OPEN = 11  # Door_Open(tag, speed, lighttag): opens and stays open.
 
 @dataclass(frozen=True)
 class Rect:
-    """Axis-aligned rectangle ``[x0, x1] x [y0, y1]`` in map units."""
+    """Axis-aligned rectangle ``[x0, x1] x [y0, y1]`` in map units.
+
+    Examples:
+        >>> r = Rect(0, 0, 512, 256)
+        >>> r.width, r.height, r.center
+        (512, 256, (256.0, 128.0))
+        >>> r.contains(512, 100), r.contains(513, 100), r.contains(513, 100, tol=1)
+        (True, False, True)
+    """
 
     x0: float
     y0: float
@@ -87,7 +95,13 @@ class Rect:
 
 @dataclass(frozen=True)
 class Room:
-    """One room: its floor rectangle, the region where spawns are drawn, its look."""
+    """One room: its floor rectangle, the region where spawns are drawn, its look.
+
+    Examples:
+        >>> room = four_rooms_layout().rooms[0]
+        >>> room.index, room.rect, room.spawn
+        (0, Rect(x0=0, y0=0, x1=512, y1=512), Rect(x0=64, y0=64, x1=448, y1=448))
+    """
 
     index: int
     name: str
@@ -103,6 +117,11 @@ class Door:
 
     ``axis`` is the direction one walks through it: ``"x"`` (east-west door) or
     ``"y"`` (north-south door).
+
+    Examples:
+        >>> door = four_rooms_layout().doors[0]  # in the wall between rooms 0 and 1
+        >>> door.rooms, door.axis, door.rect
+        ((0, 1), 'x', Rect(x0=512, y0=192, x1=544, y1=320))
     """
 
     index: int
@@ -113,7 +132,19 @@ class Door:
 
 @dataclass(frozen=True)
 class FourRoomsLayout:
-    """Geometry and parameters of the generated four-room map."""
+    """Geometry and parameters of the generated four-room map.
+
+    Build it with :func:`four_rooms_layout`.
+
+    Examples:
+        >>> layout = four_rooms_layout()
+        >>> layout.bounds  # 2 x 2 rooms of 512 with 32-unit walls
+        Rect(x0=0, y0=0, x1=1056, y1=1056)
+        >>> layout.room_of(800, 100), layout.room_of(528, 256)  # room 1; inside a door
+        (1, None)
+        >>> len(layout.spawn_regions), layout.player_start
+        (4, (256.0, 256.0))
+    """
 
     room_size: int
     wall: int
@@ -171,6 +202,17 @@ def four_rooms_layout(
         door_speed: door speed in 1/8 map units per tic.
         door_delay: tics a raised door waits before closing (``"raise"`` only).
         light: sector light level (0-255).
+
+    Examples:
+        >>> layout = four_rooms_layout(room_size=384, door_width=96)
+        >>> [r.name for r in layout.rooms] == [r.name for r in four_rooms_layout().rooms]
+        True
+        >>> layout.doors[2].rect  # between rooms 0 and 2, centred on the wall
+        Rect(x0=144, y0=384, x1=240, y1=416)
+        >>> four_rooms_layout(door_mode="slide")
+        Traceback (most recent call last):
+        ...
+        ValueError: door_mode must be one of 'raise', 'open'; got 'slide'
     """
     _check_int("room_size", room_size, 256, 4096)
     _check_int("wall", wall, 8, 256)
@@ -342,7 +384,15 @@ def _room_outline(layout: FourRoomsLayout, room: Room):
 
 
 def build_textmap(layout: FourRoomsLayout) -> str:
-    """UDMF ``TEXTMAP`` (namespace ``zdoom``) of the four-room map."""
+    """UDMF ``TEXTMAP`` (namespace ``zdoom``) of the four-room map.
+
+    Examples:
+        >>> text = build_textmap(four_rooms_layout())
+        >>> text.splitlines()[0]
+        'namespace = "zdoom";'
+        >>> text.count("sector") >= 8  # 4 rooms + 4 doors
+        True
+    """
     m = _MapBuilder()
     room_sectors = [
         m.sector(
@@ -421,6 +471,10 @@ def build_decorate() -> str:
     The Freedoom soulsphere sprite (a bright yellow orb), scaled 1.5x. Picking it up
     counts as an item (``ITEMCOUNT`` goes up by one) and exits the map, which ends the
     ViZDoom episode.
+
+    Examples:
+        >>> GOAL_CLASS in build_decorate()
+        True
     """
     return f"""ACTOR {GOAL_CLASS} : CustomInventory
 {{
@@ -445,7 +499,13 @@ def build_decorate() -> str:
 
 
 def build_wad_bytes(lumps: list[tuple[str, bytes]]) -> bytes:
-    """A PWAD holding ``lumps`` (name, data) in order."""
+    """A PWAD holding ``lumps`` (name, data) in order.
+
+    Examples:
+        >>> wad = build_wad_bytes([("MAP01", b""), ("TEXTMAP", b"abc")])
+        >>> wad[:4], int.from_bytes(wad[4:8], "little"), len(wad)  # magic, lumps, 12+3+2*16
+        (b'PWAD', 2, 47)
+    """
     header_size = 12
     data = bytearray()
     directory = bytearray()
@@ -460,7 +520,15 @@ def build_wad_bytes(lumps: list[tuple[str, bytes]]) -> bytes:
 
 def default_cache_dir() -> Path:
     """``$TORCHRL_SOSF_DOOM_CACHE``, else ``$XDG_CACHE_HOME/torchrl_sosf/doom``
-    (``~/.cache/torchrl_sosf/doom``)."""
+    (``~/.cache/torchrl_sosf/doom``).
+
+    Examples:
+        >>> import os
+        >>> os.environ[CACHE_ENV_VAR] = "/tmp/sosf-doom"
+        >>> default_cache_dir()
+        PosixPath('/tmp/sosf-doom')
+        >>> del os.environ[CACHE_ENV_VAR]
+    """
     env = os.environ.get(CACHE_ENV_VAR)
     if env:
         return Path(env).expanduser()
@@ -483,6 +551,15 @@ def generate_four_rooms_wad(
         cache_dir: directory of the file; defaults to :func:`default_cache_dir`.
         layout: the map layout; defaults to :func:`four_rooms_layout()`.
         map_name: map marker lump, ``MAPxx``.
+
+    Examples:
+        >>> import tempfile
+        >>> folder = tempfile.mkdtemp()
+        >>> path = generate_four_rooms_wad(folder)
+        >>> path.name.startswith("four_rooms_"), path.read_bytes()[:4]
+        (True, b'PWAD')
+        >>> generate_four_rooms_wad(folder) == path  # cached: same content, same file
+        True
     """
     layout = four_rooms_layout() if layout is None else layout
     if not (len(map_name) == 5 and map_name.startswith("MAP") and map_name[3:].isdigit()):
