@@ -9,4 +9,4 @@ The same command is installed as ``sosf-plot``.
 from torchrl_sosf.experiments.plots import main
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -55,8 +55,8 @@ def test_read_metrics_matches_the_csv(run_dir):
 
 def test_default_out_dir_and_skips_empty_plots(tmp_path):
     (tmp_path / "metrics.csv").write_text("frames,train/reward_per_step\n10,-3\n20,-2\n")
-    paths = main([str(tmp_path)])
-    assert [p.relative_to(tmp_path).as_posix() for p in paths] == ["plots/learning_curve.png"]
+    assert main([str(tmp_path)]) == 0
+    assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["learning_curve.png"]
 
 
 def test_bad_input_names_the_problem(tmp_path):

@@ -158,7 +158,7 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
     return written
 
 
-def main(argv: Sequence[str] | None = None) -> list[Path]:
+def main(argv: Sequence[str] | None = None) -> int:
     r"""``sosf-plot RUN [--out DIR]``: plots a run and prints the PNG paths.
 
     Examples:
@@ -166,8 +166,9 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
         >>> from pathlib import Path
         >>> run_dir = Path(tempfile.mkdtemp())
         >>> _ = (run_dir / "metrics.csv").write_text("frames,train/loss_psi\n1,0.5\n2,0.25\n")
-        >>> paths = main([str(run_dir), "--out", str(run_dir / "figs")])  # doctest: +ELLIPSIS
+        >>> main([str(run_dir), "--out", str(run_dir / "figs")])  # doctest: +ELLIPSIS
         /.../figs/losses.png
+        0
     """
     parser = argparse.ArgumentParser(
         prog="sosf-plot", description="Plot a torchrl-sosf run's metrics.csv as PNGs."
@@ -179,8 +180,8 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     paths = plot_run(args.run, args.out, dpi=args.dpi)
     for p in paths:
         print(p)
-    return paths
+    return 0  # exit status of the console command
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
