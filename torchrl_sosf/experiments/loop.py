@@ -79,7 +79,18 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 @torch.no_grad()
 def evaluate_episodes(model, env, steps: int) -> tuple[float, float]:
     """Greedy rollout of ``steps`` steps of each env: (mean reward per step, mean return
-    of the episodes that finished in it; nan if none did)."""
+    of the episodes that finished in it; nan if none did).
+
+    Examples:
+        >>> import math
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> from torchrl_sosf.modules import make_sf_mlp
+        >>> env = AxesEnv(batch_size=(4,), variant="hard", seed=0)
+        >>> model = make_sf_mlp(4, 4, feature_dim=8, beta=1.0)
+        >>> per_step, episode_return = evaluate_episodes(model, env, steps=60)
+        >>> per_step < 0 and (math.isnan(episode_return) or episode_return < 0)
+        True
+    """
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(steps, policy=model, break_when_any_done=False)
     returns = EpisodeReturns(window=rollout.numel())
