@@ -1,15 +1,18 @@
-"""Renders the Reacher environment: a still picture of the 8 goals and/or a GIF of a scripted reach.
+"""Renders the Reacher environment: a still picture of the 8 goals and/or a GIF of a reach.
 
 Usage::
 
     python examples/render_reacher.py --out docs/images/reacher.png
     python examples/render_reacher.py --gif docs/images/reacher_reach.gif --goal 1
     python examples/render_reacher.py --out a.png --camera corner   # a Metaworld camera
+    python examples/render_reacher.py --gif trained.gif --goal 1 \
+        --checkpoint docs/results/reacher/runs/hard_second_order_seed0_train/checkpoint.pt
 
 Train goals are green balls, test goals red; the current goal also carries a translucent
 sphere of radius ``goal_tolerance`` (7 cm). The GIF follows the scripted greedy policy
 (:meth:`ReacherEnv.greedy_action`: step along the axis of largest error) until the episode
-ends. Headless machines: ``MUJOCO_GL=egl`` is set by default (before mujoco is imported).
+ends, or with ``--checkpoint`` the greedy policy of a trained model (a ``checkpoint.pt`` of
+``examples/train.py`` / ``examples/reproduce.py`` on Reacher; its variant is used). Headless machines: ``MUJOCO_GL=egl`` is set by default (before mujoco is imported).
 """
 
 from __future__ import annotations
@@ -19,6 +22,23 @@ import os
 import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def load_policy(path: str):
+    """(greedy SF operator, variant) of a trained Reacher run's ``checkpoint.pt``."""
+    import torch
+
+    from torchrl_sosf.envs.reacher import ReacherEnv
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.loop import _to_config, load_checkpoint
+
+    state = load_checkpoint(path)
+    cfg = _to_config(state["config"])
+    if cfg.env.name != "reacher":
+        raise SystemExit(f"--checkpoint must be a Reacher run, got env.name={cfg.env.name!r}")
+    model = builders.make_model(cfg, ReacherEnv((), cfg.env.variant, seed=0))
+    model.load_state_dict(state["model"])
+    return model.eval(), cfg.env.variant
 
 
 def main(argv=None) -> int:
@@ -37,6 +57,10 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--camera", default=None, help="Metaworld camera name (default: free camera)"
     )
+    parser.add_argument(
+        "--checkpoint", default=None,
+        help="GIF: follow the greedy policy of this trained Reacher model instead of the script",
+    )
     args = parser.parse_args(argv)
     if args.out is None and args.gif is None:
         args.out = "docs/images/reacher.png"
@@ -47,10 +71,15 @@ def main(argv=None) -> int:
     import torch
     from PIL import Image
 
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
     from torchrl_sosf.envs.reacher import ReacherEnv
 
     torch.set_num_threads(1)
-    env = ReacherEnv((), "hard", seed=0)
+    policy, variant = None, "hard"
+    if args.checkpoint:
+        policy, variant = load_policy(args.checkpoint)
+    env = ReacherEnv((), variant, seed=0)
 
     if args.out:
         td = env.reset(goal_id=args.goal)
@@ -67,7 +96,11 @@ def main(argv=None) -> int:
         frames = [env.render(width=args.gif_width, height=args.gif_height, camera=args.camera)]
         t = 0
         for t in range(1, env.max_steps + 1):
-            td["action"] = env.greedy_action()
+            if policy is None:
+                td["action"] = env.greedy_action()
+            else:
+                with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+                    td = policy(td)
             nxt = env.step(td)["next"]
             if t % args.every == 0 or nxt["done"].item():
                 frames.append(
@@ -90,9 +123,11 @@ def main(argv=None) -> int:
             optimize=True,
         )
         reached = "reached" if nxt["terminated"].item() else "did not reach"
+        who = f"trained model {args.checkpoint}" if policy is not None else "scripted policy"
         size = os.path.getsize(args.gif) / 1e6
         print(
-            f"wrote {args.gif}: {len(frames)} frames, {size:.2f} MB; {reached} goal {args.goal} in {t} steps"
+            f"wrote {args.gif}: {len(frames)} frames, {size:.2f} MB; {who} {reached} goal "
+            f"{args.goal} in {t} steps (final distance {-nxt['reward'].item():.3f} m)"
         )
     env.close()
     return 0

@@ -148,4 +148,16 @@ def test_train_script_runs_on_reacher(tmp_path):
     assert ckpt["config"]["env"]["name"] == "reacher"
     assert ckpt["config"]["optim"]["lr"] == 5e-4 and ckpt["config"]["exploration"]["eps_end"] == 0.05
     assert ckpt["model"]["encoder.0.weight"].shape[1] == 6  # hard: ee xyz + goal xyz
-    assert ckpt["model"]["psi_head.4.bias"].shape[0] == 9 * 8  # 9 actions x z
+    assert ckpt["model"]["psi_head.2.bias"].shape[0] == 9 * 8  # 9 actions x z, one hidden layer
+    assert ckpt["model"]["psi_head.0.weight"].shape[0] == 16  # z_factor 2: hidden width 2z
+    # the trained model drives the GIF of examples/render_reacher.py
+    gif = tmp_path / "trained.gif"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "render_reacher.py"), "--gif", str(gif),
+         "--goal", "2", "--gif-width", "64", "--gif-height", "48", "--every", "10",
+         "--checkpoint", str(tmp_path / "checkpoint.pt")],
+        capture_output=True, text=True, cwd=ROOT, timeout=300,
+        env=dict(os.environ, MUJOCO_GL="egl"),
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "trained model" in proc.stdout and gif.read_bytes()[:6] == b"GIF89a"

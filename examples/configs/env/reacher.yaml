@@ -12,3 +12,11 @@ optim:
   lr: 0.0005  # Appendix D.2
 exploration:
   eps_end: 0.05  # Appendix D.2
+model:
+  # psi / Lambda pathways: one hidden layer of 2z. Second-order: 7,266 parameters on
+  # Reacher-hard, the paper's count is 7,318 (the Axes default, two layers of z: 4,098)
+  z_factor: 2
+  num_hidden: 1
+eval:
+  num_envs: 16
+  steps: 300  # two full 150-step episodes per env, so eval/episode_return is defined
