@@ -25,6 +25,7 @@ __all__ = [
     "make_loss",
     "make_target_updater",
     "make_exploration",
+    "annealed_values",
     "make_collector",
     "make_replay_buffer",
     "make_optimizers",
@@ -56,7 +57,12 @@ def make_env(
         from torchrl_sosf import envs
 
         env_cls = envs.AxesEnv if cfg.name == "axes" else envs.ReacherEnv
+        # half-random Axes (Section 4.5); validate() rejects random_region elsewhere
+        extra = {} if cfg.random_region is None else {
+            "random_region": cfg.random_region, "random_prob": cfg.random_prob,
+        }
         return env_cls(
+            **extra,
             batch_size=(num_envs,),
             variant=cfg.variant,
             goals=cfg.goals,
@@ -176,8 +182,34 @@ def make_target_updater(cfg: TrainConfig, loss: SecondOrderSFLoss):
 def make_exploration(
     cfg: TrainConfig, model: SFValueOperator, *, eps_init=None, eps_end=None, frames=None
 ):
-    """``(policy, EGreedyModule)``: the operator followed by epsilon-greedy."""
+    """``(policy, module)``: the operator followed by the ``exploration.kind`` module.
+
+    ``egreedy``: TorchRL's ``EGreedyModule``; ``lambda_<noise>``:
+    :class:`~torchrl_sosf.modules.LambdaNoiseExploration`; ``variance_bonus``:
+    :class:`~torchrl_sosf.modules.VarianceBonusExploration`. All anneal over
+    ``exploration.annealing_frames`` (or ``frames``).
+    """
     e = cfg.exploration
+    if e.kind != "egreedy":
+        from torchrl_sosf.modules import LambdaNoiseExploration, VarianceBonusExploration
+
+        if model.beta == 0:
+            raise ConfigError(
+                f"exploration.kind must be 'egreedy' for a linear SF model (beta=0, no "
+                f"Lambda), got {e.kind!r}"
+            )
+        steps = int(e.annealing_frames if frames is None else frames)
+        if e.kind == "variance_bonus":
+            explore = VarianceBonusExploration(
+                model, gamma=cfg.loss.gamma, kappa_init=float(e.kappa_init),
+                kappa_end=float(e.kappa_end), annealing_num_steps=steps,
+            )
+        else:
+            explore = LambdaNoiseExploration(
+                model, noise=e.kind.removeprefix("lambda_"), alpha_init=float(e.alpha_init),
+                alpha_end=float(e.alpha_end), annealing_num_steps=steps,
+            )
+        return TensorDictSequential(model, explore), explore
     explore = EGreedyModule(
         model.action_spec,
         eps_init=float(e.eps_init if eps_init is None else eps_init),
@@ -185,6 +217,14 @@ def make_exploration(
         annealing_num_steps=int(e.annealing_frames if frames is None else frames),
     )
     return TensorDictSequential(model, explore), explore
+
+
+def annealed_values(explore) -> dict[str, float]:
+    """The exploration module's annealed strength, for logging: ``{"epsilon": ...}``,
+    ``{"alpha": ...}`` or ``{"kappa": ...}``."""
+    if isinstance(explore, EGreedyModule):
+        return {"epsilon": explore.eps.item()}
+    return {explore.annealed_name: explore.annealed_value.item()}
 
 
 def make_collector(cfg: TrainConfig, env: EnvBase, policy, *, total_frames: int, device=None):

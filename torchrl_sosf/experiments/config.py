@@ -45,6 +45,8 @@ class EnvConfig:
     num_envs: int = 64  # batch size of the (natively batched) env
     max_steps: int = 25  # episode time limit (Axes: 25, Reacher: 150)
     parallel: bool = False  # doom with num_envs > 1: ParallelEnv (one process each) instead of SerialEnv
+    random_region: Optional[str] = None  # Axes only: null | "x>0" (half-random Axes, Section 4.5)
+    random_prob: float = 0.5  # probability that an action in the random region is replaced
 
 
 @dataclass
@@ -105,9 +107,16 @@ class CollectorConfig:
 
 @dataclass
 class ExplorationConfig:
+    # egreedy | lambda_uniform | lambda_gaussian | lambda_per_entry (LambdaNoiseExploration,
+    # Section 4.6) | variance_bonus (VarianceBonusExploration, docs/exploration.md)
+    kind: str = "egreedy"
     eps_init: float = 1.0
     eps_end: float = 0.1  # Appendix D.1 (Axes); 0.05 on Reacher
-    annealing_frames: int = 250_000  # Appendix D
+    annealing_frames: int = 250_000  # Appendix D (all kinds anneal over this many frames)
+    alpha_init: float = 2.0  # lambda_*: noise scale of eps in Lambda_hat = (1 + eps) Lambda
+    alpha_end: float = 0.1
+    kappa_init: float = 1.0  # variance_bonus: weight of the reward-std bonus
+    kappa_end: float = 0.0
 
 
 @dataclass
@@ -174,6 +183,10 @@ _CHOICES: dict[str, tuple[Any, ...]] = {
     "logger.backend": ("csv", "tensorboard", "wandb", "none"),
     "logger.wandb_mode": ("offline", "online", "disabled"),
     "mode": ("train", "transfer"),
+    "env.random_region": (None, "x>0"),
+    "exploration.kind": (
+        "egreedy", "lambda_uniform", "lambda_gaussian", "lambda_per_entry", "variance_bonus",
+    ),
 }
 
 _POSITIVE_INTS = (
@@ -194,7 +207,7 @@ _POSITIVE_INTS = (
     "checkpoint_interval_frames",
 )
 _NON_NEGATIVE_INTS = ("model.num_hidden", "model.encoder_hidden_factor", "collector.init_random_frames", "eval.interval_frames")
-_UNIT_INTERVAL = ("exploration.eps_init", "exploration.eps_end")
+_UNIT_INTERVAL = ("exploration.eps_init", "exploration.eps_end", "env.random_prob")
 
 
 def _get(cfg: Any, path: str) -> Any:
@@ -267,6 +280,15 @@ def validate(cfg: Any) -> None:
         fail("target.tau", "in (0, 1)")
     if _get(cfg, "exploration.eps_end") > _get(cfg, "exploration.eps_init"):
         fail("exploration.eps_end", "<= exploration.eps_init (epsilon only decays)")
+    for name in ("alpha", "kappa"):
+        for end in ("init", "end"):
+            value = _get(cfg, f"exploration.{name}_{end}")
+            if not _is_number(value) or value < 0:
+                fail(f"exploration.{name}_{end}", "a number >= 0")
+        if _get(cfg, f"exploration.{name}_end") > _get(cfg, f"exploration.{name}_init"):
+            fail(f"exploration.{name}_end", f"<= exploration.{name}_init (it only decays)")
+    if _get(cfg, "env.random_region") is not None and _get(cfg, "env.name") != "axes":
+        fail("env.random_region", "null unless env.name is 'axes' (half-random Axes)")
     if _get(cfg, "collector.frames_per_batch") % _get(cfg, "env.num_envs"):
         fail(
             "collector.frames_per_batch",

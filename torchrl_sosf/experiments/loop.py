@@ -226,7 +226,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                 "updates": updates,
                 "train/reward_per_step": sum(window) / len(window),
                 "train/batch_reward_per_step": data["next", "reward"].mean().item(),
-                "train/epsilon": explore.eps.item(),
+                **{f"train/{k}": v for k, v in builders.annealed_values(explore).items()},
                 "train/fps": frames / (time.perf_counter() - start),
             }
             steps_done = cfg.optim.updates_per_batch if sums else 0
@@ -257,7 +257,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
             pbar.update(n)
             pbar.set_postfix(
                 r_step=f"{row['train/reward_per_step']:.3f}",
-                eps=f"{row['train/epsilon']:.2f}",
+                **{k: f"{v:.2f}" for k, v in builders.annealed_values(explore).items()},
                 eval=f"{eval_score:.3f}",
             )
     pbar.close()

@@ -25,6 +25,11 @@ from torchrl_sosf.modules.packed import (
 )
 from torchrl_sosf.modules.reward import SecondOrderReward
 from torchrl_sosf.modules.value_operator import SFValueOperator
+from torchrl_sosf.modules.exploration import (
+    LambdaNoiseExploration,
+    VarianceBonusExploration,
+    occupancy_covariance,
+)
 
 __all__ = [
     "SecondOrderReward",
@@ -46,4 +51,7 @@ __all__ = [
     "packed_trace",
     "packed_trace_weights",
     "packed_diagonal",
+    "LambdaNoiseExploration",
+    "VarianceBonusExploration",
+    "occupancy_covariance",
 ]
