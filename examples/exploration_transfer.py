@@ -1,0 +1,259 @@
+"""Figure 6: guided exploration with Lambda during transfer, against epsilon-greedy.
+
+    python examples/exploration_transfer.py                 # Axes-hard, 3 seeds -> docs/results/lambda
+    python examples/exploration_transfer.py preset=fast     # a small smoke run
+    python examples/exploration_transfer.py env=reacher     # Reacher (needs the reacher extra)
+
+For every seed, one Second-Order SF model is trained on the train goals (with
+epsilon-greedy) and its checkpoint is reused by every exploration variant: each
+transfers to the test goals (Appendix E: only o and A are re-learned) with
+``exploration.kind`` = egreedy, lambda_uniform, lambda_gaussian, lambda_per_entry
+or variance_bonus. Writes, under ``output_dir``:
+
+* ``transfer_<env>.png``: mean +- std over seeds of the training reward per step
+  (last-1000-step window, with exploration) and of the greedy evaluation;
+* ``transfer_<env>.md``: table of area under the curve (mean of the windowed
+  reward over the whole transfer) and final score, mean +- std over seeds;
+* ``transfer_<env>_runs.csv`` (one row per run) and ``transfer_<env>_curves.csv``.
+
+Run folders (checkpoints, metrics) go under ``runs_dir`` (default ``runs/``, not
+committed). Configs: examples/configs/exploration_transfer/.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import multiprocessing as mp
+import statistics
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from omegaconf import OmegaConf
+
+KINDS = ("egreedy", "lambda_uniform", "lambda_gaussian", "lambda_per_entry", "variance_bonus")
+LABELS = {
+    "egreedy": "epsilon-greedy",
+    "lambda_uniform": "Lambda noise, uniform",
+    "lambda_gaussian": "Lambda noise, Gaussian",
+    "lambda_per_entry": "Lambda noise, per entry",
+    "variance_bonus": "variance bonus",
+}
+# per-env settings of Appendix D (as examples/configs/env/*.yaml)
+ENV_SETTINGS = {
+    "axes": {},
+    "reacher": {"env.num_envs": 8, "env.max_steps": 150, "optim.lr": 5e-4,
+                "exploration.eps_end": 0.05},
+}
+
+
+@dataclass
+class ExplorationTransferConfig:
+    output_dir: str = "docs/results/lambda"
+    runs_dir: str = "runs/exploration_transfer"
+    env: str = "axes"  # axes | reacher
+    variant: str = "hard"
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    kinds: list[str] = field(default_factory=lambda: list(KINDS))
+    train_frames: int = 150_000
+    train_annealing_frames: int = 100_000
+    transfer_frames: int = 100_000
+    transfer_annealing_frames: int = 80_000
+    workers: int = 2  # parallel runs, one thread each
+    overrides: dict[str, Any] = field(default_factory=dict)  # dotted TrainConfig keys, every run
+    transfer_overrides: dict[str, Any] = field(default_factory=dict)  # transfer runs only
+    progress: bool = False
+
+
+ConfigStore.instance().store(name="exploration_transfer_schema", node=ExplorationTransferConfig)
+
+
+def _config(ec: ExplorationTransferConfig, seed: int, out: Path, extra: dict[str, Any]):
+    from torchrl_sosf.experiments.config import TrainConfig
+
+    cfg = OmegaConf.structured(TrainConfig)
+    cfg.env.name, cfg.env.variant = ec.env, ec.variant
+    cfg.seed = seed
+    cfg.logger.backend = "none"
+    cfg.progress = ec.progress
+    cfg.output_dir = str(out)
+    for key, value in {**ENV_SETTINGS[ec.env], **ec.overrides, **extra}.items():
+        OmegaConf.update(cfg, key, value, merge=False)
+    return OmegaConf.to_object(cfg)
+
+
+def _train(args) -> str:
+    ec, seed, root = args
+    import torch
+
+    from torchrl_sosf.experiments.loop import run
+
+    torch.set_num_threads(1)
+    cfg = _config(ec, seed, root / f"source_seed{seed}", {
+        "collector.total_frames": ec.train_frames,
+        "exploration.annealing_frames": ec.train_annealing_frames,
+    })
+    return str(run(cfg).checkpoint)
+
+
+def _transfer(args) -> dict[str, Any]:
+    ec, seed, kind, checkpoint, root = args
+    import torch
+
+    from torchrl_sosf.experiments.loop import run
+
+    torch.set_num_threads(1)
+    cfg = _config(ec, seed, root / f"transfer_{kind}_seed{seed}", {
+        **ec.transfer_overrides,
+        "mode": "transfer",
+        "env.goals": "test",
+        "transfer.checkpoint": checkpoint,
+        "collector.total_frames": ec.transfer_frames,
+        "exploration.annealing_frames": ec.transfer_annealing_frames,
+        "exploration.kind": kind,
+    })
+    result = run(cfg)
+    rows = list(csv.DictReader(open(result.metrics)))
+    curve = [
+        (int(r["frames"]), float(r["train/reward_per_step"]), float(r["eval/reward_per_step"]))
+        for r in rows
+    ]
+    return {
+        "kind": kind, "seed": seed,
+        "auc": statistics.fmean(c[1] for c in curve),
+        "final_score": result.score,
+        "final_eval": result.eval_score,
+        "run_dir": str(result.output_dir),
+        "curve": curve,
+    }
+
+
+def _pool_map(fn, jobs, workers):
+    if workers <= 1:
+        return [fn(j) for j in jobs]
+    with mp.get_context("spawn").Pool(workers) as pool:
+        return pool.map(fn, jobs, chunksize=1)
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
+
+def _plot(results, kinds, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
+    for kind in kinds:
+        runs = [r for r in results if r["kind"] == kind]
+        frames = np.array([c[0] for c in runs[0]["curve"]])
+        for ax, col, name in ((axes[0], 1, "training (with exploration)"), (axes[1], 2, "greedy evaluation")):
+            ys = np.array([[c[col] for c in r["curve"]] for r in runs])
+            keep = np.isfinite(ys).all(0)
+            mean, std = ys.mean(0), ys.std(0)
+            ax.plot(frames[keep], mean[keep], label=LABELS[kind])
+            ax.fill_between(frames[keep], (mean - std)[keep], (mean + std)[keep], alpha=0.2)
+            ax.set_title(name)
+            ax.set_xlabel("transfer frames")
+    axes[0].set_ylabel("mean reward per step")
+    axes[1].legend(loc="lower right", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main_impl(ec: ExplorationTransferConfig) -> Path:
+    from torchrl_sosf.experiments.config import ConfigError
+
+    if ec.env not in ENV_SETTINGS:
+        raise ConfigError(f"env must be one of {tuple(ENV_SETTINGS)}, got {ec.env!r}")
+    bad = [k for k in ec.kinds if k not in KINDS]
+    if bad or not ec.kinds:
+        raise ConfigError(f"kinds must be a non-empty list of {KINDS}, got {list(ec.kinds)!r}")
+    if not ec.seeds:
+        raise ConfigError("seeds must name at least one seed, got []")
+    start = time.perf_counter()
+    out = Path(ec.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    root = Path(ec.runs_dir) / f"{ec.env}-{ec.variant}"
+    seeds = list(ec.seeds)
+    checkpoints = _pool_map(_train, [(ec, s, root) for s in seeds], ec.workers)
+    jobs = [(ec, s, k, ckpt, root) for s, ckpt in zip(seeds, checkpoints) for k in ec.kinds]
+    results = _pool_map(_transfer, jobs, ec.workers)
+    wall = time.perf_counter() - start
+
+    tag = f"transfer_{ec.env}"
+    with open(out / f"{tag}_runs.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, ["kind", "seed", "auc", "final_score", "final_eval", "run_dir"])
+        w.writeheader()
+        for r in results:
+            w.writerow({k: r[k] for k in w.fieldnames})
+    with open(out / f"{tag}_curves.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["kind", "seed", "frames", "train_reward_per_step", "eval_reward_per_step"])
+        for r in results:
+            for frames, train, ev in r["curve"]:
+                w.writerow([r["kind"], r["seed"], frames, train, ev])
+    _plot(results, ec.kinds, out / f"{tag}.png",
+          f"Transfer to the test goals, {ec.env}-{ec.variant}, seeds {seeds} (mean +- std)")
+
+    lines = [
+        f"# Guided exploration during transfer: {ec.env}-{ec.variant}",
+        "",
+        f"`python examples/exploration_transfer.py {' '.join(sys.argv[1:])}`".replace(" `", "`"),
+        "",
+        f"Second-Order SF trained on the train goals for {ec.train_frames:,} frames "
+        f"(epsilon 1 -> 0.1 over {ec.train_annealing_frames:,}), one source model per seed "
+        f"shared by all variants; transfer to the test goals for {ec.transfer_frames:,} "
+        f"frames, exploration annealed over {ec.transfer_annealing_frames:,}. "
+        f"Seeds {seeds}; mean +- std over seeds.",
+        "",
+        "AUC = mean over the transfer of the training reward per step (last-1000-step "
+        "window, with exploration); final = that window at the end; final greedy = "
+        "greedy evaluation at the end.",
+        "",
+        "| exploration | AUC | final | final greedy |",
+        "|---|---:|---:|---:|",
+    ]
+    summary = {}
+    for kind in ec.kinds:
+        runs = [r for r in results if r["kind"] == kind]
+        cells = {k: _mean_std([r[k] for r in runs]) for k in ("auc", "final_score", "final_eval")}
+        summary[kind] = {k: {"mean": m, "std": s} for k, (m, s) in cells.items()}
+        lines.append(
+            f"| {LABELS[kind]} (`{kind}`) | "
+            + " | ".join(f"{m:.3f} +- {s:.3f}" for m, s in cells.values()) + " |"
+        )
+    lines += ["", f"Wall time: {wall / 60:.1f} min ({ec.workers} worker processes).", ""]
+    table = out / f"{tag}.md"
+    table.write_text("\n".join(lines))
+    (out / f"{tag}.json").write_text(json.dumps(
+        {"config": OmegaConf.to_container(OmegaConf.structured(ec)), "summary": summary,
+         "wall_time_s": wall}, indent=2))
+    return table
+
+
+@hydra.main(config_path="configs/exploration_transfer", config_name="config", version_base="1.3")
+def main(cfg) -> None:
+    from torchrl_sosf.experiments.config import ConfigError
+
+    try:
+        table = main_impl(OmegaConf.to_object(cfg))
+    except (ConfigError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(table.read_text())
+    print(f"results written to {table.parent}")
+
+
+if __name__ == "__main__":
+    main()
