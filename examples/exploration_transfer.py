@@ -60,10 +60,10 @@ class ExplorationTransferConfig:
     variant: str = "hard"
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     kinds: list[str] = field(default_factory=lambda: list(KINDS))
-    train_frames: int = 150_000
-    train_annealing_frames: int = 100_000
-    transfer_frames: int = 100_000
-    transfer_annealing_frames: int = 80_000
+    train_frames: int = 200_000
+    train_annealing_frames: int = 150_000
+    transfer_frames: int = 150_000
+    transfer_annealing_frames: int = 120_000
     workers: int = 2  # parallel runs, one thread each
     overrides: dict[str, Any] = field(default_factory=dict)  # dotted TrainConfig keys, every run
     transfer_overrides: dict[str, Any] = field(default_factory=dict)  # transfer runs only
