@@ -1,0 +1,114 @@
+"""The Figure 5 / Figure 6 commands at their fast presets: outputs exist and are well formed."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from torchrl_sosf.experiments.config import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(name: str, tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, HYDRA_FULL_ERROR="0", PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return subprocess.run(
+        [sys.executable, str(ROOT / "examples" / name), "preset=fast",
+         f"output_dir={tmp_path / 'out'}", f"runs_dir={tmp_path / 'runs'}",
+         f"hydra.run.dir={tmp_path / 'hydra'}", *overrides],
+        capture_output=True, text=True, cwd=ROOT, env=env, timeout=900,
+    )
+
+
+def _png(path: Path) -> None:
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", path
+    assert path.stat().st_size > 5_000, path
+
+
+@pytest.mark.slow
+def test_lambda_map_fast(tmp_path):
+    proc = _script("lambda_map.py", tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = tmp_path / "out"
+    z = 8  # the default second-order model
+    for run in ("half_random", "deterministic"):
+        for i in range(z):
+            _png(out / f"lambda_map_{run}_entry{i}.png")
+    rows = list(csv.DictReader(open(out / "lambda_score.csv")))
+    assert len(rows) == 2 * z and {r["run"] for r in rows} == {"half_random", "deterministic"}
+    assert all(math.isfinite(float(r["variance_score"])) for r in rows)
+    data = json.loads((out / "lambda_map.json").read_text())
+    assert set(data["scores"]) == {"half_random", "deterministic"}
+    assert 0 <= data["best_entry"] < z
+    assert all(-30 < r["score"] < 0 for r in data["runs"])
+    md = (out / "lambda_score.md").read_text()
+    assert "| trace C |" in md and md.count("\n| ") >= z + 4
+    assert (tmp_path / "runs" / "hard_seed0" / "half_random" / "checkpoint.pt").is_file()
+
+
+@pytest.mark.slow
+def test_exploration_transfer_fast(tmp_path):
+    proc = _script("exploration_transfer.py", tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = tmp_path / "out"
+    _png(out / "transfer_axes.png")
+    kinds = ["egreedy", "lambda_uniform", "variance_bonus"]  # preset/fast.yaml
+    runs = list(csv.DictReader(open(out / "transfer_axes_runs.csv")))
+    assert sorted((r["kind"], r["seed"]) for r in runs) == sorted(
+        (k, s) for k in kinds for s in ("0", "1")
+    )
+    for r in runs:
+        assert -30 < float(r["auc"]) < 0 and -30 < float(r["final_score"]) < 0
+        # each transfer re-learned from its seed's source checkpoint
+        config = Path(r["run_dir"]) / "config.yaml"
+        text = config.read_text()
+        assert f"kind: {r['kind']}" in text and f"source_seed{r['seed']}" in text
+    summary = json.loads((out / "transfer_axes.json").read_text())["summary"]
+    assert set(summary) == set(kinds)
+    curves = list(csv.DictReader(open(out / "transfer_axes_curves.csv")))
+    assert {int(c["frames"]) for c in curves} == {1024, 2048, 3072}
+    md = (out / "transfer_axes.md").read_text()
+    assert all(f"`{k}`" in md for k in kinds)
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses resolve their annotations through it
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("kinds", ["egreedy", "boltzmann"], "kinds must be a non-empty list of"),
+        ("env", "doom", "env must be one of"),
+        ("seeds", [], "seeds must name at least one seed"),
+    ],
+)
+def test_exploration_transfer_rejects_bad_config(tmp_path, field, value, match):
+    script = _load("exploration_transfer")
+    cfg = script.ExplorationTransferConfig(output_dir=str(tmp_path), runs_dir=str(tmp_path))
+    setattr(cfg, field, value)
+    with pytest.raises(ConfigError, match=match):
+        script.main_impl(cfg)
+    assert not any(tmp_path.iterdir())  # nothing trained or written
+
+
+@pytest.mark.parametrize("field, value", [("random_prob", 0.0), ("grid_cells", 0)])
+def test_lambda_map_rejects_bad_config(tmp_path, field, value):
+    script = _load("lambda_map")
+    cfg = script.LambdaMapConfig(output_dir=str(tmp_path), runs_dir=str(tmp_path))
+    setattr(cfg, field, value)
+    with pytest.raises(ConfigError, match=field):
+        script.main_impl(cfg)
