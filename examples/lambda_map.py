@@ -2,7 +2,7 @@
 
     python examples/lambda_map.py                 # 200k frames, both runs -> docs/results/lambda
     python examples/lambda_map.py preset=fast     # a small smoke run
-    python examples/lambda_map.py random_prob=1.0 seed=1
+    python examples/lambda_map.py random_prob=1.0 seeds=[1]
 
 Trains a Second-Order SF model on half-random Axes (``env.random_region="x>0"``:
 for x > 0 an action is replaced by a uniformly random one with probability
@@ -45,13 +45,14 @@ RUNS = ("half_random", "deterministic")
 class LambdaMapConfig:
     output_dir: str = "docs/results/lambda"
     runs_dir: str = "runs/lambda_map"
-    seed: int = 0
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # maps drawn for the first
     variant: str = "hard"  # easy | hard (the maps are drawn for both; hard is the paper's)
     random_prob: float = 0.5
     train_frames: int = 200_000
     annealing_frames: int = 150_000
     grid_cells: int = 6  # grid of (2 g + 1)^2 cells, x and y in [-g, g] steps
     workers: int = 2
+    reuse: bool = False  # reuse a run of runs_dir whose summary.json has the same frames
     overrides: dict[str, Any] = field(default_factory=dict)  # dotted TrainConfig keys
     progress: bool = False
 
@@ -60,28 +61,36 @@ ConfigStore.instance().store(name="lambda_map_schema", node=LambdaMapConfig)
 
 
 def _train(args) -> dict[str, Any]:
-    lc, name, root = args
+    lc, name, seed, root = args
     import torch
 
     from torchrl_sosf.experiments.config import TrainConfig
     from torchrl_sosf.experiments.loop import run
 
+    run_dir = root / f"seed{seed}" / name
+    summary = run_dir / "summary.json"
+    if lc.reuse and summary.is_file() and (run_dir / "checkpoint.pt").is_file():
+        done = json.loads(summary.read_text())
+        if done["frames"] >= lc.train_frames and done["seed"] == seed:
+            return {"run": name, "seed": seed, "checkpoint": str(run_dir / "checkpoint.pt"),
+                    "score": done["score_reward_per_step_last_window"],
+                    "eval_score": done["eval_reward_per_step"]}
     torch.set_num_threads(1)
     cfg = OmegaConf.structured(TrainConfig)
     cfg.env.variant = lc.variant
     if name == "half_random":
         cfg.env.random_region, cfg.env.random_prob = "x>0", lc.random_prob
-    cfg.seed = lc.seed
+    cfg.seed = seed
     cfg.collector.total_frames = lc.train_frames
     cfg.exploration.annealing_frames = lc.annealing_frames
     cfg.logger.backend = "none"
     cfg.progress = lc.progress
-    cfg.output_dir = str(root / name)
+    cfg.output_dir = str(run_dir)
     for key, value in lc.overrides.items():
         OmegaConf.update(cfg, key, value, merge=False)
     result = run(OmegaConf.to_object(cfg))
-    return {"run": name, "checkpoint": str(result.checkpoint), "score": result.score,
-            "eval_score": result.eval_score}
+    return {"run": name, "seed": seed, "checkpoint": str(result.checkpoint),
+            "score": result.score, "eval_score": result.eval_score}
 
 
 def _pool_map(fn, jobs, workers):
@@ -128,6 +137,12 @@ def evaluate_grid(checkpoint: str, grid_cells: int):
             for k in ("psi", "lambda", "action_value"):
                 out[k].append(td[k])
     res = {k: torch.stack(v) for k, v in out.items()}
+    from torchrl_sosf.modules import VarianceBonusExploration
+
+    with torch.no_grad():  # delta-method std of the per-step reward (docs/exploration.md)
+        res["reward_std"] = VarianceBonusExploration(model, gamma=cfg.loss.gamma).reward_std(
+            res["psi"], res["lambda"]
+        )
     res["goal_positions"] = env.goal_positions[goal_ids]
     res["gamma"] = cfg.loss.gamma
     res["actions"] = env.ACTIONS
@@ -138,8 +153,11 @@ def evaluate_grid(checkpoint: str, grid_cells: int):
 def region_scores(grid) -> dict[str, list[float]]:
     """Per diagonal entry: (mean over x > 0 - mean over x < 0) / std over the grid.
 
-    ``variance``: occupancy variance C_ii of the greedy action (the score);
-    ``diag_max``: the plotted diag(Lambda), max over actions.
+    ``variance``: occupancy variance C_ii of the greedy action (per entry);
+    ``diag_max``: the plotted diag(Lambda), max over actions (per entry);
+    ``trace``: tr(C) of the greedy action; ``reward_std``: the std of the per-step
+    reward under the occupancy (greedy action), which does not depend on how the
+    learned features are parametrised.
     """
     from torchrl_sosf.modules import occupancy_covariance, packed_diagonal
 
@@ -157,7 +175,9 @@ def region_scores(grid) -> dict[str, list[float]]:
         return ((values[right].mean(0) - values[left].mean(0)) / spread).tolist()
 
     trace = var_greedy.sum(-1, keepdim=True)
-    return {"variance": score(var_greedy), "diag_max": score(diag_max), "trace": score(trace)[0]}
+    reward_std = grid["reward_std"].gather(-1, best.unsqueeze(-1))
+    return {"variance": score(var_greedy), "diag_max": score(diag_max),
+            "trace": score(trace)[0], "reward_std": score(reward_std)[0]}
 
 
 def plot_entry(grid, entry: int, path: Path, title: str) -> None:
@@ -209,49 +229,99 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         raise ConfigError(f"random_prob must be in (0, 1], got {lc.random_prob!r}")
     if lc.grid_cells < 1:
         raise ConfigError(f"grid_cells must be a positive integer, got {lc.grid_cells!r}")
+    if not lc.seeds:
+        raise ConfigError("seeds must name at least one seed, got []")
     start = time.perf_counter()
     out = Path(lc.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    root = Path(lc.runs_dir) / f"{lc.variant}_seed{lc.seed}"
-    trained = _pool_map(_train, [(lc, name, root) for name in RUNS], lc.workers)
-    scores, rows = {}, []
+    root = Path(lc.runs_dir) / lc.variant
+    seeds = list(lc.seeds)
+    jobs = [(lc, name, seed, root) for seed in seeds for name in RUNS]
+    trained = _pool_map(_train, jobs, lc.workers)
+    rows = []
     for t in trained:
         grid = evaluate_grid(t["checkpoint"], lc.grid_cells)
         z = grid["psi"].shape[-1]
-        label = ("half-random (x > 0: p = %g)" % lc.random_prob) if t["run"] == "half_random" else "deterministic"
+        if t["seed"] == seeds[0]:
+            label = (f"half-random (x > 0: p = {lc.random_prob:g})" if t["run"] == "half_random"
+                     else "deterministic control")
+            for i in range(z):
+                plot_entry(grid, i, out / f"lambda_map_{t['run']}_entry{i}.png",
+                           f"diag(Lambda)[{i}] on Axes-{lc.variant}, {label}, seed {t['seed']}")
+        t["scores"] = s = region_scores(grid)
         for i in range(z):
-            plot_entry(grid, i, out / f"lambda_map_{t['run']}_entry{i}.png",
-                       f"diag(Lambda)[{i}] on Axes-{lc.variant}, {label}, seed {lc.seed}")
-        scores[t["run"]] = s = region_scores(grid)
-        for i in range(z):
-            rows.append({"run": t["run"], "entry": i, "variance_score": s["variance"][i],
-                         "diag_max_score": s["diag_max"][i]})
+            rows.append({"run": t["run"], "seed": t["seed"], "entry": i,
+                         "variance_score": s["variance"][i], "diag_max_score": s["diag_max"][i]})
+        for key in ("trace", "reward_std"):
+            rows.append({"run": t["run"], "seed": t["seed"], "entry": key,
+                         "variance_score": s[key], "diag_max_score": ""})
     wall = time.perf_counter() - start
 
     with open(out / "lambda_score.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, ["run", "entry", "variance_score", "diag_max_score"])
+        w = csv.DictWriter(f, ["run", "seed", "entry", "variance_score", "diag_max_score"])
         w.writeheader()
         w.writerows(rows)
-    hr, det = scores["half_random"], scores["deterministic"]
+
+    def pm(values):
+        values = list(values)
+        std = statistics.stdev(values) if len(values) > 1 else 0.0
+        return f"{statistics.fmean(values):+.2f} +- {std:.2f}"
+
+    by_run = {name: [t for t in trained if t["run"] == name] for name in RUNS}
+    summary_keys = {
+        "reward_std": "reward std sigma (the score)",
+        "trace": "tr(C)",
+        "max_entry": "max_i C_ii score",
+        "mean_entry": "mean_i C_ii score",
+    }
+
+    def summary_values(t):
+        s = t["scores"]
+        return {"reward_std": s["reward_std"], "trace": s["trace"],
+                "max_entry": max(s["variance"]), "mean_entry": statistics.fmean(s["variance"])}
+
+    first = {t["run"]: t for t in trained if t["seed"] == seeds[0]}
+    hr, det = first["half_random"]["scores"], first["deterministic"]["scores"]
     best = max(range(len(hr["variance"])), key=lambda i: hr["variance"][i])
     lines = [
         f"# Lambda on half-random Axes-{lc.variant} (Figure 5)",
         "",
         f"`python examples/lambda_map.py {' '.join(sys.argv[1:])}`".replace(" `", "`"),
         "",
-        f"Second-Order SF, seed {lc.seed}, {lc.train_frames:,} training frames (epsilon "
+        f"Second-Order SF, seeds {seeds}, {lc.train_frames:,} training frames (epsilon "
         f"1 -> 0.1 over {lc.annealing_frames:,}), on half-random Axes (x > 0: action "
-        f"replaced by a random one with p = {lc.random_prob}) and on deterministic Axes.",
+        f"replaced by a uniformly random one with p = {lc.random_prob:g}) and, with the same "
+        "seed and settings, on deterministic Axes (the control).",
         "",
-        "| run | score (eps-greedy) | greedy eval |",
+        "| run | seed | score (eps-greedy) | greedy eval |",
+        "|---|---:|---:|---:|",
+        *[f"| {t['run']} | {t['seed']} | {t['score']:.3f} | {t['eval_score']:.3f} |"
+          for t in trained],
+        "",
+        "## Stochastic-region scores",
+        "",
+        "Each score is (mean over the grid cells with x > 0) - (mean over x < 0), in units of "
+        "the standard deviation over all cells, on the grid "
+        f"[-{lc.grid_cells}, {lc.grid_cells}]^2 steps x the 4 train goals, for the greedy "
+        "action. C = (1 - gamma) Lambda - (1 - gamma)^2 psi psi^T is the feature covariance "
+        "under the discounted occupancy and sigma = sqrt(g^T C g), g = o + (A + A^T)(1 - gamma) "
+        "psi, the std of the per-step reward under it (docs/exploration.md). sigma does not "
+        "depend on the basis of the learned features, so its control value is ~0 by the "
+        "mirror symmetry of the train goals; the per-entry scores do depend on it.",
+        "",
+        f"Mean +- std over seeds {seeds}:",
+        "",
+        "| score | half-random | deterministic |",
         "|---|---:|---:|",
-        *[f"| {t['run']} | {t['score']:.3f} | {t['eval_score']:.3f} |" for t in trained],
+        *[
+            f"| {label} | {pm(summary_values(t)[key] for t in by_run['half_random'])} | "
+            f"{pm(summary_values(t)[key] for t in by_run['deterministic'])} |"
+            for key, label in summary_keys.items()
+        ],
         "",
-        "Stochastic-region score per diagonal entry i: mean over the grid cells with x > 0 "
-        "minus mean over x < 0, divided by the standard deviation over all cells "
-        f"(grid [-{lc.grid_cells}, {lc.grid_cells}]^2 steps, 4 train goals), of the occupancy "
-        "variance C_ii = (1 - gamma) Lambda_ii - (1 - gamma)^2 psi_i^2 of the greedy action "
-        "(and, in brackets, of the plotted diag(Lambda), max over actions).",
+        f"Per diagonal entry, seed {seeds[0]} (the maps): score of C_ii, and in brackets of the "
+        "plotted diag(Lambda), max over actions. Entries are not comparable across runs "
+        "(each run learns its own features).",
         "",
         "| entry | half-random | deterministic |",
         "|---:|---:|---:|",
@@ -260,21 +330,19 @@ def main_impl(lc: LambdaMapConfig) -> Path:
             f"{det['variance'][i]:+.2f} ({det['diag_max'][i]:+.2f}) |"
             for i in range(len(hr["variance"]))
         ],
-        f"| trace C | {hr['trace']:+.2f} | {det['trace']:+.2f} |",
         "",
-        f"Max over entries of the variance score: half-random {max(hr['variance']):+.2f} "
-        f"(entry {best}), deterministic {max(det['variance']):+.2f}. "
-        f"Mean over entries: half-random {statistics.fmean(hr['variance']):+.2f}, "
-        f"deterministic {statistics.fmean(det['variance']):+.2f}.",
+        f"Entry with the largest half-random score (seed {seeds[0]}): {best} "
+        f"(`lambda_map_half_random_entry{best}.png`).",
         "",
-        f"Wall time: {wall / 60:.1f} min ({lc.workers} worker processes).",
+        f"Wall time: {wall / 60:.1f} min ({lc.workers} worker processes"
+        + (", reused runs" if lc.reuse else "") + ").",
         "",
     ]
     table = out / "lambda_score.md"
     table.write_text("\n".join(lines))
     (out / "lambda_map.json").write_text(json.dumps({
         "config": OmegaConf.to_container(OmegaConf.structured(lc)),
-        "runs": trained, "scores": scores, "best_entry": best, "wall_time_s": wall,
+        "runs": trained, "best_entry": best, "wall_time_s": wall,
     }, indent=2))
     return table
 

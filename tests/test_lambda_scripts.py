@@ -44,15 +44,23 @@ def test_lambda_map_fast(tmp_path):
         for i in range(z):
             _png(out / f"lambda_map_{run}_entry{i}.png")
     rows = list(csv.DictReader(open(out / "lambda_score.csv")))
-    assert len(rows) == 2 * z and {r["run"] for r in rows} == {"half_random", "deterministic"}
+    assert len(rows) == 2 * (z + 2) and {r["run"] for r in rows} == {"half_random", "deterministic"}
+    assert {r["entry"] for r in rows} == {*map(str, range(z)), "trace", "reward_std"}
     assert all(math.isfinite(float(r["variance_score"])) for r in rows)
     data = json.loads((out / "lambda_map.json").read_text())
-    assert set(data["scores"]) == {"half_random", "deterministic"}
+    assert sorted(r["run"] for r in data["runs"]) == ["deterministic", "half_random"]
+    assert all(set(r["scores"]) == {"variance", "diag_max", "trace", "reward_std"} for r in data["runs"])
     assert 0 <= data["best_entry"] < z
     assert all(-30 < r["score"] < 0 for r in data["runs"])
     md = (out / "lambda_score.md").read_text()
-    assert "| trace C |" in md and md.count("\n| ") >= z + 4
-    assert (tmp_path / "runs" / "hard_seed0" / "half_random" / "checkpoint.pt").is_file()
+    assert "| reward std sigma (the score) |" in md and md.count("\n| ") >= z + 8
+    ckpt = tmp_path / "runs" / "hard" / "seed0" / "half_random" / "checkpoint.pt"
+    assert ckpt.is_file()
+    # a second call with reuse=true re-draws from the same runs without training
+    mtime = ckpt.stat().st_mtime
+    proc = _script("lambda_map.py", tmp_path, "reuse=true")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert ckpt.stat().st_mtime == mtime and "reused runs" in (out / "lambda_score.md").read_text()
 
 
 @pytest.mark.slow

@@ -10,3 +10,4 @@ overrides:
   optim.updates_per_batch: 2
   eval.interval_frames: 2048
   eval.steps: 10
+seeds: [0]
