@@ -68,6 +68,7 @@ class ExplorationTransferConfig:
     overrides: dict[str, Any] = field(default_factory=dict)  # dotted TrainConfig keys, every run
     transfer_overrides: dict[str, Any] = field(default_factory=dict)  # transfer runs only
     progress: bool = False
+    reuse: bool = False  # reuse runs of runs_dir whose summary.json has the same frames and seed
 
 
 ConfigStore.instance().store(name="exploration_transfer_schema", node=ExplorationTransferConfig)
@@ -87,12 +88,23 @@ def _config(ec: ExplorationTransferConfig, seed: int, out: Path, extra: dict[str
     return OmegaConf.to_object(cfg)
 
 
+def _finished(ec, run_dir: Path, frames: int, seed: int) -> dict[str, Any] | None:
+    """summary.json of a finished run with these frames and seed (``reuse=true``), else None."""
+    summary = run_dir / "summary.json"
+    if not (ec.reuse and summary.is_file() and (run_dir / "checkpoint.pt").is_file()):
+        return None
+    done = json.loads(summary.read_text())
+    return done if done["frames"] >= frames and done["seed"] == seed else None
+
+
 def _train(args) -> str:
     ec, seed, root = args
     import torch
 
     from torchrl_sosf.experiments.loop import run
 
+    if _finished(ec, root / f"source_seed{seed}", ec.train_frames, seed):
+        return str(root / f"source_seed{seed}" / "checkpoint.pt")
     torch.set_num_threads(1)
     cfg = _config(ec, seed, root / f"source_seed{seed}", {
         "collector.total_frames": ec.train_frames,
@@ -107,8 +119,10 @@ def _transfer(args) -> dict[str, Any]:
 
     from torchrl_sosf.experiments.loop import run
 
+    run_dir = root / f"transfer_{kind}_seed{seed}"
+    done = _finished(ec, run_dir, ec.transfer_frames, seed)
     torch.set_num_threads(1)
-    cfg = _config(ec, seed, root / f"transfer_{kind}_seed{seed}", {
+    cfg = _config(ec, seed, run_dir, {
         **ec.transfer_overrides,
         "mode": "transfer",
         "env.goals": "test",
@@ -117,18 +131,28 @@ def _transfer(args) -> dict[str, Any]:
         "exploration.annealing_frames": ec.transfer_annealing_frames,
         "exploration.kind": kind,
     })
-    result = run(cfg)
-    rows = list(csv.DictReader(open(result.metrics)))
-    curve = [
-        (int(r["frames"]), float(r["train/reward_per_step"]), float(r["eval/reward_per_step"]))
-        for r in rows
-    ]
+    if done is None:
+        result = run(cfg)
+        score, eval_score, metrics = result.score, result.eval_score, result.metrics
+    else:
+        score, eval_score = done["score_reward_per_step_last_window"], done["eval_reward_per_step"]
+        metrics = run_dir / "metrics.csv"
+    interval = cfg.eval.interval_frames
+    rows = list(csv.DictReader(open(metrics)))
+    curve, last_eval = [], 0
+    for r in rows:
+        frames = int(r["frames"])
+        # the loop repeats the last evaluation between evaluations: keep the fresh ones
+        fresh = interval and (frames // interval > last_eval or r is rows[-1])
+        last_eval = frames // interval if interval else 0
+        ev = float(r["eval/reward_per_step"]) if fresh else float("nan")
+        curve.append((frames, float(r["train/reward_per_step"]), ev))
     return {
         "kind": kind, "seed": seed,
         "auc": statistics.fmean(c[1] for c in curve),
-        "final_score": result.score,
-        "final_eval": result.eval_score,
-        "run_dir": str(result.output_dir),
+        "final_score": score,
+        "final_eval": eval_score,
+        "run_dir": str(run_dir),
         "curve": curve,
     }
 
@@ -159,7 +183,7 @@ def _plot(results, kinds, path: Path, title: str) -> None:
             ys = np.array([[c[col] for c in r["curve"]] for r in runs])
             keep = np.isfinite(ys).all(0)
             mean, std = ys.mean(0), ys.std(0)
-            ax.plot(frames[keep], mean[keep], label=LABELS[kind])
+            ax.plot(frames[keep], mean[keep], label=LABELS[kind], marker="o" if col == 2 else None)
             ax.fill_between(frames[keep], (mean - std)[keep], (mean + std)[keep], alpha=0.2)
             ax.set_title(name)
             ax.set_xlabel("transfer frames")
@@ -233,7 +257,8 @@ def main_impl(ec: ExplorationTransferConfig) -> Path:
             f"| {LABELS[kind]} (`{kind}`) | "
             + " | ".join(f"{m:.3f} +- {s:.3f}" for m, s in cells.values()) + " |"
         )
-    lines += ["", f"Wall time: {wall / 60:.1f} min ({ec.workers} worker processes).", ""]
+    lines += ["", f"Wall time: {wall / 60:.1f} min ({ec.workers} worker processes"
+              + (", reused runs" if ec.reuse else "") + ").", ""]
     table = out / f"{tag}.md"
     table.write_text("\n".join(lines))
     (out / f"{tag}.json").write_text(json.dumps(

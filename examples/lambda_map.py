@@ -51,6 +51,7 @@ class LambdaMapConfig:
     train_frames: int = 200_000
     annealing_frames: int = 150_000
     grid_cells: int = 6  # grid of (2 g + 1)^2 cells, x and y in [-g, g] steps
+    inner_cells: int = 4  # second score on [-k, k]^2 only: the square of the train goals
     workers: int = 2
     reuse: bool = False  # reuse a run of runs_dir whose summary.json has the same frames
     overrides: dict[str, Any] = field(default_factory=dict)  # dotted TrainConfig keys
@@ -150,14 +151,14 @@ def evaluate_grid(checkpoint: str, grid_cells: int):
     return res
 
 
-def region_scores(grid) -> dict[str, list[float]]:
+def region_scores(grid, within: float | None = None) -> dict[str, list[float]]:
     """Per diagonal entry: (mean over x > 0 - mean over x < 0) / std over the grid.
 
     ``variance``: occupancy variance C_ii of the greedy action (per entry);
     ``diag_max``: the plotted diag(Lambda), max over actions (per entry);
     ``trace``: tr(C) of the greedy action; ``reward_std``: the std of the per-step
     reward under the occupancy (greedy action), which does not depend on how the
-    learned features are parametrised.
+    learned features are parametrised. ``within``: only cells with ``|x|, |y| <= within``.
     """
     from torchrl_sosf.modules import occupancy_covariance, packed_diagonal
 
@@ -168,10 +169,11 @@ def region_scores(grid) -> dict[str, list[float]]:
     var_greedy = var.gather(-2, best[..., None, None].expand(*best.shape, 1, var.shape[-1])).squeeze(-2)
     diag_max = packed_diagonal(lam).amax(-2)  # [G, N, z]
     x = grid["position"][..., 0]
-    right, left = x > 1e-6, x < -1e-6
+    keep = grid["position"].abs().amax(-1) <= (float("inf") if within is None else within + 1e-6)
+    right, left = (x > 1e-6) & keep, (x < -1e-6) & keep
 
     def score(values):  # values [G, N, z]
-        spread = values.reshape(-1, values.shape[-1]).std(0).clamp_min(1e-12)
+        spread = values[keep].std(0).clamp_min(1e-12)
         return ((values[right].mean(0) - values[left].mean(0)) / spread).tolist()
 
     trace = var_greedy.sum(-1, keepdim=True)
@@ -229,6 +231,8 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         raise ConfigError(f"random_prob must be in (0, 1], got {lc.random_prob!r}")
     if lc.grid_cells < 1:
         raise ConfigError(f"grid_cells must be a positive integer, got {lc.grid_cells!r}")
+    if not 1 <= lc.inner_cells <= lc.grid_cells:
+        raise ConfigError(f"inner_cells must be in [1, grid_cells], got {lc.inner_cells!r}")
     if not lc.seeds:
         raise ConfigError("seeds must name at least one seed, got []")
     start = time.perf_counter()
@@ -249,12 +253,16 @@ def main_impl(lc: LambdaMapConfig) -> Path:
                 plot_entry(grid, i, out / f"lambda_map_{t['run']}_entry{i}.png",
                            f"diag(Lambda)[{i}] on Axes-{lc.variant}, {label}, seed {t['seed']}")
         t["scores"] = s = region_scores(grid)
+        step = (grid["position"][0, 1, 0] - grid["position"][0, 0, 0]).item()
+        t["inner_scores"] = region_scores(grid, within=lc.inner_cells * step)
         for i in range(z):
             rows.append({"run": t["run"], "seed": t["seed"], "entry": i,
                          "variance_score": s["variance"][i], "diag_max_score": s["diag_max"][i]})
         for key in ("trace", "reward_std"):
             rows.append({"run": t["run"], "seed": t["seed"], "entry": key,
                          "variance_score": s[key], "diag_max_score": ""})
+            rows.append({"run": t["run"], "seed": t["seed"], "entry": f"inner_{key}",
+                         "variance_score": t["inner_scores"][key], "diag_max_score": ""})
     wall = time.perf_counter() - start
 
     with open(out / "lambda_score.csv", "w", newline="") as f:
@@ -275,8 +283,8 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         "mean_entry": "mean_i C_ii score",
     }
 
-    def summary_values(t):
-        s = t["scores"]
+    def summary_values(t, which="scores"):
+        s = t[which]
         return {"reward_std": s["reward_std"], "trace": s["trace"],
                 "max_entry": max(s["variance"]), "mean_entry": statistics.fmean(s["variance"])}
 
@@ -316,6 +324,17 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         *[
             f"| {label} | {pm(summary_values(t)[key] for t in by_run['half_random'])} | "
             f"{pm(summary_values(t)[key] for t in by_run['deterministic'])} |"
+            for key, label in summary_keys.items()
+        ],
+        "",
+        f"The same on the inner square [-{lc.inner_cells}, {lc.inner_cells}]^2 steps (the "
+        "square of the train goals, where the trained agent actually walks):",
+        "",
+        "| score | half-random | deterministic |",
+        "|---|---:|---:|",
+        *[
+            f"| {label} | {pm(summary_values(t, 'inner_scores')[key] for t in by_run['half_random'])} | "
+            f"{pm(summary_values(t, 'inner_scores')[key] for t in by_run['deterministic'])} |"
             for key, label in summary_keys.items()
         ],
         "",

@@ -44,8 +44,9 @@ def test_lambda_map_fast(tmp_path):
         for i in range(z):
             _png(out / f"lambda_map_{run}_entry{i}.png")
     rows = list(csv.DictReader(open(out / "lambda_score.csv")))
-    assert len(rows) == 2 * (z + 2) and {r["run"] for r in rows} == {"half_random", "deterministic"}
-    assert {r["entry"] for r in rows} == {*map(str, range(z)), "trace", "reward_std"}
+    assert len(rows) == 2 * (z + 4) and {r["run"] for r in rows} == {"half_random", "deterministic"}
+    assert {r["entry"] for r in rows} == {
+        *map(str, range(z)), "trace", "reward_std", "inner_trace", "inner_reward_std"}
     assert all(math.isfinite(float(r["variance_score"])) for r in rows)
     data = json.loads((out / "lambda_map.json").read_text())
     assert sorted(r["run"] for r in data["runs"]) == ["deterministic", "half_random"]
@@ -113,7 +114,9 @@ def test_exploration_transfer_rejects_bad_config(tmp_path, field, value, match):
     assert not any(tmp_path.iterdir())  # nothing trained or written
 
 
-@pytest.mark.parametrize("field, value", [("random_prob", 0.0), ("grid_cells", 0)])
+@pytest.mark.parametrize(
+    "field, value", [("random_prob", 0.0), ("grid_cells", 0), ("inner_cells", 9)]
+)
 def test_lambda_map_rejects_bad_config(tmp_path, field, value):
     script = _load("lambda_map")
     cfg = script.LambdaMapConfig(output_dir=str(tmp_path), runs_dir=str(tmp_path))

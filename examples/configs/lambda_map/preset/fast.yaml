@@ -11,3 +11,4 @@ overrides:
   eval.interval_frames: 2048
   eval.steps: 10
 seeds: [0]
+inner_cells: 2
