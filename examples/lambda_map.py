@@ -72,7 +72,11 @@ def _train(args) -> dict[str, Any]:
     summary = run_dir / "summary.json"
     if lc.reuse and summary.is_file() and (run_dir / "checkpoint.pt").is_file():
         done = json.loads(summary.read_text())
-        if done["frames"] >= lc.train_frames and done["seed"] == seed:
+        region = "x>0" if name == "half_random" else None
+        same_env = done["env"].get("random_region") == region and (
+            region is None or done["env"].get("random_prob") == lc.random_prob
+        )
+        if done["frames"] >= lc.train_frames and done["seed"] == seed and same_env:
             return {"run": name, "seed": seed, "checkpoint": str(run_dir / "checkpoint.pt"),
                     "score": done["score_reward_per_step_last_window"],
                     "eval_score": done["eval_reward_per_step"]}
