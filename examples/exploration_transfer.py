@@ -138,7 +138,8 @@ def _transfer(args) -> dict[str, Any]:
         score, eval_score = done["score_reward_per_step_last_window"], done["eval_reward_per_step"]
         metrics = run_dir / "metrics.csv"
     interval = cfg.eval.interval_frames
-    rows = list(csv.DictReader(open(metrics)))
+    with open(metrics, newline="") as f:
+        rows = list(csv.DictReader(f))
     curve, last_eval = [], 0
     for r in rows:
         frames = int(r["frames"])

@@ -87,7 +87,7 @@ def test_pass_through_under_deterministic(cls):
             out = policy(td.clone())
         assert torch.equal(out["action"], greedy["action"])
         assert torch.equal(out["action_value"], greedy["action_value"])
-        assert "reward_std" not in out.keys()
+        assert "reward_std" not in out
     # RANDOM and unset both explore: with this much noise many actions change
     for ctx in (set_exploration_type(ExplorationType.RANDOM), torch.no_grad()):
         with ctx:

@@ -29,6 +29,11 @@ def _script(name: str, tmp_path: Path, *overrides: str) -> subprocess.CompletedP
     )
 
 
+def _csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def _png(path: Path) -> None:
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", path
     assert path.stat().st_size > 5_000, path
@@ -43,7 +48,7 @@ def test_lambda_map_fast(tmp_path):
     for run in ("half_random", "deterministic"):
         for i in range(z):
             _png(out / f"lambda_map_{run}_entry{i}.png")
-    rows = list(csv.DictReader(open(out / "lambda_score.csv")))
+    rows = _csv(out / "lambda_score.csv")
     assert len(rows) == 2 * (z + 4) and {r["run"] for r in rows} == {"half_random", "deterministic"}
     assert {r["entry"] for r in rows} == {
         *map(str, range(z)), "trace", "reward_std", "inner_trace", "inner_reward_std"}
@@ -71,7 +76,7 @@ def test_exploration_transfer_fast(tmp_path):
     out = tmp_path / "out"
     _png(out / "transfer_axes.png")
     kinds = ["egreedy", "lambda_uniform", "variance_bonus"]  # preset/fast.yaml
-    runs = list(csv.DictReader(open(out / "transfer_axes_runs.csv")))
+    runs = _csv(out / "transfer_axes_runs.csv")
     assert sorted((r["kind"], r["seed"]) for r in runs) == sorted(
         (k, s) for k in kinds for s in ("0", "1")
     )
@@ -83,7 +88,7 @@ def test_exploration_transfer_fast(tmp_path):
         assert f"kind: {r['kind']}" in text and f"source_seed{r['seed']}" in text
     summary = json.loads((out / "transfer_axes.json").read_text())["summary"]
     assert set(summary) == set(kinds)
-    curves = list(csv.DictReader(open(out / "transfer_axes_curves.csv")))
+    curves = _csv(out / "transfer_axes_curves.csv")
     assert {int(c["frames"]) for c in curves} == {1024, 2048, 3072}
     md = (out / "transfer_axes.md").read_text()
     assert all(f"`{k}`" in md for k in kinds)
