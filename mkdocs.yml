@@ -70,6 +70,7 @@ nav:
       - TorchRL Trainer: trainer.md
   - Concepts:
       - Concepts and conventions: concepts.md
+      - Exploration with Lambda: exploration.md
   - Environments:
       - Axes: envs/axes.md
       - Reacher: envs/reacher.md
@@ -78,6 +79,7 @@ nav:
       - results/index.md
       - Axes: results/axes/README.md
       - Axes table: results/axes/results.md
+      - Lambda (Figures 5 and 6): results/lambda/README.md
       - Benchmarks: benchmarks.md
   - API reference:
       - api/index.md
