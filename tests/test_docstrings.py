@@ -30,7 +30,7 @@ NO_EXAMPLE_YET = {
     "torchrl_sosf.experiments.builders": {
         "resolve_device", "make_env", "make_model", "make_loss", "make_target_updater",
         "make_exploration", "make_collector", "make_replay_buffer", "make_optimizers",
-        "make_logger",
+        "make_logger", "annealed_values",
     },
     "torchrl_sosf.experiments.cli": {"run_from_cli"},
     "torchrl_sosf.experiments.config": {
