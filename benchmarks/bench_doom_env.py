@@ -7,20 +7,24 @@ Usage::
 
 Every variant plays the same generated four-room map at the same resolution
 (160x120 RGB, action repeat 5, random actions) and the variants take turns, round
-after round, so a noisy shared machine hits them alike:
+after round (A/B/A/B), so a noisy shared machine hits them alike:
 
 * ``raw``: ``game.make_action(a, 5)`` + ``game.get_state().screen_buffer`` (and
   ``new_episode()`` when an episode ends): the engine alone;
 * ``raw + torch preprocessing``: ``raw`` plus the same image work written by hand
   (uint8 resize to 84x84, to float in [0, 1], a 4-frame stack), no TorchRL;
 * ``DoomEnv``: the TorchRL env, ``env.step_and_maybe_reset`` in a loop;
-* ``make_doom_env``: the full stack (TorchResize -> ToTensorImage -> CatFrames ->
+* ``make_doom_env``: the reference stack (TorchResize -> ToTensorImage -> CatFrames ->
   StepCounter -> RewardSum), observations ``(12, 84, 84)`` float;
-* ``make_doom_env(resize_uint8=False)``: ToTensorImage first, then a float resize;
-* ``make_doom_env(pixels_dtype=torch.uint8)``: the stack kept in ``uint8``.
+* ``make_doom_env(pixels_dtype=torch.uint8)``: the stack kept in ``uint8``;
+* ``make_doom_env(fast=True)`` / ``(fast=True, pixels_dtype=torch.uint8)``:
+  :class:`DoomStackEnv`, the same observations built inside the env (the training
+  builder's env is the ``uint8`` one).
 
-Reported: steps/s (best and median round), and CPU time per step of this process and of
-the ViZDoom process (from /proc), which is less sensitive to other load than wall time.
+Reported: steps/s (best and median round), the ratio to ``raw`` (of the best rounds,
+and the median of the per-round ratios), CPU time per step of this process and of the
+ViZDoom process (from /proc), which is less sensitive to other load than wall time,
+and the load average before and after.
 """
 
 from __future__ import annotations
@@ -79,10 +83,12 @@ def main(argv=None) -> int:
         new = _children() - before
         return env, (new.pop() if len(new) == 1 else None)
 
+    load_before = os.getloadavg()
     base, base_pid = build(lambda: DoomEnv(**kw))
     full, full_pid = build(lambda: make_doom_env(**kw))
-    fullf, fullf_pid = build(lambda: make_doom_env(resize_uint8=False, **kw))
     fullu, fullu_pid = build(lambda: make_doom_env(pixels_dtype=torch.uint8, **kw))
+    fast, fast_pid = build(lambda: make_doom_env(fast=True, **kw))
+    fastu, fastu_pid = build(lambda: make_doom_env(fast=True, pixels_dtype=torch.uint8, **kw))
     game = base.game
     n = args.steps
     rng = np.random.default_rng(args.seed)
@@ -126,9 +132,10 @@ def main(argv=None) -> int:
         ("raw make_action loop", raw, base_pid),
         ("raw + torch preprocessing (no TorchRL)", raw_torch, base_pid),
         ("DoomEnv (TorchRL, no transforms)", loop(base), base_pid),
-        ("make_doom_env (full stack)", loop(full), full_pid),
-        ("make_doom_env(resize_uint8=False)", loop(fullf), fullf_pid),
+        ("make_doom_env (reference stack)", loop(full), full_pid),
         ("make_doom_env(pixels_dtype=torch.uint8)", loop(fullu), fullu_pid),
+        ("make_doom_env(fast=True)", loop(fast), fast_pid),
+        ("make_doom_env(fast=True, pixels_dtype=torch.uint8)", loop(fastu), fastu_pid),
     ]
     for _, fn, _ in variants:  # warm-up
         n_save, n = n, min(n, 200)
@@ -146,34 +153,40 @@ def main(argv=None) -> int:
             rates[name].append(n / dt)
             cpu[name].append(((c1 - c0) / n * 1e6, (d1 - d0) / n * 1e6))
 
-    raw_best = max(rates[variants[0][0]])
-    raw_med = statistics.median(rates[variants[0][0]])
+    load_after = os.getloadavg()
+    raw_name = variants[0][0]
+    raw_best = max(rates[raw_name])
+
+    def paired(name):  # median over rounds of (variant / raw of the same round)
+        return statistics.median(a / b for a, b in zip(rates[name], rates[raw_name]))
+
     print(
         f"Doom env benchmark: {args.resolution} RGB, action repeat 5, {n} steps x "
-        f"{args.repeats} rounds, torch threads 1, cpu pin {args.cpu}, {os.cpu_count()} CPUs"
+        f"{args.repeats} rounds, torch threads 1, cpu pin {args.cpu}, {os.cpu_count()} CPUs, "
+        f"load average (1, 5, 15 min) before {load_before[0]:.1f} {load_before[1]:.1f} "
+        f"{load_before[2]:.1f}, after {load_after[0]:.1f} {load_after[1]:.1f} {load_after[2]:.1f}"
     )
     print()
     print(
-        "| variant | steps/s best | steps/s median | vs raw (best) "
+        "| variant | steps/s best | steps/s median | vs raw (best) | vs raw (per round) "
         "| python CPU us/step | ViZDoom CPU us/step |"
     )
-    print("|---|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for name, _, _ in variants:
         py = statistics.median(c[0] for c in cpu[name])
         dm = statistics.median(c[1] for c in cpu[name])
         print(
             f"| {name} | {max(rates[name]):,.0f} | {statistics.median(rates[name]):,.0f} | "
-            f"{max(rates[name]) / raw_best:.2f}x | {py:.0f} | {dm:.0f} |"
+            f"{max(rates[name]) / raw_best:.2f}x | {paired(name):.2f}x | {py:.0f} | {dm:.0f} |"
         )
-    full_name = variants[3][0]
-    ratio = max(rates[full_name]) / raw_best
-    ratio_med = statistics.median(rates[full_name]) / raw_med
     print()
-    print(
-        f"ratio full stack / raw make_action: {ratio:.2f}x (best), {ratio_med:.2f}x (median); "
-        f"target >= 0.7x: {'met' if ratio >= 0.7 else 'NOT met'}"
-    )
-    for env in (base, full, fullf, fullu):
+    for name in (variants[3][0], variants[5][0], variants[6][0]):
+        ratio = max(rates[name]) / raw_best
+        print(
+            f"{name} / raw make_action: {ratio:.2f}x (best rounds), {paired(name):.2f}x "
+            f"(median per round); target >= 0.7x: {'met' if ratio >= 0.7 else 'NOT met'}"
+        )
+    for env in (base, full, fullu, fast, fastu):
         env.close()
     return 0
 

@@ -12,12 +12,13 @@ import torch
 
 vizdoom = pytest.importorskip("vizdoom", reason="needs the doom extra")
 
-from torchrl.envs import SerialEnv  # noqa: E402
+from torchrl.envs import EnvBase, SerialEnv  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from torchrl_sosf.envs.doom import (  # noqa: E402
     GOAL_CLASS,
     DoomEnv,
+    DoomStackEnv,
     TorchResize,
     build_textmap,
     four_rooms_layout,
@@ -348,6 +349,119 @@ def test_custom_wad_random_spawn_regions():
         env.close()
 
 
+# ---------------------------------------------------------------------------
+# DoomStackEnv (make_doom_env(fast=True)) against the transform stack
+# ---------------------------------------------------------------------------
+def _episode(env, actions, goal_at: int):
+    """Steps through ``actions`` (auto-resetting); before step ``goal_at`` the goal is
+    put right in front of the agent, so that an episode ends with the +50."""
+    out = []
+    td = env.reset()
+    out.append(td.clone())
+    for t, a in enumerate(actions):
+        if t == goal_at:
+            cx, cy = env.layout.rooms[0].rect.center
+            env.place_agent(cx, cy, angle=0.0)
+            env.place_goal(cx + 60, cy)
+        td["action"] = _one_hot(a)
+        full, td = env.step_and_maybe_reset(td)
+        out.append(full.clone())
+    return torch.stack(out[1:]), out[0]
+
+
+@pytest.mark.parametrize(
+    "dtype, mode", [(torch.uint8, "bilinear"), (torch.float32, "bilinear"), (torch.uint8, "nearest")]
+)
+def test_stack_env_equals_transform_stack(dtype, mode):
+    kw = dict(seed=4, max_steps=12, pixels_dtype=dtype, resize_mode=mode)
+    ref, fast = make_doom_env(**kw), make_doom_env(fast=True, **kw)
+    try:
+        assert isinstance(fast, DoomStackEnv) and not hasattr(fast, "transform")
+        for name in ("full_observation_spec", "full_state_spec", "full_action_spec",
+                     "full_reward_spec", "full_done_spec"):
+            assert getattr(fast, name) == getattr(ref, name), name
+        g = torch.Generator().manual_seed(0)
+        # forward-heavy random actions: 30 steps, truncations at 12 and 24 ...
+        actions = torch.multinomial(torch.tensor([4.0, 1, 1, 1]), 30, True, generator=g).tolist()
+        (a, a0), (b, b0) = _episode(ref, actions, 26), _episode(fast, actions, 26)
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        assert (a0 == b0).all()
+        for key in a.keys(True, True):
+            assert a[key].dtype == b[key].dtype, key
+            assert torch.equal(a[key], b[key]), key  # bit for bit
+        # ... and the goal, which pays +50 and terminates
+        assert a["next", "terminated"].any() and a["next", "truncated"].sum() == 2
+        assert a["next", "episode_reward"].max() > 49
+        assert torch.unique(b["next", "pixels"]).numel() > 20  # real images, not blank
+    finally:
+        ref.close()
+        fast.close()
+
+
+def test_stack_env_reset_specs_and_stack():
+    env = DoomStackEnv(seed=1, max_steps=5, pixels_dtype=torch.uint8)
+    try:
+        check_env_specs(env)
+        td = env.reset()
+        px = td["pixels"]
+        assert px.shape == (12, 84, 84) and px.dtype == torch.uint8
+        # CatFrames at reset: the first frame, four times
+        assert all(torch.equal(px[:3], px[3 * k : 3 * k + 3]) for k in range(4))
+        assert td["step_count"].item() == 0 and td["episode_reward"].item() == 0.0
+        ro = env.rollout(7, break_when_any_done=False)
+        assert ro["next", "step_count"].squeeze(-1).tolist() == [1, 2, 3, 4, 5, 1, 2]
+        assert ro["next", "truncated"].squeeze(-1).tolist() == [0, 0, 0, 0, 1, 0, 0]
+        assert torch.equal(ro["next", "done"], ro["next", "truncated"])
+        # the newest frame is the last 3 channels; older frames move forward; the
+        # outputs own their memory (the env's buffer is reused)
+        assert torch.equal(ro["next", "pixels"][1, :9], ro["next", "pixels"][0, 3:])
+        assert ro["next", "pixels"][1].data_ptr() != ro["next", "pixels"][0].data_ptr()
+        # without "step_count" in the input a step fails, as with StepCounter
+        bad = env.reset().exclude("step_count")
+        bad["action"] = _one_hot(FORWARD)
+        with pytest.raises(KeyError, match="step_count"):
+            env.step(bad)
+    finally:
+        env.close()
+
+
+def test_stack_proc_data_is_noop():
+    """DoomStackEnv skips EnvBase's output post-processing: it must have nothing to do."""
+    env = DoomStackEnv(seed=2, reward_sum=False)
+    try:
+        outs = [env._reset(None)]
+        td = outs[0].clone()
+        td["action"] = _one_hot(LEFT)
+        outs.append(env._step(td))
+        assert "episode_reward" not in outs[1].keys()
+        for out in outs:
+            ref = out.clone()
+            EnvBase._complete_done(env.full_done_spec, ref)
+            assert set(ref.keys()) == set(out.keys())
+            assert (ref == out).all()
+        assert torch.equal(EnvBase._step_proc_data(env, outs[1].clone())["reward"], outs[1]["reward"])
+    finally:
+        env.close()
+
+
+def test_stack_env_serial_equals_transform_stack():
+    # A batched env passes the state entries ("step_count", "episode_reward") to _step.
+    def make(fast):
+        return SerialEnv(1, lambda: make_doom_env(seed=7, max_steps=3, fast=fast,
+                                                  pixels_dtype=torch.uint8))
+
+    ro = []
+    for fast in (False, True):
+        env = make(fast)
+        try:
+            torch.manual_seed(0)
+            ro.append(env.rollout(5, break_when_any_done=False))
+        finally:
+            env.close()
+    assert ro[1]["next", "step_count"][0].squeeze(-1).tolist() == [1, 2, 3, 1, 2]
+    assert (ro[0] == ro[1]).all()
+
+
 @pytest.mark.parametrize(
     "kwargs, field",
     [
@@ -381,6 +495,13 @@ def test_bad_factory_arguments():
         make_doom_env(pixels_dtype=torch.float16)
     with pytest.raises(ValueError, match="pixels_dtype"):
         make_doom_env(pixels_dtype=torch.uint8, resize_uint8=False)
+    with pytest.raises(ValueError, match="resize_uint8"):
+        make_doom_env(fast=True, resize_uint8=False)
+    for kwargs, field in (({"max_steps": 0}, "max_steps"), ({"frame_stack": 1.5}, "frame_stack"),
+                          ({"pixels_dtype": torch.int32}, "pixels_dtype"),
+                          ({"resize_mode": "lanczos"}, "mode"), ({"size": 0}, "w")):
+        with pytest.raises(ValueError, match=field):
+            DoomStackEnv(**kwargs)
 
 
 def test_missing_vizdoom_message(monkeypatch):

@@ -4,6 +4,8 @@
   extra; the import of ``vizdoom`` happens when a ``DoomEnv`` is built).
 * :func:`make_doom_env`: ``DoomEnv`` + the paper's pixel stack (4 stacked RGB
   frames of 84x84, i.e. a ``(12, 84, 84)`` float observation).
+* :class:`DoomStackEnv`: the same observation built inside the env (no TorchRL
+  transforms, about 2x the steps/s; ``make_doom_env(fast=True)``).
 * :func:`generate_four_rooms_wad`, :func:`four_rooms_layout`: the scenario generator.
 * :class:`TorchResize`: a torchvision-free resize transform.
 """
@@ -22,11 +24,13 @@ from torchrl_sosf.envs.doom.scenario import (
     four_rooms_layout,
     generate_four_rooms_wad,
 )
+from torchrl_sosf.envs.doom.stacked import DoomStackEnv
 from torchrl_sosf.envs.doom.transforms import TorchResize
 
 __all__ = [
     "ACTIONS",
     "DoomEnv",
+    "DoomStackEnv",
     "make_doom_env",
     "TorchResize",
     "GOAL_CLASS",

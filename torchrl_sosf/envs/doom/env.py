@@ -528,6 +528,14 @@ class DoomEnv(EnvBase):
         return obs
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        frame, variables = self._new_episode()
+        out = self._observation(frame, variables)
+        false = torch.zeros(1, dtype=torch.bool, device=self.device)
+        out.update(done=false, terminated=false.clone(), truncated=false.clone())
+        return _make_td(out, self.device)
+
+    def _new_episode(self):
+        """Starts an episode with fresh spawns: ``(frame, variables)`` of its first state."""
         game = self.game
         game.set_seed(int(self._rng.integers(2**31 - 1)))
         agent, goal = self._draw_spawns()
@@ -543,12 +551,24 @@ class DoomEnv(EnvBase):
         self.agent_start = (float(variables[0]), float(variables[1]), float(variables[2]))
         if self._goal_var is not None:
             self._ep["goal_start"] = float(variables[3])
-        out = self._observation(frame, variables)
-        false = torch.zeros(1, dtype=torch.bool, device=self.device)
-        out.update(done=false, terminated=false.clone(), truncated=false.clone())
-        return _make_td(out, self.device)
+        return frame, variables
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        frame, variables, reward, terminated = self._advance(tensordict)
+        out = self._observation(frame, variables)
+        # torch.from_numpy is ~3x cheaper than torch.tensor for these tiny entries.
+        reward = torch.from_numpy(np.array([reward], dtype=np.float32))
+        done = torch.from_numpy(np.array([terminated], dtype=np.bool_))
+        if self.device.type != "cpu":
+            reward, done = reward.to(self.device), done.to(self.device)
+        out["reward"] = reward
+        out["done"] = done
+        out["terminated"] = done.clone()
+        out["truncated"] = torch.zeros(1, dtype=torch.bool, device=self.device)
+        return _make_td(out, self.device)
+
+    def _advance(self, tensordict: TensorDictBase):
+        """Plays ``tensordict["action"]``: ``(frame, variables, reward, terminated)``."""
         action = tensordict.get("action")
         if self.categorical_action_encoding:
             index = int(action)
@@ -567,20 +587,10 @@ class DoomEnv(EnvBase):
             reached = finished and not game.is_player_dead()
         else:
             reached = float(variables[3]) > self._ep["goal_start"]
-        terminated = finished or reached
+        terminated = bool(finished or reached)
         self._ep["over"] = terminated
         reward = self.step_reward + (self.goal_reward if reached else 0.0)
-        out = self._observation(frame, variables)
-        # torch.from_numpy is ~3x cheaper than torch.tensor for these tiny entries.
-        reward = torch.from_numpy(np.array([reward], dtype=np.float32))
-        done = torch.from_numpy(np.array([terminated], dtype=np.bool_))
-        if self.device.type != "cpu":
-            reward, done = reward.to(self.device), done.to(self.device)
-        out["reward"] = reward
-        out["done"] = done
-        out["terminated"] = done.clone()
-        out["truncated"] = torch.zeros(1, dtype=torch.bool, device=self.device)
-        return _make_td(out, self.device)
+        return frame, variables, reward, terminated
 
     # ---- misc ---------------------------------------------------------------------
     def close(self, *, raise_if_closed: bool = True) -> None:

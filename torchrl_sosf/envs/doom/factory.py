@@ -7,6 +7,7 @@ from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.transforms import CatFrames, RewardSum, StepCounter, ToTensorImage
 
 from torchrl_sosf.envs.doom.env import DoomEnv
+from torchrl_sosf.envs.doom.stacked import DoomStackEnv
 from torchrl_sosf.envs.doom.transforms import TorchResize
 
 __all__ = ["make_doom_env"]
@@ -23,8 +24,9 @@ def make_doom_env(
     resize_uint8: bool = True,
     pixels_dtype: torch.dtype = torch.float32,
     reward_sum: bool = True,
+    fast: bool = False,
     **env_kwargs,
-) -> TransformedEnv:
+) -> TransformedEnv | DoomStackEnv:
     """A :class:`~torchrl_sosf.envs.doom.DoomEnv` with the paper's pixel pipeline.
 
     Transforms, in order:
@@ -55,6 +57,12 @@ def make_doom_env(
             (``[0, 255]``, 4x less memory in a replay buffer, ~100 us/step cheaper;
             divide by 255 in the model). ``uint8`` needs ``resize_uint8=True``.
         reward_sum: add ``RewardSum``. Default ``True``.
+        fast: return a :class:`~torchrl_sosf.envs.doom.DoomStackEnv` instead, which
+            builds the same observation (same keys, specs and values, bit for bit)
+            inside the env, without TorchRL transforms: about 2x more steps/s. The
+            training builder uses it. It has no ``base_env`` and needs
+            ``resize_uint8=True``. Default ``False`` (the transform stack, the
+            reference).
         **env_kwargs: passed to :class:`DoomEnv` (``map_name``, ``goal``, ``seed``...).
     """
     if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
@@ -67,6 +75,20 @@ def make_doom_env(
         )
     if pixels_dtype == torch.uint8 and not resize_uint8:
         raise ValueError("pixels_dtype=torch.uint8 needs resize_uint8=True")
+    if fast:
+        if not resize_uint8:
+            raise ValueError("fast=True needs resize_uint8=True (the uint8 resize)")
+        return DoomStackEnv(
+            scenario,
+            max_steps=max_steps,
+            frame_stack=frame_stack,
+            size=size,
+            resize_mode=resize_mode,
+            antialias=antialias,
+            pixels_dtype=pixels_dtype,
+            reward_sum=reward_sum,
+            **env_kwargs,
+        )
     w, h = (size, size) if isinstance(size, int) else tuple(size)
     if pixels_dtype == torch.uint8:  # permute only
         to_tensor = ToTensorImage(from_int=False, in_keys=["pixels"], dtype=torch.uint8)
