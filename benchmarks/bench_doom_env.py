@@ -19,7 +19,9 @@ after round (A/B/A/B), so a noisy shared machine hits them alike:
 * ``make_doom_env(pixels_dtype=torch.uint8)``: the stack kept in ``uint8``;
 * ``make_doom_env(fast=True)`` / ``(fast=True, pixels_dtype=torch.uint8)``:
   :class:`DoomStackEnv`, the same observations built inside the env (the training
-  builder's env is the ``uint8`` one).
+  builder's env is the ``uint8`` one);
+* the last, with ``resize_mode="nearest"`` (a gather instead of the bilinear
+  kernel), gives another image: it is there to show what the resize costs.
 
 Reported: steps/s (best and median round), the ratio to ``raw`` (of the best rounds,
 and the median of the per-round ratios), CPU time per step of this process and of the
@@ -89,6 +91,9 @@ def main(argv=None) -> int:
     fullu, fullu_pid = build(lambda: make_doom_env(pixels_dtype=torch.uint8, **kw))
     fast, fast_pid = build(lambda: make_doom_env(fast=True, **kw))
     fastu, fastu_pid = build(lambda: make_doom_env(fast=True, pixels_dtype=torch.uint8, **kw))
+    near, near_pid = build(
+        lambda: make_doom_env(fast=True, pixels_dtype=torch.uint8, resize_mode="nearest", **kw)
+    )
     game = base.game
     n = args.steps
     rng = np.random.default_rng(args.seed)
@@ -136,6 +141,7 @@ def main(argv=None) -> int:
         ("make_doom_env(pixels_dtype=torch.uint8)", loop(fullu), fullu_pid),
         ("make_doom_env(fast=True)", loop(fast), fast_pid),
         ("make_doom_env(fast=True, pixels_dtype=torch.uint8)", loop(fastu), fastu_pid),
+        ("  same, resize_mode='nearest' (another image: the resize's share)", loop(near), near_pid),
     ]
     for _, fn, _ in variants:  # warm-up
         n_save, n = n, min(n, 200)
@@ -186,7 +192,7 @@ def main(argv=None) -> int:
             f"{name} / raw make_action: {ratio:.2f}x (best rounds), {paired(name):.2f}x "
             f"(median per round); target >= 0.7x: {'met' if ratio >= 0.7 else 'NOT met'}"
         )
-    for env in (base, full, fullu, fast, fastu):
+    for env in (base, full, fullu, fast, fastu, near):
         env.close()
     return 0
 

@@ -87,7 +87,7 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
         kwargs = {} if env_device is None else {"device": env_device}
         return functools.partial(
             make_doom_env, max_steps=cfg.max_steps, pixels_dtype=torch.uint8,
-            fast=True,  # DoomStackEnv: the same observations as the transform stack, ~2x faster
+            fast=True,  # DoomStackEnv: the transform stack's observations, 1.6-2x faster
             seed=None if seed is None else seed + i, **kwargs,
         )
 

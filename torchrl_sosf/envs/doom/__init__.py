@@ -5,7 +5,7 @@
 * :func:`make_doom_env`: ``DoomEnv`` + the paper's pixel stack (4 stacked RGB
   frames of 84x84, i.e. a ``(12, 84, 84)`` float observation).
 * :class:`DoomStackEnv`: the same observation built inside the env (no TorchRL
-  transforms, about 2x the steps/s; ``make_doom_env(fast=True)``).
+  transforms, 1.6-2x the steps/s; ``make_doom_env(fast=True)``).
 * :func:`generate_four_rooms_wad`, :func:`four_rooms_layout`: the scenario generator.
 * :class:`TorchResize`: a torchvision-free resize transform.
 """

@@ -59,7 +59,7 @@ def make_doom_env(
         reward_sum: add ``RewardSum``. Default ``True``.
         fast: return a :class:`~torchrl_sosf.envs.doom.DoomStackEnv` instead, which
             builds the same observation (same keys, specs and values, bit for bit)
-            inside the env, without TorchRL transforms: about 2x more steps/s. The
+            inside the env, without TorchRL transforms: 1.6-2x the steps/s. The
             training builder uses it. It has no ``base_env`` and needs
             ``resize_uint8=True``. Default ``False`` (the transform stack, the
             reference).

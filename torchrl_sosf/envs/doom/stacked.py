@@ -2,7 +2,7 @@
 
 The reference pipeline (:func:`~torchrl_sosf.envs.doom.make_doom_env` with
 ``fast=False``) builds the observation with five TorchRL transforms. Each costs
-TorchRL's per-step bookkeeping (about 0.5 ms per step together, several times the
+TorchRL's per-step bookkeeping (0.4-0.6 ms per step together, several times the
 engine's own step); the image work itself is a resize and a copy. This env does that
 work inside its own ``_step``/``_reset``, with the same kernels, so its output equals
 the reference's (tested bit for bit on seeded episodes).
