@@ -70,3 +70,19 @@ def test_train_doom_linear_model_choice(tmp_path):
     assert ckpt["config"]["model"]["beta"] == 0.0
     assert "encoder.conv.4.weight" in ckpt["model"]  # third conv layer
     assert not any(k.startswith("lambda_head") for k in ckpt["model"])
+
+
+def test_builder_makes_stack_env(monkeypatch, tmp_path):
+    """Training uses DoomStackEnv: the transform stack's uint8 observations, built in the env."""
+    from torchrl_sosf.envs.doom import DoomStackEnv
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.config import EnvConfig
+
+    monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
+    env = builders.make_env(EnvConfig(name="doom", num_envs=1, max_steps=7), seed=3)
+    try:
+        assert isinstance(env, DoomStackEnv)
+        assert env.max_steps == 7 and env.pixels_dtype == torch.uint8
+        assert env.reset()["pixels"].shape == (12, 84, 84)
+    finally:
+        env.close()
