@@ -86,3 +86,26 @@ def test_builder_makes_stack_env(monkeypatch, tmp_path):
         assert env.reset()["pixels"].shape == (12, 84, 84)
     finally:
         env.close()
+
+
+def _run_bench(name: str, *args: str, tmp_path: Path) -> str:
+    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1",
+               TORCHRL_SOSF_DOOM_CACHE=str(tmp_path / "doom_cache"))
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / name), *args],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc.stdout
+
+
+@pytest.mark.slow
+def test_bench_doom_env_runs(tmp_path):
+    out = _run_bench("bench_doom_env.py", "--steps", "30", "--repeats", "1", tmp_path=tmp_path)
+    assert "| make_doom_env(fast=True, pixels_dtype=torch.uint8) |" in out
+    assert "make_doom_env (reference stack) / raw make_action:" in out
+
+
+@pytest.mark.slow
+def test_bench_doom_learner_runs(tmp_path):
+    out = _run_bench("bench_doom_learner.py", "--presets", "cpu", "--frames", "64",
+                     "--warmup", "0", "--updates", "1", tmp_path=tmp_path)
+    assert "| cpu | second_order z=32 z_factor=2 | 369,772 | 32 | joint |" in out
