@@ -19,7 +19,6 @@ overrides:
   # Reacher-hard, the paper's count is 7,318 (z_factor 1 with two layers: 4,098)
   model.z_factor: 2
   model.num_hidden: 1
-  optim.updates_per_batch: 128
   eval.num_envs: 16
   eval.steps: 300  # two full episodes per env
   transfer.init_noise: 0.1  # as on Axes: breaks the rank-one constant init of A
