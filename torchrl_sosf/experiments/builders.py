@@ -187,18 +187,71 @@ def make_exploration(
     return TensorDictSequential(model, explore), explore
 
 
-def make_collector(cfg: TrainConfig, env: EnvBase, policy, *, total_frames: int, device=None):
-    """A single-process ``Collector``; ``total_frames`` is rounded up to whole batches."""
-    per_batch = cfg.collector.frames_per_batch
-    return Collector(
-        env,
-        policy,
+def _worker_env(cfg: EnvConfig, num_envs: int, seed: int, device) -> EnvBase:
+    # module level, so that ``functools.partial`` of it pickles into worker processes
+    return make_env(cfg, num_envs=num_envs, seed=seed, device=device)
+
+
+def make_collector(
+    cfg: TrainConfig, env: EnvBase | None, policy, *, total_frames: int, device=None, seed: int = 0
+):
+    """The collector of ``cfg.collector.backend``; ``total_frames`` is rounded up to whole batches.
+
+    * ``single``: one in-process ``Collector`` on ``env``;
+    * ``multi_sync`` / ``multi_async``: ``Collector(num_collectors=N, sync=...)``, N worker
+      processes, each with ``env.num_envs / N`` copies of the env (seeds ``seed + 1000 i``);
+    * ``ray``: ``Collector(backend="ray")``, the same N workers as Ray actors
+      (a local cluster, or ``ray.init(address=collector.ray_address)``).
+
+    The workers build their own envs (``env`` is ignored); ``update_policy_weights_()``
+    sends them the policy's parameters *and buffers* (so the annealed epsilon too).
+    """
+    c = cfg.collector
+    per_batch = c.frames_per_batch
+    total_frames = -(-total_frames // per_batch) * per_batch
+    if c.backend == "single":
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=per_batch,
+            total_frames=total_frames,
+            device=device,
+            # the SF policy is feed-forward: it needs no InitTracker / primers
+            auto_register_policy_transforms=False,
+        )
+    import functools
+
+    n = c.num_workers
+    env_fns = [
+        functools.partial(_worker_env, cfg.env, cfg.env.num_envs // n, seed + 1000 * i, "cpu")
+        for i in range(n)
+    ]
+    kwargs = dict(
         frames_per_batch=per_batch,
-        total_frames=-(-total_frames // per_batch) * per_batch,
-        device=device,
-        # the SF policy is feed-forward: it needs no InitTracker / primers
-        auto_register_policy_transforms=False,
+        total_frames=total_frames,
+        num_collectors=n,
+        # sync: one batch = every worker's share, concatenated along the env dim;
+        # async: one batch = one worker's share (frames_per_batch / N) as soon as it is ready
+        sync=c.backend != "multi_async",
     )
+    if c.backend in ("multi_sync", "multi_async"):
+        if c.backend == "multi_async":
+            kwargs["frames_per_batch"] = per_batch // n
+        return Collector(env_fns, policy, device=device, cat_results=0, **kwargs) \
+            if c.backend == "multi_sync" else Collector(env_fns, policy, device=device, **kwargs)
+    ray_init = {"address": c.ray_address} if c.ray_address else {
+        "address": "local", "num_cpus": n, "include_dashboard": False,
+    }
+    collector = Collector(
+        env_fns, policy, backend="ray",
+        backend_options={
+            "ray_init_config": ray_init,
+            "remote_configs": {"num_cpus": 1, "memory": 1024**3},
+        },
+        **kwargs,
+    )
+    collector.update_policy_weights_(policy)  # starts the weight sync to the actors
+    return collector
 
 
 def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer:

@@ -45,6 +45,9 @@ class EnvConfig:
     num_envs: int = 64  # batch size of the (natively batched) env
     max_steps: int = 25  # episode time limit (Axes: 25, Reacher: 150)
     parallel: bool = False  # doom with num_envs > 1: ParallelEnv (one process each) instead of SerialEnv
+    # fault tolerance (torchrl_sosf.envs.RestartingEnv): rebuild a crashed / hung simulator
+    max_restarts: int = 100  # give up (re-raise) after this many restarts; 0: no wrapper
+    step_timeout: Optional[float] = None  # seconds before a step/reset counts as hung (None: never)
 
 
 @dataclass
@@ -101,6 +104,11 @@ class CollectorConfig:
     total_frames: int = 300_000
     frames_per_batch: int = 1_024  # = num_envs x steps per env per batch
     init_random_frames: int = 5_000  # frames collected before the first update (eps is ~1 then)
+    # single: one in-process Collector; multi_sync / multi_async: Collector(num_collectors=N)
+    # worker processes; ray: Collector(backend="ray") (needs the `ray` extra)
+    backend: str = "single"
+    num_workers: int = 2  # collector processes of the multi_* / ray backends
+    ray_address: Optional[str] = None  # ray: None starts a local cluster, else ray.init(address=...)
 
 
 @dataclass
@@ -160,6 +168,8 @@ class TrainConfig:
     progress: bool = True  # tqdm progress bar
     progress_position: int = 0  # tqdm row, when several runs share a terminal
     checkpoint_interval_frames: int = 50_000
+    resume: bool = False  # continue the run in output_dir from its checkpoint (fresh start if none)
+    on_nonfinite: str = "stop"  # non-finite loss / gradient: stop (keep the last good checkpoint) | skip the batch
 
 
 _CHOICES: dict[str, tuple[Any, ...]] = {
@@ -174,7 +184,10 @@ _CHOICES: dict[str, tuple[Any, ...]] = {
     "logger.backend": ("csv", "tensorboard", "wandb", "none"),
     "logger.wandb_mode": ("offline", "online", "disabled"),
     "mode": ("train", "transfer"),
+    "collector.backend": ("single", "multi_sync", "multi_async", "ray"),
+    "on_nonfinite": ("stop", "skip"),
 }
+_BOOLS = ("resume", "env.parallel")
 
 _POSITIVE_INTS = (
     "env.num_envs",
@@ -192,8 +205,9 @@ _POSITIVE_INTS = (
     "eval.steps",
     "metric_window",
     "checkpoint_interval_frames",
+    "collector.num_workers",
 )
-_NON_NEGATIVE_INTS = ("model.num_hidden", "model.encoder_hidden_factor", "collector.init_random_frames", "eval.interval_frames")
+_NON_NEGATIVE_INTS = ("model.num_hidden", "model.encoder_hidden_factor", "collector.init_random_frames", "eval.interval_frames", "env.max_restarts")
 _UNIT_INTERVAL = ("exploration.eps_init", "exploration.eps_end")
 
 
@@ -277,6 +291,24 @@ def validate(cfg: Any) -> None:
         device in ("cpu", "cuda", "auto") or device.startswith("cuda:")
     ):
         fail("device", "one of 'cpu', 'cuda', 'cuda:N', 'auto'")
+    for path in _BOOLS:
+        if not isinstance(_get(cfg, path), bool):
+            fail(path, "true or false")
+    timeout = _get(cfg, "env.step_timeout")
+    if timeout is not None and (not _is_number(timeout) or timeout <= 0):
+        fail("env.step_timeout", "a number of seconds > 0 or null")
+    backend = _get(cfg, "collector.backend")
+    if backend != "single":
+        workers = _get(cfg, "collector.num_workers")
+        if _get(cfg, "env.num_envs") % workers:
+            fail("env.num_envs", f"a multiple of collector.num_workers ({workers}) with backend={backend}")
+        if _get(cfg, "collector.frames_per_batch") % workers:
+            fail("collector.frames_per_batch", f"a multiple of collector.num_workers ({workers})")
+    if backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            fail("collector.backend", "installed to use 'ray': pip install 'torchrl-sosf[ray]'")
     if _get(cfg, "mode") == "transfer" and not _get(cfg, "transfer.checkpoint"):
         fail("transfer.checkpoint", "the path of a training checkpoint when mode=transfer")
 

@@ -25,11 +25,18 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm.auto import tqdm
 
+from torchrl_sosf.envs.restart import RESTART_KEY
 from torchrl_sosf.experiments import builders
-from torchrl_sosf.experiments.config import ModelConfig, TrainConfig, as_dict, validate
+from torchrl_sosf.experiments.checkpoint import (
+    load_checkpoint,
+    load_run_checkpoint,
+    save_checkpoint,
+    save_run_checkpoint,
+)
+from torchrl_sosf.experiments.config import ConfigError, ModelConfig, TrainConfig, as_dict, validate
 from torchrl_sosf.modules import count_parameters
 
-__all__ = ["RunResult", "run", "save_checkpoint", "load_checkpoint", "evaluate"]
+__all__ = ["RunResult", "NonFiniteError", "run", "save_checkpoint", "load_checkpoint", "evaluate"]
 
 # columns of metrics.csv besides the per-batch ones (absent before learning starts)
 _LOGGED_LOSS_KEYS = (
@@ -49,24 +56,6 @@ class RunResult:
     num_parameters: int
     checkpoint: Path
     metrics: Path
-
-
-def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """Writes ``state`` atomically: a crash mid-write leaves the old file intact."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        torch.save(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"transfer.checkpoint: no checkpoint at {str(path)!r}")
-    return torch.load(path, map_location="cpu", weights_only=False)
 
 
 @torch.no_grad()
@@ -93,21 +82,88 @@ def _to_config(cfg: Any) -> TrainConfig:
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg))
 
 
-def _check_finite(out: TensorDictBase, step: int) -> None:
-    for key, value in out.items():
-        if key.startswith("loss_") and not torch.isfinite(value).all():
-            raise FloatingPointError(
-                f"{key} became non-finite ({value.item()}) at update {step}; the run "
-                "stopped and the last checkpoint was kept. Try a lower optim.lr or "
-                "optim.max_grad_norm."
+class NonFiniteError(FloatingPointError):
+    """A loss, gradient or parameter became NaN/inf; the message names it and the step."""
+
+
+# run-control fields that may change between a run and its resumption
+_RESUMABLE_CHANGES = (
+    "resume", "progress", "progress_position", "output_dir", "collector.total_frames",
+    "checkpoint_interval_frames", "on_nonfinite", "env.max_restarts", "env.step_timeout",
+    "collector.backend", "collector.num_workers", "collector.ray_address", "logger",
+)
+
+
+def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _check_resumable(saved: dict, cfg: TrainConfig, where: Path) -> None:
+    new = _flat(as_dict(cfg))
+    old = _flat(saved)
+    for key in sorted(set(new) | set(old)):
+        if any(key == p or key.startswith(p + ".") for p in _RESUMABLE_CHANGES):
+            continue
+        if old.get(key) != new.get(key):
+            raise ConfigError(
+                f"resume: {key} is {new.get(key)!r} but the checkpoint in {where} was written "
+                f"with {key}={old.get(key)!r}; use the same value, or another output_dir for a new run"
             )
 
 
+def _nonfinite_losses(out: TensorDictBase) -> list[str]:
+    return [
+        f"{k} ({out[k].item()})" for k in out.keys()
+        if k.startswith("loss_") and not torch.isfinite(out[k]).all()
+    ]
+
+
+def _env_generator(env) -> torch.Generator | None:
+    """The torch.Generator of a pure-torch env (Axes), whose state a checkpoint can hold."""
+    rng = getattr(env, "rng", None)
+    return rng if isinstance(rng, torch.Generator) else None
+
+
+def _time_major(x: torch.Tensor, batch_dims: int) -> torch.Tensor:
+    # collector batches are [envs, time]: the window must hold the most recent steps last
+    return x.transpose(0, 1) if batch_dims == 2 else x
+
+
+def _restore_metrics(path: Path, frames: int) -> list[str] | None:
+    """Cuts ``metrics.csv`` back to the checkpoint's rows; returns its columns."""
+    if not path.is_file():
+        return None
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        fields = reader.fieldnames
+        rows = [r for r in reader if int(r["frames"]) <= frames]
+    if not fields:
+        return None
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+    return list(fields)
+
+
 def run(cfg: TrainConfig | Any) -> RunResult:
-    """Trains (``cfg.mode == "train"``) or transfers (``"transfer"``) one model."""
+    """Trains (``cfg.mode == "train"``) or transfers (``"transfer"``) one model.
+
+    With ``cfg.resume`` and a checkpoint in ``cfg.output_dir`` the run continues from it
+    (see docs/scaling.md for what is restored and what is bit-for-bit).
+    """
     cfg = _to_config(cfg)
     validate(cfg)
     transfer = cfg.mode == "transfer"
+    output_dir = Path(cfg.output_dir) if cfg.output_dir else _default_output_dir(cfg)
     checkpoint = None
     if transfer:
         checkpoint = load_checkpoint(cfg.transfer.checkpoint)
@@ -115,9 +171,20 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         trained = checkpoint["config"]
         cfg.model = ModelConfig(**trained["model"])
         cfg.env.name, cfg.env.variant = trained["env"]["name"], trained["env"]["variant"]
+    resumed = None
+    if cfg.resume:
+        resumed = load_run_checkpoint(output_dir)  # state only; the buffer comes later
+        if resumed is not None and "resume" not in resumed:
+            raise ConfigError(
+                f"resume: {output_dir / 'checkpoint.pt'} holds no resume state (written by an "
+                "older version?); use another output_dir"
+            )
+        if resumed is None:
+            tqdm.write(f"[torchrl-sosf] resume: no checkpoint in {output_dir}, starting a new run")
+        else:
+            _check_resumable(resumed["config"], cfg, output_dir)
     torch.manual_seed(cfg.seed)
     device = builders.resolve_device(cfg.device)
-    output_dir = Path(cfg.output_dir) if cfg.output_dir else _default_output_dir(cfg)
     output_dir.mkdir(parents=True, exist_ok=True)
     (output_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(cfg)))
 
@@ -141,9 +208,28 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     clip_groups = {
         name: list(groups.values()) if name == "all" else [groups[name]] for name in optimizers
     }
+    named_params = {id(p): n for n, p in loss.named_parameters()}
+    optim_params = {
+        name: [p for g in o.param_groups for p in g["params"]] for name, o in optimizers.items()
+    }
     policy, explore = builders.make_exploration(cfg, model)
-    collector = builders.make_collector(
-        cfg, env, policy, total_frames=cfg.collector.total_frames, device=device
+    frames = updates = skipped = restarted = 0
+    if resumed is not None:
+        model.load_state_dict(resumed["model"])
+        loss.load_state_dict(resumed["loss"])
+        for name, optim in optimizers.items():
+            optim.load_state_dict(resumed["optimizers"][name])
+        explore.load_state_dict(resumed["exploration"])
+        if target_updater is not None:
+            target_updater.load_state_dict(resumed["target_updater"])
+        frames, updates = resumed["frames"], resumed["updates"]
+    if cfg.collector.backend != "single":
+        env.close()  # it only gave the model its specs: the workers build their own
+        env = None
+    # a resumed run collects only what is left (rounded up to whole batches)
+    remaining = cfg.collector.total_frames - frames
+    collector = None if remaining <= 0 else builders.make_collector(
+        cfg, env, policy, total_frames=remaining, device=device, seed=cfg.seed,
     )
     buffer = builders.make_replay_buffer(cfg, device=device)
     run_name = f"{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}_seed{cfg.seed}"
@@ -156,114 +242,217 @@ def run(cfg: TrainConfig | Any) -> RunResult:
 
     # -- loop ---------------------------------------------------------------------
     metrics_path = output_dir / "metrics.csv"
-    ckpt_path = output_dir / "checkpoint.pt"
     window: collections.deque[float] = collections.deque(maxlen=cfg.metric_window)
-    frames = updates = 0
     next_eval = cfg.eval.interval_frames if cfg.eval.interval_frames else math.inf
     next_ckpt = cfg.checkpoint_interval_frames
     eval_score = float("nan")
+    fields = None
+    if resumed is not None:
+        r = resumed["resume"]
+        load_run_checkpoint(output_dir, buffer)
+        window.extend(r["window"])
+        next_eval, next_ckpt, eval_score = r["next_eval"], r["next_ckpt"], r["eval_score"]
+        skipped, restarted = r["nonfinite_skipped"], r["restarted_transitions"]
+        for e, key in ((env, "env_rng"), (eval_env, "eval_env_rng")):
+            rng = _env_generator(e)
+            if rng is not None and r.get(key) is not None:
+                rng.set_state(r[key])
+        if collector is not None and env is not None and r.get("carrier") is not None:
+            # mid-episode state of the single collector (private fields: TorchRL's own
+            # load_state_dict starts fresh trajectories, which breaks the equivalence)
+            collector._carrier = r["carrier"].to(collector._carrier.device)
+            collector._traj_pool.load_state_dict(r["traj_pool"])
+        fields = _restore_metrics(metrics_path, frames)
+        tqdm.write(f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {frames:,}")
+        torch.set_rng_state(r["torch_rng"])  # last: nothing may draw from it after this
+    start_frames, saved_frames = frames, frames if resumed is not None else -1
     start = time.perf_counter()
     pbar = tqdm(
-        total=cfg.collector.total_frames, unit="frame", disable=not cfg.progress,
+        total=cfg.collector.total_frames, initial=frames, unit="frame", disable=not cfg.progress,
         desc=f"{cfg.mode} {cfg.env.variant} {cfg.model.name} s{cfg.seed}", dynamic_ncols=True,
         position=cfg.progress_position, leave=cfg.progress_position == 0,
     )
 
     def state() -> dict[str, Any]:
+        carrier = getattr(collector, "_carrier", None) if env is not None else None
+        if carrier is None and resumed is not None:  # finished run resumed: keep what it had
+            carrier = resumed["resume"].get("carrier")
         return {
             "model": model.state_dict(),
             "loss": loss.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in optimizers.items()},
             "exploration": explore.state_dict(),
+            "target_updater": None if target_updater is None else target_updater.state_dict(),
             "frames": frames,
             "updates": updates,
             "config": as_dict(cfg),
+            "resume": {
+                "window": list(window),
+                "next_eval": next_eval,
+                "next_ckpt": next_ckpt,
+                "eval_score": eval_score,
+                "nonfinite_skipped": skipped,
+                "restarted_transitions": restarted,
+                "torch_rng": torch.get_rng_state(),
+                "env_rng": None if _env_generator(env) is None else _env_generator(env).get_state(),
+                "eval_env_rng": None if _env_generator(eval_env) is None
+                else _env_generator(eval_env).get_state(),
+                "carrier": None if carrier is None else carrier.clone(),
+                "traj_pool": None if carrier is None else (
+                    collector._traj_pool.state_dict() if collector is not None
+                    else resumed["resume"]["traj_pool"]
+                ),
+            },
         }
 
-    with open(metrics_path, "w", newline="") as metrics_file:
-        writer = None
-        for data in collector:
-            n = data.numel()
-            frames += n
-            explore.step(n)
-            # time-major so that the window holds the most recent steps
-            window.extend(data["next", "reward"].transpose(0, 1).reshape(-1).tolist())
-            buffer.extend(data.reshape(-1))
+    def nonfinite(what: str, stop: bool = False) -> bool:
+        """Stops the run (``on_nonfinite=stop``) or tells the caller to skip the batch."""
+        msg = f"{what} at update {updates} (frame {frames:,})"
+        if stop or cfg.on_nonfinite == "stop":
+            raise NonFiniteError(
+                f"{msg}; the run stopped, its last good checkpoint ({saved_frames:,} frames, "
+                f"{output_dir / 'checkpoint.pt'}) is intact. Try a lower optim.lr or "
+                "optim.max_grad_norm, or on_nonfinite=skip."
+            )
+        tqdm.write(f"[torchrl-sosf] {msg}: batch skipped (on_nonfinite=skip)")
+        return True
 
-            sums: dict[str, float] = collections.defaultdict(float)
-            last: dict[str, float] = {}
-            if frames >= cfg.collector.init_random_frames:
-                for step in range(cfg.optim.updates_per_batch):
-                    batch = buffer.sample().to(device)
-                    # monitoring values only for the update whose values are logged
-                    loss.diagnostics = step == cfg.optim.updates_per_batch - 1
-                    out = loss(batch)
-                    _check_finite(out, updates)
-                    name = list(optimizers)[updates % len(optimizers)]
-                    keys = group_losses[name] or [k for k in out.keys() if k.startswith("loss_")]
-                    total = sum(out[k] for k in keys if k in out.keys())
-                    optim = optimizers[name]
-                    optim.zero_grad(set_to_none=True)
-                    total.backward()
-                    if cfg.optim.max_grad_norm is not None:
+    try:
+        with open(metrics_path, "a" if fields else "w", newline="") as metrics_file:
+            writer = None
+            if fields:
+                writer = csv.DictWriter(metrics_file, fieldnames=fields, extrasaction="ignore")
+            for data in collector if collector is not None else ():
+                if data.batch_dims > 2:  # ray: [workers, envs, time]
+                    data = data.reshape(-1, data.shape[-1])
+                n = data.numel()
+                frames += n
+                explore.step(n)
+                rewards = _time_major(data["next", "reward"], data.batch_dims)
+                flags = data.get(("next", RESTART_KEY), None)
+                if flags is not None and flags.any():
+                    # transitions cut by a simulator restart: their next state is the new
+                    # episode's first one, so they stay out of the buffer and the score
+                    keep = ~flags.squeeze(-1)
+                    restarted += int(flags.sum())
+                    tqdm.write(
+                        f"[torchrl-sosf] {int(flags.sum())} transition(s) interrupted by an env "
+                        f"restart dropped at frame {frames:,} ({restarted} so far)"
+                    )
+                    window.extend(rewards[_time_major(keep, data.batch_dims)].reshape(-1).tolist())
+                    buffer.extend(data[keep].reshape(-1))
+                else:
+                    window.extend(rewards.reshape(-1).tolist())
+                    buffer.extend(data.reshape(-1))
+
+                sums: dict[str, float] = collections.defaultdict(float)
+                last: dict[str, float] = {}
+                done_steps = 0
+                if frames >= cfg.collector.init_random_frames:
+                    for step in range(cfg.optim.updates_per_batch):
+                        batch = buffer.sample().to(device)
+                        # monitoring values only for the update whose values are logged
+                        loss.diagnostics = step == cfg.optim.updates_per_batch - 1
+                        out = loss(batch)
+                        bad = _nonfinite_losses(out)
+                        if bad and nonfinite(f"non-finite loss: {', '.join(bad)}"):
+                            skipped += 1
+                            continue
+                        name = list(optimizers)[updates % len(optimizers)]
+                        keys = group_losses[name] or [k for k in out.keys() if k.startswith("loss_")]
+                        total = sum(out[k] for k in keys if k in out.keys())
+                        optim = optimizers[name]
+                        optim.zero_grad(set_to_none=True)
+                        total.backward()
                         # clip each loss group on its own: with one global norm the
                         # large TD gradients would shrink the reward-model's steps
-                        for params in clip_groups[name]:
+                        norms = [
                             torch.nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
-                    optim.step()
-                    if target_updater is not None:
-                        target_updater.step()
-                    updates += 1
-                    for k, v in out.items():
-                        if k.startswith("loss_"):
-                            sums[k] += v.item()
-                        else:  # diagnostics: from the last update of the batch
-                            last[k] = v.item()
-            collector.update_policy_weights_()
+                            if cfg.optim.max_grad_norm is not None
+                            else torch.nn.utils.get_total_norm(
+                                [p.grad for p in params if p.grad is not None]
+                            )
+                            for params in clip_groups[name]
+                        ]
+                        norm = torch.stack(norms).sum()
+                        if not torch.isfinite(norm) and nonfinite(
+                            f"non-finite gradient (norm {norm.item()}) of {' + '.join(keys)}"
+                        ):
+                            optim.zero_grad(set_to_none=True)
+                            skipped += 1
+                            continue
+                        optim.step()
+                        params = optim_params[name]
+                        if not torch.isfinite(torch.stack(torch._foreach_norm(params)).sum()):
+                            names = [named_params.get(id(p), "?") for p in params
+                                     if not torch.isfinite(p).all()]
+                            # the parameters are already bad: skipping cannot undo it
+                            nonfinite(
+                                f"parameters {names} became non-finite after the step on "
+                                f"{' + '.join(keys)}", stop=True,
+                            )
+                        if target_updater is not None:
+                            target_updater.step()
+                        updates += 1
+                        done_steps += 1
+                        for k, v in out.items():
+                            if k.startswith("loss_"):
+                                sums[k] += v.item()
+                            else:  # diagnostics: from the last update of the batch
+                                last[k] = v.item()
+                collector.update_policy_weights_()
 
-            row: dict[str, Any] = {
-                "frames": frames,
-                "updates": updates,
-                "train/reward_per_step": sum(window) / len(window),
-                "train/batch_reward_per_step": data["next", "reward"].mean().item(),
-                "train/epsilon": explore.eps.item(),
-                "train/fps": frames / (time.perf_counter() - start),
-            }
-            steps_done = cfg.optim.updates_per_batch if sums else 0
-            for k, v in sums.items():
-                row[f"train/{k}"] = v / steps_done
-            for k, v in last.items():
-                row[f"train/{k}"] = v
-            if frames >= next_eval or frames >= cfg.collector.total_frames:
-                eval_score = evaluate(model, eval_env, cfg.eval.steps)
-                next_eval += cfg.eval.interval_frames
-            row["eval/reward_per_step"] = eval_score
-            if writer is None:  # columns fixed by the first row (+ losses absent before learning)
-                fields = sorted(
-                    set(row) | {f"train/{k}" for k in _LOGGED_LOSS_KEYS},
-                    key=lambda k: (k != "frames", k != "updates", k),
+                row: dict[str, Any] = {
+                    "frames": frames,
+                    "updates": updates,
+                    "train/reward_per_step": sum(window) / len(window),
+                    "train/batch_reward_per_step": data["next", "reward"].mean().item(),
+                    "train/epsilon": explore.eps.item(),
+                    "train/fps": (frames - start_frames) / (time.perf_counter() - start),
+                    "train/nonfinite_skipped": skipped,
+                    "train/env_restarted_transitions": restarted,
+                }
+                for k, v in sums.items():
+                    row[f"train/{k}"] = v / done_steps
+                for k, v in last.items():
+                    row[f"train/{k}"] = v
+                if frames >= next_eval or frames >= cfg.collector.total_frames:
+                    eval_score = evaluate(model, eval_env, cfg.eval.steps)
+                    next_eval += cfg.eval.interval_frames
+                row["eval/reward_per_step"] = eval_score
+                if writer is None:  # columns fixed by the first row (+ losses absent before learning)
+                    fields = sorted(
+                        set(row) | {f"train/{k}" for k in _LOGGED_LOSS_KEYS},
+                        key=lambda k: (k != "frames", k != "updates", k),
+                    )
+                    writer = csv.DictWriter(metrics_file, fieldnames=fields, extrasaction="ignore")
+                    writer.writeheader()
+                writer.writerow(row)
+                metrics_file.flush()
+                if logger is not None:
+                    for k, v in row.items():
+                        if k != "frames" and isinstance(v, float) and math.isfinite(v):
+                            logger.log_scalar(k, v, step=frames)
+                if frames >= next_ckpt:
+                    while next_ckpt <= frames:
+                        next_ckpt += cfg.checkpoint_interval_frames
+                    os.fsync(metrics_file.fileno())  # the CSV rows the checkpoint covers
+                    save_run_checkpoint(output_dir, state(), buffer)
+                    saved_frames = frames
+                pbar.update(n)
+                pbar.set_postfix(
+                    r_step=f"{row['train/reward_per_step']:.3f}",
+                    eps=f"{row['train/epsilon']:.2f}",
+                    eval=f"{eval_score:.3f}",
                 )
-                writer = csv.DictWriter(metrics_file, fieldnames=fields, extrasaction="ignore")
-                writer.writeheader()
-            writer.writerow(row)
-            metrics_file.flush()
-            if logger is not None:
-                for k, v in row.items():
-                    if k != "frames" and isinstance(v, float) and math.isfinite(v):
-                        logger.log_scalar(k, v, step=frames)
-            if frames >= next_ckpt:
-                save_checkpoint(ckpt_path, state())
-                next_ckpt += cfg.checkpoint_interval_frames
-            pbar.update(n)
-            pbar.set_postfix(
-                r_step=f"{row['train/reward_per_step']:.3f}",
-                eps=f"{row['train/epsilon']:.2f}",
-                eval=f"{eval_score:.3f}",
-            )
-    pbar.close()
-    collector.shutdown()
-    save_checkpoint(ckpt_path, state())
-    score = sum(window) / len(window)
+    finally:
+        pbar.close()
+        if collector is not None:
+            collector.shutdown()
+    if saved_frames != frames:
+        save_run_checkpoint(output_dir, state(), buffer)
+    ckpt_path = output_dir / "checkpoint.pt"
+    score = sum(window) / len(window) if window else float("nan")
     result = RunResult(
         output_dir=output_dir,
         score=score,
@@ -279,6 +468,8 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         "eval_reward_per_step": eval_score,
         "frames": frames,
         "updates": updates,
+        "nonfinite_skipped": skipped,
+        "env_restarted_transitions": restarted,
         "num_parameters": num_parameters,
         "wall_time_s": time.perf_counter() - start,
         "seed": cfg.seed,

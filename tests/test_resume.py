@@ -1,0 +1,160 @@
+"""Checkpoint / resume: a run killed with SIGKILL and resumed equals an uninterrupted one."""
+
+from __future__ import annotations
+
+import csv
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+from torchrl_sosf.experiments.checkpoint import load_run_checkpoint, save_run_checkpoint
+from torchrl_sosf.experiments.config import ConfigError, TrainConfig
+from torchrl_sosf.experiments.loop import run
+
+ROOT = Path(__file__).resolve().parents[1]
+# 24 batches of 128 frames, a checkpoint after every batch; learning from batch 4
+SMALL = [
+    "env.num_envs=16",
+    "collector.frames_per_batch=128",
+    "collector.total_frames=3072",
+    "collector.init_random_frames=512",
+    "optim.updates_per_batch=4",
+    "optim.batch_size=64",
+    "exploration.annealing_frames=2048",
+    "buffer.size=2000",
+    "eval.interval_frames=640",
+    "eval.num_envs=8",
+    "eval.steps=10",
+    "checkpoint_interval_frames=128",
+    "metric_window=300",
+    "logger.backend=none",
+    "progress=false",
+    "seed=3",
+]
+BATCHES = 24
+
+
+def _start(out: Path, *extra: str) -> subprocess.Popen:
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", HYDRA_FULL_ERROR="0",
+               PYTHONWARNINGS="ignore", PYTHONPATH=str(ROOT))
+    return subprocess.Popen(
+        [sys.executable, str(ROOT / "examples" / "train.py"), *SMALL, f"output_dir={out}",
+         f"hydra.run.dir={out / 'hydra'}", *extra],
+        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+
+
+def _rows(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        r.pop("train/fps")  # wall-clock: the one column that cannot match
+    return rows
+
+
+def test_sigkill_and_resume_matches_uninterrupted_run(tmp_path):
+    rng = random.Random(1234)
+    ref_dir, run_dir = tmp_path / "reference", tmp_path / "killed"
+    reference = _start(ref_dir)
+
+    kills = 0
+    proc = _start(run_dir, "resume=true")
+    for _ in range(3):
+        # kill when a random number of batches is logged, after a random extra delay,
+        # so that the kill may land in a batch, in the evaluation or in a checkpoint write
+        target = len(_rows(run_dir / "metrics.csv")) + rng.randint(2, 5)
+        deadline = time.monotonic() + 120
+        while len(_rows(run_dir / "metrics.csv")) < target and proc.poll() is None:
+            assert time.monotonic() < deadline, "the training subprocess made no progress"
+            time.sleep(0.005)
+        time.sleep(rng.uniform(0.0, 0.05))
+        if proc.poll() is not None:
+            break  # finished before the kill
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        kills += 1
+        # the checkpoint left behind is complete and loadable, whatever the kill interrupted
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(2000))
+        state = load_run_checkpoint(run_dir, buffer)
+        assert state is not None and len(buffer) == min(state["frames"], 2000)
+        proc = _start(run_dir, "resume=true")
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-3000:]
+    _, err = reference.communicate(timeout=300)
+    assert reference.returncode == 0, err[-3000:]
+    assert kills == 3
+
+    ref, got = _rows(ref_dir / "metrics.csv"), _rows(run_dir / "metrics.csv")
+    assert len(ref) == BATCHES and [int(r["frames"]) for r in got] == [128 * (i + 1) for i in range(BATCHES)]
+    assert got == ref  # every logged value, as text: bit for bit
+    a = torch.load(ref_dir / "checkpoint.pt", weights_only=False)
+    b = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    for part in ("model", "loss"):
+        assert a[part].keys() == b[part].keys()
+        for k in a[part]:
+            assert torch.equal(a[part][k], b[part][k]), (part, k)
+    assert a["updates"] == b["updates"] == 4 * (BATCHES - 3)
+    # only the buffer of the final checkpoint is left on disk
+    assert len([p for p in run_dir.iterdir() if "replay_buffer" in p.name]) == 1
+
+
+def _cfg(out: Path, **overrides) -> TrainConfig:
+    cfg = TrainConfig()
+    cfg.output_dir, cfg.progress, cfg.logger.backend = str(out), False, "none"
+    cfg.env.num_envs, cfg.collector.frames_per_batch = 16, 128
+    cfg.collector.total_frames, cfg.collector.init_random_frames = 768, 256
+    cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
+    cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 0, 4, 5
+    cfg.checkpoint_interval_frames = 256
+    for path, value in overrides.items():
+        section, _, name = path.rpartition(".")
+        setattr(getattr(cfg, section) if section else cfg, name, value)
+    return cfg
+
+
+def test_resume_refuses_a_changed_config(tmp_path):
+    run(_cfg(tmp_path, **{"collector.total_frames": 256}))
+    with pytest.raises(ConfigError, match=r"resume: optim\.lr is 0\.5 .* optim\.lr=0\.001"):
+        run(_cfg(tmp_path, resume=True, **{"optim.lr": 0.5}))
+
+
+def test_resume_without_checkpoint_starts_fresh_and_finished_run_is_a_no_op(tmp_path):
+    first = run(_cfg(tmp_path, resume=True))
+    rows = _rows(tmp_path / "metrics.csv")
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    again = run(_cfg(tmp_path, resume=True))
+    assert again.score == first.score and _rows(tmp_path / "metrics.csv") == rows
+    after = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert after["frames"] == state["frames"] == 768
+    assert all(torch.equal(state["model"][k], after["model"][k]) for k in state["model"])
+
+
+def test_checkpoint_pair_survives_a_failed_write(tmp_path, monkeypatch):
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    rb.extend(TensorDict({"x": torch.arange(4.0)}, [4]))
+    save_run_checkpoint(tmp_path, {"frames": 4}, rb)
+    rb.extend(TensorDict({"x": torch.arange(4.0, 6.0)}, [2]))
+
+    def die(*args, **kwargs):  # the process "dies" after the buffer, before the state file
+        raise KeyboardInterrupt
+
+    import torchrl_sosf.experiments.checkpoint as ckpt
+
+    monkeypatch.setattr(ckpt, "save_checkpoint", die)
+    with pytest.raises(KeyboardInterrupt):
+        save_run_checkpoint(tmp_path, {"frames": 6}, rb)
+    monkeypatch.undo()
+    restored = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    assert load_run_checkpoint(tmp_path, restored)["frames"] == 4
+    assert len(restored) == 4 and torch.equal(restored.storage[:4]["x"], torch.arange(4.0))

@@ -1,0 +1,121 @@
+"""Atomic run checkpoints: a state file plus the replay buffer's TorchRL storage dump.
+
+A run's folder holds ``checkpoint.pt`` (model, loss with its target parameters,
+optimisers, exploration, counters, RNG states, ...) and one ``replay_buffer-<frames>-<ns>``
+folder written by ``ReplayBuffer.dumps``. ``checkpoint.pt`` names the buffer folder it
+goes with and is the commit point:
+
+1. the buffer is dumped into ``.replay_buffer-<frames>-<ns>.tmp``, fsynced, renamed;
+2. ``checkpoint.pt`` is written to ``checkpoint.pt.tmp``, fsynced and ``os.replace``-d;
+3. only then are older buffer folders deleted.
+
+A ``SIGKILL`` at any instant therefore leaves either the previous pair or the new pair
+complete on disk, never a state file pointing at a half-written buffer.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+__all__ = ["save_checkpoint", "load_checkpoint", "save_run_checkpoint", "load_run_checkpoint"]
+
+CHECKPOINT = "checkpoint.pt"
+_BUFFER_PREFIX = "replay_buffer-"
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_tree(root: Path) -> None:
+    for dirpath, _, filenames in os.walk(root):
+        for name in filenames:
+            with open(os.path.join(dirpath, name), "rb+") as f:
+                os.fsync(f.fileno())
+        _fsync_dir(Path(dirpath))
+
+
+def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """Writes ``state`` atomically: a crash mid-write leaves the old file intact."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        torch.save(state, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"transfer.checkpoint: no checkpoint at {str(path)!r}")
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def save_run_checkpoint(output_dir: Path, state: dict[str, Any], buffer=None) -> Path:
+    """Saves ``state`` (and ``buffer``'s storage) as the run's checkpoint, atomically.
+
+    ``state["frames"]`` names the buffer folder. Returns the path of ``checkpoint.pt``.
+
+    Examples:
+        >>> import tempfile
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+        >>> rb.extend(TensorDict({"x": torch.arange(4.0)}, [4]))
+        >>> d = Path(tempfile.mkdtemp())
+        >>> _ = save_run_checkpoint(d, {"frames": 4}, rb)
+        >>> rb2 = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+        >>> load_run_checkpoint(d, rb2)["frames"], len(rb2)
+        (4, 4)
+    """
+    output_dir = Path(output_dir)
+    ckpt = output_dir / CHECKPOINT
+    state = dict(state)
+    keep = None
+    if buffer is not None:
+        # a fresh name each time, so the folder the current state file names is never touched
+        keep = f"{_BUFFER_PREFIX}{int(state['frames'])}-{time.time_ns()}"
+        final = output_dir / keep
+        tmp = output_dir / f".{keep}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        buffer.dumps(tmp)
+        _fsync_tree(tmp)
+        os.rename(tmp, final)
+        _fsync_dir(output_dir)
+    state["replay_buffer_dir"] = keep
+    save_checkpoint(ckpt, state)
+    for old in output_dir.iterdir():  # the new pair is complete: drop the older buffers
+        if old.name != keep and (
+            old.name.startswith(_BUFFER_PREFIX) or old.name.startswith(f".{_BUFFER_PREFIX}")
+        ):
+            shutil.rmtree(old, ignore_errors=True)
+    return ckpt
+
+
+def load_run_checkpoint(output_dir: Path, buffer=None) -> dict[str, Any] | None:
+    """The state saved by :func:`save_run_checkpoint` (``None`` if there is none).
+
+    ``buffer`` is filled from the storage dump the state file names.
+    """
+    ckpt = Path(output_dir) / CHECKPOINT
+    if not ckpt.is_file():
+        return None
+    state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    name = state.get("replay_buffer_dir")
+    if buffer is not None and name is not None:
+        buffer.loads(Path(output_dir) / name)
+    return state
