@@ -63,6 +63,7 @@ def _rows(path: Path) -> list[dict]:
     return rows
 
 
+@pytest.mark.slow  # five training processes: about a minute on 2 shared cores
 def test_sigkill_and_resume_matches_uninterrupted_run(tmp_path):
     rng = random.Random(1234)
     ref_dir, run_dir = tmp_path / "reference", tmp_path / "killed"
@@ -121,6 +122,44 @@ def _cfg(out: Path, **overrides) -> TrainConfig:
         section, _, name = path.rpartition(".")
         setattr(getattr(cfg, section) if section else cfg, name, value)
     return cfg
+
+
+def test_crash_and_resume_in_process_matches_uninterrupted_run(tmp_path, monkeypatch):
+    """The fast version of the SIGKILL test: the run dies inside a batch, twice."""
+    from torchrl_sosf.experiments import builders
+
+    overrides = {"collector.total_frames": 1536, "checkpoint_interval_frames": 384,
+                 "eval.interval_frames": 512}
+    ref = run(_cfg(tmp_path / "ref", **overrides))
+    make_buffer = builders.make_replay_buffer
+
+    def dies_at(k):
+        def make(*args, **kwargs):
+            rb = make_buffer(*args, **kwargs)
+            calls, extend = [0], rb.extend
+
+            def extend_or_die(data):
+                calls[0] += 1
+                if calls[0] == k:
+                    raise KeyboardInterrupt  # after collecting batch k, before its updates
+                return extend(data)
+
+            rb.extend = extend_or_die
+            return rb
+        return make
+
+    for k in (5, 4):  # dies at frame 640 (checkpoint: 384), then 1152 (checkpoint: 768)
+        monkeypatch.setattr(builders, "make_replay_buffer", dies_at(k))
+        with pytest.raises(KeyboardInterrupt):
+            run(_cfg(tmp_path / "run", resume=True, **overrides))
+    monkeypatch.setattr(builders, "make_replay_buffer", make_buffer)
+    got = run(_cfg(tmp_path / "run", resume=True, **overrides))
+    assert _rows(tmp_path / "run" / "metrics.csv") == _rows(tmp_path / "ref" / "metrics.csv")
+    assert got.score == ref.score and got.eval_score == ref.eval_score
+    a = torch.load(ref.checkpoint, weights_only=False)
+    b = torch.load(got.checkpoint, weights_only=False)
+    assert all(torch.equal(a["loss"][k], b["loss"][k]) for k in a["loss"])
+    assert a["resume"]["window"] == b["resume"]["window"]
 
 
 def test_resume_refuses_a_changed_config(tmp_path):
