@@ -1,8 +1,9 @@
 """TorchRL environments of the paper: Axes (built in), Reacher and Doom (optional extras)."""
 
 from torchrl_sosf.envs.axes import AxesEnv
+from torchrl_sosf.envs.restart import RestartingEnv
 
-__all__ = ["AxesEnv", "ReacherEnv", "DoomEnv"]
+__all__ = ["AxesEnv", "ReacherEnv", "DoomEnv", "RestartingEnv"]
 
 
 def __getattr__(name: str):

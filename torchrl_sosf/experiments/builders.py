@@ -55,8 +55,11 @@ def make_env(
         # natively batched envs with the same signature; Reacher needs its extra
         from torchrl_sosf import envs
 
+        import functools
+
         env_cls = envs.AxesEnv if cfg.name == "axes" else envs.ReacherEnv
-        return env_cls(
+        factory = functools.partial(
+            env_cls,
             batch_size=(num_envs,),
             variant=cfg.variant,
             goals=cfg.goals,
@@ -64,9 +67,20 @@ def make_env(
             seed=seed,
             device=device,
         )
+        # Axes is pure torch and cannot crash; MuJoCo can
+        return factory() if cfg.name == "axes" else _restarting(cfg, factory)
     if cfg.name == "doom":
         return _make_doom(cfg, num_envs=num_envs, seed=seed, device=device)
     raise ConfigError(f"env.name must be one of ('axes', 'reacher', 'doom') here, got {cfg.name!r}")
+
+
+def _restarting(cfg: EnvConfig, factory) -> EnvBase:
+    """``factory()`` inside a :class:`RestartingEnv` (unless ``cfg.max_restarts == 0``)."""
+    if cfg.max_restarts == 0:
+        return factory()
+    from torchrl_sosf.envs.restart import RestartingEnv
+
+    return RestartingEnv(factory, max_restarts=cfg.max_restarts, step_timeout=cfg.step_timeout)
 
 
 def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> EnvBase:
@@ -85,10 +99,12 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
 
     def factory(i: int, env_device):
         kwargs = {} if env_device is None else {"device": env_device}
-        return functools.partial(
+        game = functools.partial(
             make_doom_env, max_steps=cfg.max_steps, pixels_dtype=torch.uint8,
             seed=None if seed is None else seed + i, **kwargs,
         )
+        # each game restarts on its own when it crashes or hangs (picklable for ParallelEnv)
+        return functools.partial(_restarting, cfg, game)
 
     if num_envs == 1:
         return factory(0, device)()

@@ -6,7 +6,7 @@ import sys
 from typing import Any
 
 from torchrl_sosf.experiments.config import ConfigError
-from torchrl_sosf.experiments.loop import run
+from torchrl_sosf.experiments.loop import NonFiniteError, run
 
 __all__ = ["run_from_cli"]
 
@@ -16,13 +16,18 @@ def run_from_cli(cfg: Any, label: str = "score", digits: int = 3) -> float:
 
     A bad config value or a missing checkpoint is a user error: it is printed as
     one ``error: ...`` line naming the field, and the process exits with status 2
-    instead of showing a traceback.
+    instead of showing a traceback. A run stopped by a non-finite loss, gradient or
+    parameter (``on_nonfinite=stop``) prints which one and exits with status 3; its
+    last good checkpoint is left as it was.
     """
     try:
         result = run(cfg)
     except (ConfigError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
+    except NonFiniteError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(3)
     print(
         f"{label}: {result.score:.{digits}f} mean reward per step over the last "
         f"{cfg.metric_window} steps (greedy eval: {result.eval_score:.{digits}f}); "

@@ -308,7 +308,11 @@ def validate(cfg: Any) -> None:
         try:
             import ray  # noqa: F401
         except ImportError:
-            fail("collector.backend", "installed to use 'ray': pip install 'torchrl-sosf[ray]'")
+            fail(
+                "collector.backend",
+                "'single', 'multi_sync' or 'multi_async' where ray is not installed "
+                "(pip install 'torchrl-sosf[ray]')",
+            )
     if _get(cfg, "mode") == "transfer" and not _get(cfg, "transfer.checkpoint"):
         fail("transfer.checkpoint", "the path of a training checkpoint when mode=transfer")
 

@@ -209,6 +209,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         name: list(groups.values()) if name == "all" else [groups[name]] for name in optimizers
     }
     named_params = {id(p): n for n, p in loss.named_parameters()}
+    named_params.update({id(p): n for n, p in model.named_parameters()})  # readable names first
     optim_params = {
         name: [p for g in o.param_groups for p in g["params"]] for name, o in optimizers.items()
     }
