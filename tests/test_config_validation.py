@@ -1,0 +1,130 @@
+"""Bad overrides through the real Hydra scripts: each fails early, naming the field.
+
+tests/test_scripts.py covers a few (feature_dim, gamma, variant, eps_end, a misspelt key);
+this list covers the rest of the schema, the run-control fields (resume, on_nonfinite,
+collector backends, env restarts) and transfer.py. All cases run in *one* subprocess that
+executes ``examples/<script>.py`` once per case (Hydra, schema and ``validate`` as on the
+command line), to keep the test short.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# (script, overrides, text the error must contain: the field)
+BAD = [
+    ("train.py", "collector.backend=mpi", "collector.backend must be one of"),
+    ("train.py", "collector.num_workers=0", "collector.num_workers must be a positive integer"),
+    ("train.py", "collector.num_workers=two", "collector.num_workers"),
+    ("train.py", "collector.backend=multi_sync collector.num_workers=3",
+     "env.num_envs must be a multiple of collector.num_workers (3)"),
+    ("train.py", "on_nonfinite=ignore", "on_nonfinite must be one of ('stop', 'skip')"),
+    ("train.py", "resume=maybe", "resume"),
+    ("train.py", "env.max_restarts=-1", "env.max_restarts must be an integer >= 0"),
+    ("train.py", "env.step_timeout=0", "env.step_timeout must be a number of seconds > 0"),
+    ("train.py", "env.step_timeout=soon", "env.step_timeout"),
+    ("train.py", "checkpoint_interval_frames=0", "checkpoint_interval_frames must be a positive"),
+    ("train.py", "collector.total_frames=-5", "collector.total_frames must be a positive"),
+    ("train.py", "collector.init_random_frames=-1", "collector.init_random_frames must be an integer >= 0"),
+    ("train.py", "collector.frames_per_batch=1000", "collector.frames_per_batch must be a multiple"),
+    ("train.py", "env.num_envs=0", "env.num_envs must be a positive"),
+    ("train.py", "env.name=atari", "env.name must be one of"),
+    ("train.py", "env.goals=val", "env.goals must be one of"),
+    ("train.py", "optim.lr=-1", "optim.lr must be a number > 0"),
+    ("train.py", "optim.max_grad_norm=0", "optim.max_grad_norm must be a number > 0 or null"),
+    ("train.py", "optim.update_scheme=sometimes", "optim.update_scheme must be one of"),
+    ("train.py", "target.tau=0", "target.tau must be in (0, 1)"),
+    ("train.py", "target.kind=polyak", "target.kind must be one of"),
+    ("train.py", "model.encoder_activation=gelu", "model.encoder_activation must be one of"),
+    ("train.py", "model.rank=0", "model.rank must be a positive integer or null"),
+    ("train.py", "model.beta=-1", "model.beta must be a number >= 0"),
+    ("train.py", "eval.steps=0", "eval.steps must be a positive"),
+    ("train.py", "exploration.eps_init=2", "exploration.eps_init must be in [0, 1]"),
+    ("train.py", "logger.backend=mlflow", "logger.backend must be one of"),
+    ("train.py", "device=tpu", "device must be one of"),
+    ("train.py", "restart=true", "restart"),  # unknown top-level key
+    ("train.py", "collector.workers=2", "workers"),  # unknown key in a section
+    ("transfer.py", "transfer.lr_factor=0", "transfer.lr_factor must be a number > 0"),
+    ("transfer.py", "transfer.checkpoint=/nonexistent/checkpoint.pt", "no checkpoint at"),
+]
+
+_HARNESS = r"""
+import contextlib, io, json, runpy, sys
+results = []
+for script, overrides, run_dir in json.loads(sys.argv[1]):
+    err, code = io.StringIO(), 0
+    sys.argv = [script, *overrides.split(), "progress=false", f"hydra.run.dir={run_dir}"]
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            runpy.run_path(script, run_name="__main__")
+        except SystemExit as e:
+            code = e.code
+    results.append([code, err.getvalue()])
+print(json.dumps(results))
+"""
+
+
+@pytest.fixture(scope="module")
+def outcomes():
+    cases = [
+        [str(ROOT / "examples" / script), overrides, tempfile.mkdtemp(prefix="hydra-")]
+        for script, overrides, _ in BAD
+    ]
+    env = dict(os.environ, HYDRA_FULL_ERROR="0", PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
+    proc = subprocess.run(
+        [sys.executable, "-c", _HARNESS, json.dumps(cases)],
+        capture_output=True, text=True, cwd=ROOT, env=env, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("i", range(len(BAD)), ids=[f"{s}:{o}" for s, o, _ in BAD])
+def test_bad_override_fails_naming_the_field(outcomes, i):
+    code, stderr = outcomes[i]
+    _, _, expected = BAD[i]
+    assert code not in (0, None), stderr
+    assert expected in stderr, stderr
+    assert "Traceback" not in stderr and len(stderr.strip().splitlines()) <= 10, stderr
+
+
+@pytest.mark.parametrize(
+    "path, value, message",
+    [
+        ("collector.backend", "mpi", "collector.backend must be one of"),
+        ("collector.num_workers", 0, "collector.num_workers must be a positive integer"),
+        ("on_nonfinite", "warn", "on_nonfinite must be one of"),
+        ("resume", "yes", "resume must be true or false"),
+        ("env.parallel", 1, "env.parallel must be true or false"),
+        ("env.max_restarts", -1, "env.max_restarts must be an integer >= 0"),
+        ("env.step_timeout", 0.0, "env.step_timeout must be a number of seconds > 0 or null"),
+        ("env.step_timeout", float("nan"), "env.step_timeout must be a number of seconds > 0"),
+    ],
+)
+def test_validate_checks_the_run_control_fields(path, value, message):
+    cfg = TrainConfig()
+    section, _, name = path.rpartition(".")
+    setattr(getattr(cfg, section) if section else cfg, name, value)
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        validate(cfg)
+
+
+def test_multi_process_shapes_must_split_over_the_workers():
+    cfg = TrainConfig()
+    cfg.collector.backend, cfg.collector.num_workers = "multi_async", 2
+    validate(cfg)  # 64 envs, 1024 frames: 2 x 32 envs
+    cfg.env.num_envs, cfg.collector.frames_per_batch = 6, 6 * 5
+    cfg.collector.num_workers = 4
+    with pytest.raises(ConfigError, match=r"env\.num_envs must be a multiple of collector\.num_workers \(4\)"):
+        validate(cfg)
