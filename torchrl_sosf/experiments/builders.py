@@ -253,16 +253,21 @@ def make_collector(
     if c.backend in ("multi_sync", "multi_async"):
         if c.backend == "multi_async":
             kwargs["frames_per_batch"] = per_batch // n
-        return Collector(env_fns, policy, device=device, cat_results=0, **kwargs) \
-            if c.backend == "multi_sync" else Collector(env_fns, policy, device=device, **kwargs)
+        if c.backend == "multi_sync":
+            kwargs["cat_results"] = 0  # [envs, time], as from the single collector
+        return Collector(
+            env_fns, policy, device=device, auto_register_policy_transforms=False, **kwargs
+        )
     ray_init = {"address": c.ray_address} if c.ray_address else {
         "address": "local", "num_cpus": n, "include_dashboard": False,
     }
+    ray_init["ignore_reinit_error"] = True  # a second run in the same process reuses Ray
     collector = Collector(
         env_fns, policy, backend="ray",
         backend_options={
             "ray_init_config": ray_init,
             "remote_configs": {"num_cpus": 1, "memory": 1024**3},
+            "collector_kwargs": {"auto_register_policy_transforms": False},
         },
         **kwargs,
     )
