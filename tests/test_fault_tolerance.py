@@ -250,3 +250,14 @@ def test_nonfinite_parameter_always_stops_and_names_it(tmp_path, monkeypatch):
     with pytest.raises(NonFiniteError, match=r"parameters \['[\w.]+'\] became non-finite after the step on loss_"):
         run(_cfg(tmp_path, on_nonfinite="skip"))
     assert load_run_checkpoint(tmp_path)["frames"] == 128
+
+
+@pytest.mark.parametrize(
+    "name", ["torchrl_sosf.envs.restart", "torchrl_sosf.experiments.checkpoint"]
+)
+def test_docstring_examples_run(name):
+    import doctest
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0

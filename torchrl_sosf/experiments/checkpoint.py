@@ -71,11 +71,12 @@ def save_run_checkpoint(output_dir: Path, state: dict[str, Any], buffer=None) ->
     ``state["frames"]`` names the buffer folder. Returns the path of ``checkpoint.pt``.
 
     Examples:
-        >>> import tempfile
+        >>> import logging, tempfile
+        >>> logging.getLogger("torchrl").setLevel(logging.WARNING)  # no storage INFO lines
         >>> from tensordict import TensorDict
         >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
         >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
-        >>> rb.extend(TensorDict({"x": torch.arange(4.0)}, [4]))
+        >>> _ = rb.extend(TensorDict({"x": torch.arange(4.0)}, [4]))
         >>> d = Path(tempfile.mkdtemp())
         >>> _ = save_run_checkpoint(d, {"frames": 4}, rb)
         >>> rb2 = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
