@@ -225,7 +225,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
             target_updater.load_state_dict(resumed["target_updater"])
         frames, updates = resumed["frames"], resumed["updates"]
     if cfg.collector.backend != "single":
-        env.close()  # it only gave the model its specs: the workers build their own
+        env.close(raise_if_closed=False)  # it only gave the model its specs: workers build their own
         env = None
     # a resumed run collects only what is left (rounded up to whole batches)
     remaining = cfg.collector.total_frames - frames
