@@ -275,7 +275,11 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     )
 
     def state() -> dict[str, Any]:
-        carrier = getattr(collector, "_carrier", None) if env is not None else None
+        # the collector's mid-episode tensordict is the whole env state only for pure-torch
+        # envs (Axes: state keys in the tensordict, a torch.Generator); simulators restart
+        # their episodes on resume
+        exact = env is not None and _env_generator(env) is not None
+        carrier = getattr(collector, "_carrier", None) if exact else None
         if carrier is None and resumed is not None:  # finished run resumed: keep what it had
             carrier = resumed["resume"].get("carrier")
         return {
