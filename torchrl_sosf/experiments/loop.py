@@ -314,9 +314,13 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         """Stops the run (``on_nonfinite=stop``) or tells the caller to skip the batch."""
         msg = f"{what} at update {updates} (frame {frames:,})"
         if stop or cfg.on_nonfinite == "stop":
+            kept = (
+                f"its last good checkpoint ({saved_frames:,} frames, "
+                f"{output_dir / 'checkpoint.pt'}) is intact" if saved_frames >= 0
+                else "no checkpoint had been written yet"
+            )
             raise NonFiniteError(
-                f"{msg}; the run stopped, its last good checkpoint ({saved_frames:,} frames, "
-                f"{output_dir / 'checkpoint.pt'}) is intact. Try a lower optim.lr or "
+                f"{msg}; the run stopped, {kept}. Try a lower optim.lr or "
                 "optim.max_grad_norm, or on_nonfinite=skip."
             )
         tqdm.write(f"[torchrl-sosf] {msg}: batch skipped (on_nonfinite=skip)")
