@@ -126,7 +126,8 @@ def _nonfinite_losses(out: TensorDictBase) -> list[str]:
 
 def _env_generator(env) -> torch.Generator | None:
     """The torch.Generator of a pure-torch env (Axes), whose state a checkpoint can hold."""
-    rng = getattr(env, "rng", None)
+    # the env's own attribute only: batched envs forward getattr to their (maybe closed) workers
+    rng = vars(env).get("rng") if env is not None else None
     return rng if isinstance(rng, torch.Generator) else None
 
 
