@@ -247,12 +247,11 @@ def make_collector(
         total_frames=total_frames,
         num_collectors=n,
         # sync: one batch = every worker's share, concatenated along the env dim;
-        # async: one batch = one worker's share (frames_per_batch / N) as soon as it is ready
+        # async: one batch = frames_per_batch frames of one worker, the first ready (same
+        # batch size, so the same updates per frame)
         sync=c.backend != "multi_async",
     )
     if c.backend in ("multi_sync", "multi_async"):
-        if c.backend == "multi_async":
-            kwargs["frames_per_batch"] = per_batch // n
         if c.backend == "multi_sync":
             kwargs["cat_results"] = 0  # [envs, time], as from the single collector
         return Collector(
