@@ -152,6 +152,8 @@ def test_crash_and_resume_in_process_matches_uninterrupted_run(tmp_path, monkeyp
         monkeypatch.setattr(builders, "make_replay_buffer", dies_at(k))
         with pytest.raises(KeyboardInterrupt):
             run(_cfg(tmp_path / "run", resume=True, **overrides))
+        with open(tmp_path / "run" / "metrics.csv", "a") as f:
+            f.write("1")  # a row cut short by the kill ("1" of "1280,...")
     monkeypatch.setattr(builders, "make_replay_buffer", make_buffer)
     got = run(_cfg(tmp_path / "run", resume=True, **overrides))
     assert _rows(tmp_path / "run" / "metrics.csv") == _rows(tmp_path / "ref" / "metrics.csv")

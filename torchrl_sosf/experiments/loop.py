@@ -136,14 +136,17 @@ def _time_major(x: torch.Tensor, batch_dims: int) -> torch.Tensor:
     return x.transpose(0, 1) if batch_dims == 2 else x
 
 
-def _restore_metrics(path: Path, frames: int) -> list[str] | None:
-    """Cuts ``metrics.csv`` back to the checkpoint's rows; returns its columns."""
+def _restore_metrics(path: Path, num_rows: int) -> list[str] | None:
+    """Cuts ``metrics.csv`` back to the checkpoint's first ``num_rows`` rows; returns its columns.
+
+    (Counting rows, not reading their frames: a kill can leave a half-written last line.)
+    """
     if not path.is_file():
         return None
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         fields = reader.fieldnames
-        rows = [r for r in reader if int(r["frames"]) <= frames]
+        rows = [r for _, r in zip(range(num_rows), reader)]
     if not fields:
         return None
     tmp = path.with_name(path.name + ".tmp")
@@ -215,7 +218,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         name: [p for g in o.param_groups for p in g["params"]] for name, o in optimizers.items()
     }
     policy, explore = builders.make_exploration(cfg, model)
-    frames = updates = skipped = restarted = 0
+    frames = updates = skipped = restarted = rows_written = 0
     if resumed is not None:
         model.load_state_dict(resumed["model"])
         loss.load_state_dict(resumed["loss"])
@@ -264,7 +267,8 @@ def run(cfg: TrainConfig | Any) -> RunResult:
             # load_state_dict starts fresh trajectories, which breaks the equivalence)
             collector._carrier = r["carrier"].to(collector._carrier.device)
             collector._traj_pool.load_state_dict(r["traj_pool"])
-        fields = _restore_metrics(metrics_path, frames)
+        rows_written = r["metrics_rows"]
+        fields = _restore_metrics(metrics_path, rows_written)
         tqdm.write(f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {frames:,}")
         torch.set_rng_state(r["torch_rng"])  # last: nothing may draw from it after this
     start_frames, saved_frames = frames, frames if resumed is not None else -1
@@ -299,6 +303,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                 "eval_score": eval_score,
                 "nonfinite_skipped": skipped,
                 "restarted_transitions": restarted,
+                "metrics_rows": rows_written,
                 "torch_rng": torch.get_rng_state(),
                 "env_rng": None if _env_generator(env) is None else _env_generator(env).get_state(),
                 "eval_env_rng": None if _env_generator(eval_env) is None
@@ -438,6 +443,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                     writer = csv.DictWriter(metrics_file, fieldnames=fields, extrasaction="ignore")
                     writer.writeheader()
                 writer.writerow(row)
+                rows_written += 1
                 metrics_file.flush()
                 if logger is not None:
                     for k, v in row.items():
