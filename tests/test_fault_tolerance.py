@@ -261,3 +261,57 @@ def test_docstring_examples_run(name):
 
     result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
+
+
+@pytest.mark.slow  # a Doom training subprocess: ~20 s on 2 shared cores
+def test_doom_training_survives_its_game_process_being_killed(tmp_path):
+    pytest.importorskip("vizdoom", reason="needs the doom extra")
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore", HYDRA_FULL_ERROR="0")
+    proc = subprocess.Popen(
+        [sys.executable, str(root / "examples" / "train_doom.py"),
+         "collector.total_frames=1024", "collector.frames_per_batch=64",
+         "collector.init_random_frames=128", "optim.updates_per_batch=1", "buffer.size=1024",
+         "eval.steps=10", "eval.interval_frames=0", "checkpoint_interval_frames=128",
+         "logger.backend=none", "progress=false", f"output_dir={tmp_path}",
+         f"hydra.run.dir={tmp_path / 'hydra'}"],
+        cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+
+    def games() -> list[int]:
+        pids = []
+        for f in glob.glob(f"/proc/{proc.pid}/task/*/children"):
+            for pid in open(f).read().split():
+                try:
+                    if "vizdoom" in open(f"/proc/{pid}/comm").read():
+                        pids.append(int(pid))
+                except OSError:
+                    pass
+        return pids
+
+    killed = []
+    deadline = time.monotonic() + 240
+    while len(killed) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        metrics = tmp_path / "metrics.csv"
+        rows = len(metrics.read_text().splitlines()) - 1 if metrics.is_file() else 0
+        if rows >= 3 * (len(killed) + 1):  # kill the training game after 3 and 6 batches
+            victims = games()
+            if victims:
+                os.kill(victims[0], signal.SIGKILL)
+                killed.append(victims[0])
+        time.sleep(0.05)
+    out, err = proc.communicate(timeout=300)
+    assert len(killed) == 2, err[-2000:]
+    assert proc.returncode == 0, err[-3000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["frames"] == 1024 and summary["env_restarted_transitions"] >= 1
+    assert "restarting it" in out + err  # logged (Hydra routes logging to stdout)
+    cfg = TrainConfig()
+    cfg.env.name, cfg.buffer.size = "doom", 1024
+    buffer = builders.make_replay_buffer(cfg)
+    state = load_run_checkpoint(tmp_path, buffer)
+    assert state["frames"] == 1024
+    assert len(buffer) == 1024 - summary["env_restarted_transitions"]
