@@ -184,10 +184,7 @@ _CHOICES: dict[str, tuple[Any, ...]] = {
     "logger.backend": ("csv", "tensorboard", "wandb", "none"),
     "logger.wandb_mode": ("offline", "online", "disabled"),
     "mode": ("train", "transfer"),
-    "collector.backend": ("single", "multi_sync", "multi_async", "ray"),
-    "on_nonfinite": ("stop", "skip"),
 }
-_BOOLS = ("resume", "env.parallel")
 
 _POSITIVE_INTS = (
     "env.num_envs",
@@ -205,10 +202,15 @@ _POSITIVE_INTS = (
     "eval.steps",
     "metric_window",
     "checkpoint_interval_frames",
-    "collector.num_workers",
 )
-_NON_NEGATIVE_INTS = ("model.num_hidden", "model.encoder_hidden_factor", "collector.init_random_frames", "eval.interval_frames", "env.max_restarts")
+_NON_NEGATIVE_INTS = ("model.num_hidden", "model.encoder_hidden_factor", "collector.init_random_frames", "eval.interval_frames")
 _UNIT_INTERVAL = ("exploration.eps_init", "exploration.eps_end")
+# run control: resume, numerical guards, collector backends, env restarts
+_RUN_CHOICES: dict[str, tuple[Any, ...]] = {
+    "collector.backend": ("single", "multi_sync", "multi_async", "ray"),
+    "on_nonfinite": ("stop", "skip"),
+}
+_BOOLS = ("resume", "env.parallel")
 
 
 def _get(cfg: Any, path: str) -> Any:
@@ -291,15 +293,23 @@ def validate(cfg: Any) -> None:
         device in ("cpu", "cuda", "auto") or device.startswith("cuda:")
     ):
         fail("device", "one of 'cpu', 'cuda', 'cuda:N', 'auto'")
+    for path, choices in _RUN_CHOICES.items():
+        if _get(cfg, path) not in choices:
+            fail(path, f"one of {choices}")
     for path in _BOOLS:
         if not isinstance(_get(cfg, path), bool):
             fail(path, "true or false")
+    workers = _get(cfg, "collector.num_workers")
+    if not _is_int(workers) or workers <= 0:
+        fail("collector.num_workers", "a positive integer")
+    restarts = _get(cfg, "env.max_restarts")
+    if not _is_int(restarts) or restarts < 0:
+        fail("env.max_restarts", "an integer >= 0 (0: no restarts)")
     timeout = _get(cfg, "env.step_timeout")
     if timeout is not None and (not _is_number(timeout) or timeout <= 0):
         fail("env.step_timeout", "a number of seconds > 0 or null")
     backend = _get(cfg, "collector.backend")
     if backend != "single":
-        workers = _get(cfg, "collector.num_workers")
         if _get(cfg, "env.num_envs") % workers:
             fail("env.num_envs", f"a multiple of collector.num_workers ({workers}) with backend={backend}")
         if _get(cfg, "collector.frames_per_batch") % workers:
