@@ -90,7 +90,7 @@ class NonFiniteError(FloatingPointError):
 _RESUMABLE_CHANGES = (
     "resume", "progress", "progress_position", "output_dir", "collector.total_frames",
     "checkpoint_interval_frames", "on_nonfinite", "env.max_restarts", "env.step_timeout",
-    "collector.backend", "collector.num_workers", "collector.ray_address", "logger",
+    "collector.backend", "collector.num_workers", "collector.ray_address", "logger", "device",
 )
 
 
