@@ -56,12 +56,15 @@ def make_env(
         # natively batched envs with the same signature; Reacher needs its extra
         from torchrl_sosf import envs
 
+        import functools
+
         env_cls = envs.AxesEnv if cfg.name == "axes" else envs.ReacherEnv
         # half-random Axes (Section 4.5); validate() rejects random_region elsewhere
         extra = {} if cfg.random_region is None else {
             "random_region": cfg.random_region, "random_prob": cfg.random_prob,
         }
-        return env_cls(
+        factory = functools.partial(
+            env_cls,
             **extra,
             batch_size=(num_envs,),
             variant=cfg.variant,
@@ -70,9 +73,20 @@ def make_env(
             seed=seed,
             device=device,
         )
+        # Axes is pure torch and cannot crash; MuJoCo can
+        return factory() if cfg.name == "axes" else _restarting(cfg, factory)
     if cfg.name == "doom":
         return _make_doom(cfg, num_envs=num_envs, seed=seed, device=device)
     raise ConfigError(f"env.name must be one of ('axes', 'reacher', 'doom') here, got {cfg.name!r}")
+
+
+def _restarting(cfg: EnvConfig, factory) -> EnvBase:
+    """``factory()`` inside a :class:`RestartingEnv` (unless ``cfg.max_restarts == 0``)."""
+    if cfg.max_restarts == 0:
+        return factory()
+    from torchrl_sosf.envs.restart import RestartingEnv
+
+    return RestartingEnv(factory, max_restarts=cfg.max_restarts, step_timeout=cfg.step_timeout)
 
 
 def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> EnvBase:
@@ -91,11 +105,13 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
 
     def factory(i: int, env_device):
         kwargs = {} if env_device is None else {"device": env_device}
-        return functools.partial(
+        game = functools.partial(
             make_doom_env, max_steps=cfg.max_steps, pixels_dtype=torch.uint8,
             fast=True,  # DoomStackEnv: the transform stack's observations, 1.6-2x faster
             seed=None if seed is None else seed + i, **kwargs,
         )
+        # each game restarts on its own when it crashes or hangs (picklable for ParallelEnv)
+        return functools.partial(_restarting, cfg, game)
 
     if num_envs == 1:
         return factory(0, device)()
@@ -228,18 +244,75 @@ def annealed_values(explore) -> dict[str, float]:
     return {explore.annealed_name: explore.annealed_value.item()}
 
 
-def make_collector(cfg: TrainConfig, env: EnvBase, policy, *, total_frames: int, device=None):
-    """A single-process ``Collector``; ``total_frames`` is rounded up to whole batches."""
-    per_batch = cfg.collector.frames_per_batch
-    return Collector(
-        env,
-        policy,
+def _worker_env(cfg: EnvConfig, num_envs: int, seed: int, device) -> EnvBase:
+    # module level, so that ``functools.partial`` of it pickles into worker processes
+    return make_env(cfg, num_envs=num_envs, seed=seed, device=device)
+
+
+def make_collector(
+    cfg: TrainConfig, env: EnvBase | None, policy, *, total_frames: int, device=None, seed: int = 0
+):
+    """The collector of ``cfg.collector.backend``; ``total_frames`` is rounded up to whole batches.
+
+    * ``single``: one in-process ``Collector`` on ``env``;
+    * ``multi_sync`` / ``multi_async``: ``Collector(num_collectors=N, sync=...)``, N worker
+      processes, each with ``env.num_envs / N`` copies of the env (seeds ``seed + 1000 i``);
+    * ``ray``: ``Collector(backend="ray")``, the same N workers as Ray actors
+      (a local cluster, or ``ray.init(address=collector.ray_address)``).
+
+    The workers build their own envs (``env`` is ignored); ``update_policy_weights_()``
+    sends them the policy's parameters *and buffers* (so the annealed epsilon too).
+    """
+    c = cfg.collector
+    per_batch = c.frames_per_batch
+    total_frames = -(-total_frames // per_batch) * per_batch
+    if c.backend == "single":
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=per_batch,
+            total_frames=total_frames,
+            device=device,
+            # the SF policy is feed-forward: it needs no InitTracker / primers
+            auto_register_policy_transforms=False,
+        )
+    import functools
+
+    n = c.num_workers
+    env_fns = [
+        functools.partial(_worker_env, cfg.env, cfg.env.num_envs // n, seed + 1000 * i, "cpu")
+        for i in range(n)
+    ]
+    kwargs = dict(
         frames_per_batch=per_batch,
-        total_frames=-(-total_frames // per_batch) * per_batch,
-        device=device,
-        # the SF policy is feed-forward: it needs no InitTracker / primers
-        auto_register_policy_transforms=False,
+        total_frames=total_frames,
+        num_collectors=n,
+        # sync: one batch = every worker's share, concatenated along the env dim;
+        # async: one batch = frames_per_batch frames of one worker, the first ready (same
+        # batch size, so the same updates per frame)
+        sync=c.backend != "multi_async",
     )
+    if c.backend in ("multi_sync", "multi_async"):
+        if c.backend == "multi_sync":
+            kwargs["cat_results"] = 0  # [envs, time], as from the single collector
+        return Collector(
+            env_fns, policy, device=device, auto_register_policy_transforms=False, **kwargs
+        )
+    ray_init = {"address": c.ray_address} if c.ray_address else {
+        "address": "local", "num_cpus": n, "include_dashboard": False,
+    }
+    ray_init["ignore_reinit_error"] = True  # a second run in the same process reuses Ray
+    collector = Collector(
+        env_fns, policy, backend="ray",
+        backend_options={
+            "ray_init_config": ray_init,
+            "remote_configs": {"num_cpus": 1, "memory": 1024**3},
+            "collector_kwargs": {"auto_register_policy_transforms": False},
+        },
+        **kwargs,
+    )
+    collector.update_policy_weights_(policy)  # starts the weight sync to the actors
+    return collector
 
 
 def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer:
