@@ -31,7 +31,6 @@ reads the greedy action of every lattice cell from ``env.optimal_action``).
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import torch
@@ -101,9 +100,7 @@ def _policy_label(policy: str, epsilon: float) -> str:
     return f"eps{epsilon:g}-greedy" if policy == "eps-greedy" else policy
 
 
-def measure_score(
-    env: AxesEnv, policy: str, steps: int, epsilon: float = 0.1
-) -> tuple[float, int]:
+def measure_score(env: AxesEnv, policy: str, steps: int, epsilon: float = 0.1) -> tuple[float, int]:
     """Mean reward per step over the episodes that *start* at the first reset.
 
     ``policy`` is ``"random"`` (``env.rand_action``), ``"optimal"``
@@ -212,9 +209,10 @@ def exact_epsilon_greedy_score(env: AxesEnv, goal_id: int, epsilon: float) -> fl
 
 def exact_optimal_score(env: AxesEnv, goal_id: int) -> float:
     """Mean reward per step of the greedy policy from each of the 9 start cells."""
-    positions = torch.tensor(
-        [[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=torch.float32
-    ) * env.step_size
+    positions = (
+        torch.tensor([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=torch.float32)
+        * env.step_size
+    )
     goal_ids = torch.full((9,), goal_id)
     disp = env.action_displacements
     goal_xy = env.goal_positions[goal_ids]
@@ -249,11 +247,15 @@ def calibrate(args: argparse.Namespace) -> None:
     if args.test_goal_coord is not None:
         geometry["test_goal_coord"] = args.test_goal_coord
     ref = AxesEnv(**geometry)
-    print(f"goal_radius={ref.goal_radius:g} step_size={ref.step_size:g} "
-          f"test_goal_coord={ref.test_goal_coord:g} max_steps={ref.max_steps} "
-          f"epsilon={args.epsilon:g}")
-    print(f"{'policy':<14} {'goals':<6} {'variant':<7} {'episodes':>9} "
-          f"{'monte-carlo':>12} {'exact':>9}")
+    print(
+        f"goal_radius={ref.goal_radius:g} step_size={ref.step_size:g} "
+        f"test_goal_coord={ref.test_goal_coord:g} max_steps={ref.max_steps} "
+        f"epsilon={args.epsilon:g}"
+    )
+    print(
+        f"{'policy':<14} {'goals':<6} {'variant':<7} {'episodes':>9} "
+        f"{'monte-carlo':>12} {'exact':>9}"
+    )
     for policy in POLICIES:
         for goals in ("train", "test"):
             for variant in ("easy", "hard"):
@@ -276,11 +278,17 @@ def main() -> None:
     parser.add_argument("--calibrate", action="store_true", help="print calibration table")
     parser.add_argument("--calib-batch", type=int, default=65536)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--goal-radius", type=float, default=None, help="calibrate another geometry")
+    parser.add_argument(
+        "--goal-radius", type=float, default=None, help="calibrate another geometry"
+    )
     parser.add_argument("--step-size", type=float, default=None)
     parser.add_argument("--test-goal-coord", type=float, default=None)
-    parser.add_argument("--epsilon", type=float, default=0.1,
-                        help="exploration rate of the eps-greedy calibration row")
+    parser.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.1,
+        help="exploration rate of the eps-greedy calibration row",
+    )
     args = parser.parse_args()
     if args.steps < 1:
         parser.error("--steps must be >= 1")

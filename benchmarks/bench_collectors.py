@@ -79,7 +79,9 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    print(f"{os.cpu_count()} CPUs visible; torch {torch.__version__}; OMP_NUM_THREADS=1 per process")
+    print(
+        f"{os.cpu_count()} CPUs visible; torch {torch.__version__}; OMP_NUM_THREADS=1 per process"
+    )
     for env_name in args.envs:
         batches = args.batches or (30 if env_name == "axes" else 15)
         variants = [("single", 1), ("multi_sync", 1), ("multi_sync", 2)]
@@ -91,7 +93,9 @@ def main(argv=None) -> int:
         for (backend, workers), fps in best.items():
             print(f"  {backend:<10} workers={workers}: {fps:10.0f}")
         one, two = best[("multi_sync", 1)], best[("multi_sync", 2)]
-        print(f"  speed-up 2 vs 1 worker: {two / one:.2f}x; scaling efficiency {two / (2 * one):.0%}")
+        print(
+            f"  speed-up 2 vs 1 worker: {two / one:.2f}x; scaling efficiency {two / (2 * one):.0%}"
+        )
     return 0
 
 

@@ -43,7 +43,9 @@ def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
         updater = builders.make_target_updater(cfg, loss)
         optimizers = {
             "all": torch.optim.Adam(
-                loss.parameters(), lr=cfg.optim.lr, eps=cfg.optim.adam_eps,
+                loss.parameters(),
+                lr=cfg.optim.lr,
+                eps=cfg.optim.adam_eps,
                 fused=cfg.optim.fused or None,
             )
         }
@@ -91,11 +93,15 @@ def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--frames", type=int, default=60_000)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument(
-        "--threads", type=int, default=1,
+        "--threads",
+        type=int,
+        default=1,
         help="torch threads (1: small nets gain nothing from more, and a shared machine "
         "makes multi-threaded timings erratic)",
     )

@@ -47,8 +47,12 @@ LABELS = {
 # per-env settings of Appendix D (as examples/configs/env/*.yaml)
 ENV_SETTINGS = {
     "axes": {},
-    "reacher": {"env.num_envs": 8, "env.max_steps": 150, "optim.lr": 5e-4,
-                "exploration.eps_end": 0.05},
+    "reacher": {
+        "env.num_envs": 8,
+        "env.max_steps": 150,
+        "optim.lr": 5e-4,
+        "exploration.eps_end": 0.05,
+    },
 }
 
 
@@ -106,10 +110,15 @@ def _train(args) -> str:
     if _finished(ec, root / f"source_seed{seed}", ec.train_frames, seed):
         return str(root / f"source_seed{seed}" / "checkpoint.pt")
     torch.set_num_threads(1)
-    cfg = _config(ec, seed, root / f"source_seed{seed}", {
-        "collector.total_frames": ec.train_frames,
-        "exploration.annealing_frames": ec.train_annealing_frames,
-    })
+    cfg = _config(
+        ec,
+        seed,
+        root / f"source_seed{seed}",
+        {
+            "collector.total_frames": ec.train_frames,
+            "exploration.annealing_frames": ec.train_annealing_frames,
+        },
+    )
     return str(run(cfg).checkpoint)
 
 
@@ -122,15 +131,20 @@ def _transfer(args) -> dict[str, Any]:
     run_dir = root / f"transfer_{kind}_seed{seed}"
     done = _finished(ec, run_dir, ec.transfer_frames, seed)
     torch.set_num_threads(1)
-    cfg = _config(ec, seed, run_dir, {
-        **ec.transfer_overrides,
-        "mode": "transfer",
-        "env.goals": "test",
-        "transfer.checkpoint": checkpoint,
-        "collector.total_frames": ec.transfer_frames,
-        "exploration.annealing_frames": ec.transfer_annealing_frames,
-        "exploration.kind": kind,
-    })
+    cfg = _config(
+        ec,
+        seed,
+        run_dir,
+        {
+            **ec.transfer_overrides,
+            "mode": "transfer",
+            "env.goals": "test",
+            "transfer.checkpoint": checkpoint,
+            "collector.total_frames": ec.transfer_frames,
+            "exploration.annealing_frames": ec.transfer_annealing_frames,
+            "exploration.kind": kind,
+        },
+    )
     if done is None:
         result = run(cfg)
         score, eval_score, metrics = result.score, result.eval_score, result.metrics
@@ -149,7 +163,8 @@ def _transfer(args) -> dict[str, Any]:
         ev = float(r["eval/reward_per_step"]) if fresh else float("nan")
         curve.append((frames, float(r["train/reward_per_step"]), ev))
     return {
-        "kind": kind, "seed": seed,
+        "kind": kind,
+        "seed": seed,
         "auc": statistics.fmean(c[1] for c in curve),
         "final_score": score,
         "final_eval": eval_score,
@@ -180,7 +195,10 @@ def _plot(results, kinds, path: Path, title: str) -> None:
     for kind in kinds:
         runs = [r for r in results if r["kind"] == kind]
         frames = np.array([c[0] for c in runs[0]["curve"]])
-        for ax, col, name in ((axes[0], 1, "training (with exploration)"), (axes[1], 2, "greedy evaluation")):
+        for ax, col, name in (
+            (axes[0], 1, "training (with exploration)"),
+            (axes[1], 2, "greedy evaluation"),
+        ):
             ys = np.array([[c[col] for c in r["curve"]] for r in runs])
             keep = np.isfinite(ys).all(0)
             mean, std = ys.mean(0), ys.std(0)
@@ -228,8 +246,12 @@ def main_impl(ec: ExplorationTransferConfig) -> Path:
         for r in results:
             for frames, train, ev in r["curve"]:
                 w.writerow([r["kind"], r["seed"], frames, train, ev])
-    _plot(results, ec.kinds, out / f"{tag}.png",
-          f"Transfer to the test goals, {ec.env}-{ec.variant}, seeds {seeds} (mean +- std)")
+    _plot(
+        results,
+        ec.kinds,
+        out / f"{tag}.png",
+        f"Transfer to the test goals, {ec.env}-{ec.variant}, seeds {seeds} (mean +- std)",
+    )
 
     lines = [
         f"# Guided exploration during transfer: {ec.env}-{ec.variant}",
@@ -256,15 +278,28 @@ def main_impl(ec: ExplorationTransferConfig) -> Path:
         summary[kind] = {k: {"mean": m, "std": s} for k, (m, s) in cells.items()}
         lines.append(
             f"| {LABELS[kind]} (`{kind}`) | "
-            + " | ".join(f"{m:.3f} +- {s:.3f}" for m, s in cells.values()) + " |"
+            + " | ".join(f"{m:.3f} +- {s:.3f}" for m, s in cells.values())
+            + " |"
         )
-    lines += ["", f"Wall time: {wall / 60:.1f} min ({ec.workers} worker processes"
-              + (", reused runs" if ec.reuse else "") + ").", ""]
+    lines += [
+        "",
+        f"Wall time: {wall / 60:.1f} min ({ec.workers} worker processes"
+        + (", reused runs" if ec.reuse else "")
+        + ").",
+        "",
+    ]
     table = out / f"{tag}.md"
     table.write_text("\n".join(lines))
-    (out / f"{tag}.json").write_text(json.dumps(
-        {"config": OmegaConf.to_container(OmegaConf.structured(ec)), "summary": summary,
-         "wall_time_s": wall}, indent=2))
+    (out / f"{tag}.json").write_text(
+        json.dumps(
+            {
+                "config": OmegaConf.to_container(OmegaConf.structured(ec)),
+                "summary": summary,
+                "wall_time_s": wall,
+            },
+            indent=2,
+        )
+    )
     return table
 
 

@@ -77,9 +77,13 @@ def _train(args) -> dict[str, Any]:
             region is None or done["env"].get("random_prob") == lc.random_prob
         )
         if done["frames"] >= lc.train_frames and done["seed"] == seed and same_env:
-            return {"run": name, "seed": seed, "checkpoint": str(run_dir / "checkpoint.pt"),
-                    "score": done["score_reward_per_step_last_window"],
-                    "eval_score": done["eval_reward_per_step"]}
+            return {
+                "run": name,
+                "seed": seed,
+                "checkpoint": str(run_dir / "checkpoint.pt"),
+                "score": done["score_reward_per_step_last_window"],
+                "eval_score": done["eval_reward_per_step"],
+            }
     torch.set_num_threads(1)
     cfg = OmegaConf.structured(TrainConfig)
     cfg.env.variant = lc.variant
@@ -94,8 +98,13 @@ def _train(args) -> dict[str, Any]:
     for key, value in lc.overrides.items():
         OmegaConf.update(cfg, key, value, merge=False)
     result = run(OmegaConf.to_object(cfg))
-    return {"run": name, "seed": seed, "checkpoint": str(result.checkpoint),
-            "score": result.score, "eval_score": result.eval_score}
+    return {
+        "run": name,
+        "seed": seed,
+        "checkpoint": str(result.checkpoint),
+        "score": result.score,
+        "eval_score": result.eval_score,
+    }
 
 
 def _pool_map(fn, jobs, workers):
@@ -170,7 +179,9 @@ def region_scores(grid, within: float | None = None) -> dict[str, list[float]]:
     best = q.argmax(-1)  # [G, N]
     _, cov = occupancy_covariance(psi, lam, grid["gamma"])  # [G, N, A, z, z]
     var = cov.diagonal(dim1=-2, dim2=-1)  # [G, N, A, z]
-    var_greedy = var.gather(-2, best[..., None, None].expand(*best.shape, 1, var.shape[-1])).squeeze(-2)
+    var_greedy = var.gather(
+        -2, best[..., None, None].expand(*best.shape, 1, var.shape[-1])
+    ).squeeze(-2)
     diag_max = packed_diagonal(lam).amax(-2)  # [G, N, z]
     x = grid["position"][..., 0]
     keep = grid["position"].abs().amax(-1) <= (float("inf") if within is None else within + 1e-6)
@@ -182,8 +193,12 @@ def region_scores(grid, within: float | None = None) -> dict[str, list[float]]:
 
     trace = var_greedy.sum(-1, keepdim=True)
     reward_std = grid["reward_std"].gather(-1, best.unsqueeze(-1))
-    return {"variance": score(var_greedy), "diag_max": score(diag_max),
-            "trace": score(trace)[0], "reward_std": score(reward_std)[0]}
+    return {
+        "variance": score(var_greedy),
+        "diag_max": score(diag_max),
+        "trace": score(trace)[0],
+        "reward_std": score(reward_std)[0],
+    }
 
 
 def plot_entry(grid, entry: int, path: Path, title: str) -> None:
@@ -204,13 +219,20 @@ def plot_entry(grid, entry: int, path: Path, title: str) -> None:
     step = 2 * half / (side - 1)
     extent = (-half - step / 2, half + step / 2, -half - step / 2, half + step / 2)
     n_goals = diag.shape[0]
-    fig, axes = plt.subplots(n_goals, len(panels), figsize=(2.3 * len(panels), 2.2 * n_goals + 0.6),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        n_goals, len(panels), figsize=(2.3 * len(panels), 2.2 * n_goals + 0.6), squeeze=False
+    )
     for g in range(n_goals):
         for c, (name, values) in enumerate(panels):
             ax = axes[g, c]
-            im = ax.imshow(values[g].reshape(side, side).numpy(), origin="lower", extent=extent,
-                           cmap="coolwarm", vmin=vmin, vmax=vmax)
+            im = ax.imshow(
+                values[g].reshape(side, side).numpy(),
+                origin="lower",
+                extent=extent,
+                cmap="coolwarm",
+                vmin=vmin,
+                vmax=vmax,
+            )
             ax.axvline(0, color="k", lw=0.8, ls="--")
             gx, gy = grid["goal_positions"][g].tolist()
             ax.plot([gx], [gy], marker="*", color="yellow", mec="k", ms=10, clip_on=True)
@@ -251,22 +273,50 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         grid = evaluate_grid(t["checkpoint"], lc.grid_cells)
         z = grid["psi"].shape[-1]
         if t["seed"] == seeds[0]:
-            label = (f"half-random (x > 0: p = {lc.random_prob:g})" if t["run"] == "half_random"
-                     else "deterministic control")
+            label = (
+                f"half-random (x > 0: p = {lc.random_prob:g})"
+                if t["run"] == "half_random"
+                else "deterministic control"
+            )
             for i in range(z):
-                plot_entry(grid, i, out / f"lambda_map_{t['run']}_entry{i}.png",
-                           f"diag(Lambda)[{i}] on Axes-{lc.variant}, {label}, seed {t['seed']}")
+                plot_entry(
+                    grid,
+                    i,
+                    out / f"lambda_map_{t['run']}_entry{i}.png",
+                    f"diag(Lambda)[{i}] on Axes-{lc.variant}, {label}, seed {t['seed']}",
+                )
         t["scores"] = s = region_scores(grid)
         step = (grid["position"][0, 1, 0] - grid["position"][0, 0, 0]).item()
         t["inner_scores"] = region_scores(grid, within=lc.inner_cells * step)
         for i in range(z):
-            rows.append({"run": t["run"], "seed": t["seed"], "entry": i,
-                         "variance_score": s["variance"][i], "diag_max_score": s["diag_max"][i]})
+            rows.append(
+                {
+                    "run": t["run"],
+                    "seed": t["seed"],
+                    "entry": i,
+                    "variance_score": s["variance"][i],
+                    "diag_max_score": s["diag_max"][i],
+                }
+            )
         for key in ("trace", "reward_std"):
-            rows.append({"run": t["run"], "seed": t["seed"], "entry": key,
-                         "variance_score": s[key], "diag_max_score": ""})
-            rows.append({"run": t["run"], "seed": t["seed"], "entry": f"inner_{key}",
-                         "variance_score": t["inner_scores"][key], "diag_max_score": ""})
+            rows.append(
+                {
+                    "run": t["run"],
+                    "seed": t["seed"],
+                    "entry": key,
+                    "variance_score": s[key],
+                    "diag_max_score": "",
+                }
+            )
+            rows.append(
+                {
+                    "run": t["run"],
+                    "seed": t["seed"],
+                    "entry": f"inner_{key}",
+                    "variance_score": t["inner_scores"][key],
+                    "diag_max_score": "",
+                }
+            )
     wall = time.perf_counter() - start
 
     with open(out / "lambda_score.csv", "w", newline="") as f:
@@ -289,8 +339,12 @@ def main_impl(lc: LambdaMapConfig) -> Path:
 
     def summary_values(t, which="scores"):
         s = t[which]
-        return {"reward_std": s["reward_std"], "trace": s["trace"],
-                "max_entry": max(s["variance"]), "mean_entry": statistics.fmean(s["variance"])}
+        return {
+            "reward_std": s["reward_std"],
+            "trace": s["trace"],
+            "max_entry": max(s["variance"]),
+            "mean_entry": statistics.fmean(s["variance"]),
+        }
 
     first = {t["run"]: t for t in trained if t["seed"] == seeds[0]}
     hr, det = first["half_random"]["scores"], first["deterministic"]["scores"]
@@ -307,8 +361,10 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         "",
         "| run | seed | score (eps-greedy) | greedy eval |",
         "|---|---:|---:|---:|",
-        *[f"| {t['run']} | {t['seed']} | {t['score']:.3f} | {t['eval_score']:.3f} |"
-          for t in trained],
+        *[
+            f"| {t['run']} | {t['seed']} | {t['score']:.3f} | {t['eval_score']:.3f} |"
+            for t in trained
+        ],
         "",
         "## Stochastic-region scores",
         "",
@@ -358,15 +414,23 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         f"(`lambda_map_half_random_entry{best}.png`).",
         "",
         f"Wall time: {wall / 60:.1f} min ({lc.workers} worker processes"
-        + (", reused runs" if lc.reuse else "") + ").",
+        + (", reused runs" if lc.reuse else "")
+        + ").",
         "",
     ]
     table = out / "lambda_score.md"
     table.write_text("\n".join(lines))
-    (out / "lambda_map.json").write_text(json.dumps({
-        "config": OmegaConf.to_container(OmegaConf.structured(lc)),
-        "runs": trained, "best_entry": best, "wall_time_s": wall,
-    }, indent=2))
+    (out / "lambda_map.json").write_text(
+        json.dumps(
+            {
+                "config": OmegaConf.to_container(OmegaConf.structured(lc)),
+                "runs": trained,
+                "best_entry": best,
+                "wall_time_s": wall,
+            },
+            indent=2,
+        )
+    )
     return table
 
 

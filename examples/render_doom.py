@@ -143,16 +143,43 @@ def draw_map(env, path, trajectory=None, n_samples=40, seed=0):
         agent, goal = env._draw_spawns()
         x, y, a = agent
         dx, dy = 18 * math.cos(math.radians(a)), 18 * math.sin(math.radians(a))
-        ax.arrow(x, y, dx, dy, head_width=10, color="#1f4fd1", alpha=0.6, zorder=4,
-                 label="agent spawns" if k == 0 else None)
-        ax.plot(*goal, marker="*", color="#00c0ff", ms=8, mec="k", mew=0.4, alpha=0.8, zorder=4,
-                ls="none", label="goal spawns" if k == 0 else None)
+        ax.arrow(
+            x,
+            y,
+            dx,
+            dy,
+            head_width=10,
+            color="#1f4fd1",
+            alpha=0.6,
+            zorder=4,
+            label="agent spawns" if k == 0 else None,
+        )
+        ax.plot(
+            *goal,
+            marker="*",
+            color="#00c0ff",
+            ms=8,
+            mec="k",
+            mew=0.4,
+            alpha=0.8,
+            zorder=4,
+            ls="none",
+            label="goal spawns" if k == 0 else None,
+        )
     if trajectory is not None:
         xs, ys = [p[0] for p in trajectory["positions"]], [p[1] for p in trajectory["positions"]]
         ax.plot(xs, ys, color="red", lw=2, zorder=6, label="scripted episode")
         ax.plot(xs[0], ys[0], "o", color="red", ms=6, zorder=6)
-        ax.plot(*trajectory["goal"], marker="*", color="yellow", ms=18, mec="k", zorder=7,
-                ls="none", label="its goal")
+        ax.plot(
+            *trajectory["goal"],
+            marker="*",
+            color="yellow",
+            ms=18,
+            mec="k",
+            zorder=7,
+            ls="none",
+            label="its goal",
+        )
     ax.plot([], [], ls="--", color="0.35", label="spawn regions (white, dashed)")
     ax.add_patch(Rectangle((0, 0), 0, 0, color="#e07b00", label="doors (USE)"))
     ax.set_xlim(b.x0 - 32, b.x1 + 32)
@@ -236,8 +263,12 @@ def main(argv=None) -> int:
             images = [Image.fromarray(f) for f in frames[:: args.every]]
             images += [images[-1]] * args.fps  # hold the last frame a second
             images[0].save(
-                path, save_all=True, append_images=images[1:], duration=int(1000 / args.fps),
-                loop=0, optimize=True,
+                path,
+                save_all=True,
+                append_images=images[1:],
+                duration=int(1000 / args.fps),
+                loop=0,
+                optimize=True,
             )
             print("wrote", path, f"({os.path.getsize(path) / 1e6:.2f} MB, {len(images)} frames)")
         if "map" in todo:

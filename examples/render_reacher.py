@@ -26,7 +26,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 def load_policy(path: str):
     """(greedy SF operator, variant) of a trained Reacher run's ``checkpoint.pt``."""
-    import torch
 
     from torchrl_sosf.envs.reacher import ReacherEnv
     from torchrl_sosf.experiments import builders
@@ -58,7 +57,8 @@ def main(argv=None) -> int:
         "--camera", default=None, help="Metaworld camera name (default: free camera)"
     )
     parser.add_argument(
-        "--checkpoint", default=None,
+        "--checkpoint",
+        default=None,
         help="GIF: follow the greedy policy of this trained Reacher model instead of the script",
     )
     args = parser.parse_args(argv)
@@ -67,10 +67,8 @@ def main(argv=None) -> int:
     if not 0 <= args.goal < 8:
         parser.error(f"--goal must be in 0..7, got {args.goal}")
 
-    import numpy as np
     import torch
     from PIL import Image
-
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from torchrl_sosf.envs.reacher import ReacherEnv

@@ -46,8 +46,17 @@ PRESETS = {
         "defaults": [{"override /model": "doom_second_order"}, "_self_"],
         "device": "auto",
         "env": {"num_envs": 8, "max_steps": 500, "parallel": True},
-        "collector": {"total_frames": 3_000_000, "frames_per_batch": 256, "init_random_frames": 50_000},
-        "optim": {"lr": 2.5e-4, "batch_size": 32, "updates_per_batch": 64, "update_scheme": "joint"},
+        "collector": {
+            "total_frames": 3_000_000,
+            "frames_per_batch": 256,
+            "init_random_frames": 50_000,
+        },
+        "optim": {
+            "lr": 2.5e-4,
+            "batch_size": 32,
+            "updates_per_batch": 64,
+            "update_scheme": "joint",
+        },
         "target": {"kind": "hard", "period_frames": 25_000},  # Appendix D: every 25k steps
         "exploration": {"eps_init": 1.0, "eps_end": 0.1, "annealing_frames": 250_000},  # Appendix D
         "buffer": {"size": 50_000},

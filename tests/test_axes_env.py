@@ -223,7 +223,9 @@ def test_optimal_policy_terminates_on_the_goal(goals):
         nxt = out["next"]
         term = nxt["terminated"].squeeze(-1)
         # the goal is reached (reward exactly 0) on the step that terminates
-        assert torch.equal(nxt["reward"].squeeze(-1)[term & alive], torch.zeros(int((term & alive).sum())))
+        assert torch.equal(
+            nxt["reward"].squeeze(-1)[term & alive], torch.zeros(int((term & alive).sum()))
+        )
         assert not nxt["truncated"][alive].any()
         assert torch.equal(nxt["done"], nxt["terminated"] | nxt["truncated"])
         ret += torch.where(alive, nxt["reward"].squeeze(-1), 0.0)
@@ -302,9 +304,7 @@ def test_partial_reset_only_resets_masked_envs():
     assert (td["position"][m].abs() <= env.step_size + 1e-6).all()
     # the kept envs step on from where they were
     out = step(env, td, one_hot(LEFT, env))
-    torch.testing.assert_close(
-        out["next", "elapsed_steps"][~m], before["elapsed_steps"][~m] + 1
-    )
+    torch.testing.assert_close(out["next", "elapsed_steps"][~m], before["elapsed_steps"][~m] + 1)
 
 
 def test_rollout_auto_resets_done_envs_only():

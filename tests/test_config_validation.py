@@ -27,8 +27,11 @@ BAD = [
     ("train.py", "collector.backend=mpi", "collector.backend must be one of"),
     ("train.py", "collector.num_workers=0", "collector.num_workers must be a positive integer"),
     ("train.py", "collector.num_workers=two", "collector.num_workers"),
-    ("train.py", "collector.backend=multi_sync collector.num_workers=3",
-     "env.num_envs must be a multiple of collector.num_workers (3)"),
+    (
+        "train.py",
+        "collector.backend=multi_sync collector.num_workers=3",
+        "env.num_envs must be a multiple of collector.num_workers (3)",
+    ),
     ("train.py", "on_nonfinite=ignore", "on_nonfinite must be one of ('stop', 'skip')"),
     ("train.py", "resume=maybe", "resume"),
     ("train.py", "env.max_restarts=-1", "env.max_restarts must be an integer >= 0"),
@@ -36,8 +39,16 @@ BAD = [
     ("train.py", "env.step_timeout=soon", "env.step_timeout"),
     ("train.py", "checkpoint_interval_frames=0", "checkpoint_interval_frames must be a positive"),
     ("train.py", "collector.total_frames=-5", "collector.total_frames must be a positive"),
-    ("train.py", "collector.init_random_frames=-1", "collector.init_random_frames must be an integer >= 0"),
-    ("train.py", "collector.frames_per_batch=1000", "collector.frames_per_batch must be a multiple"),
+    (
+        "train.py",
+        "collector.init_random_frames=-1",
+        "collector.init_random_frames must be an integer >= 0",
+    ),
+    (
+        "train.py",
+        "collector.frames_per_batch=1000",
+        "collector.frames_per_batch must be a multiple",
+    ),
     ("train.py", "env.num_envs=0", "env.num_envs must be a positive"),
     ("train.py", "env.name=atari", "env.name must be one of"),
     ("train.py", "env.goals=val", "env.goals must be one of"),
@@ -84,7 +95,11 @@ def outcomes():
     env = dict(os.environ, HYDRA_FULL_ERROR="0", PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
     proc = subprocess.run(
         [sys.executable, "-c", _HARNESS, json.dumps(cases)],
-        capture_output=True, text=True, cwd=ROOT, env=env, timeout=600,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -126,5 +141,7 @@ def test_multi_process_shapes_must_split_over_the_workers():
     validate(cfg)  # 64 envs, 1024 frames: 2 x 32 envs
     cfg.env.num_envs, cfg.collector.frames_per_batch = 6, 6 * 5
     cfg.collector.num_workers = 4
-    with pytest.raises(ConfigError, match=r"env\.num_envs must be a multiple of collector\.num_workers \(4\)"):
+    with pytest.raises(
+        ConfigError, match=r"env\.num_envs must be a multiple of collector\.num_workers \(4\)"
+    ):
         validate(cfg)

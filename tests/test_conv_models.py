@@ -49,7 +49,13 @@ def expected_counts(preset, z, z_factor, actions=4, strided=True):
         seed = 7 if strided else 70
         decoder = _linear(z, 64 * seed**2) + sum(
             _deconv(c_in, c_out, k)
-            for c_in, c_out, k in ((64, 256, 4), (256, 128, 4), (128, 64, 4), (64, 32, 4), (32, 12, 3))
+            for c_in, c_out, k in (
+                (64, 256, 4),
+                (256, 128, 4),
+                (128, 64, 4),
+                (64, 32, 4),
+                (32, 12, 3),
+            )
         )
         lam, reward = 0, z  # beta = 0: no Lambda head, only o counts
     else:
@@ -60,8 +66,14 @@ def expected_counts(preset, z, z_factor, actions=4, strided=True):
         lam = _head(z, actions * packed_size(z), h)
         reward = z + 2 * z * z  # o, and L, R of rank z
     psi = _head(z, actions * z, h)
-    return {"encoder": encoder, "decoder": decoder, "psi_head": psi, "lambda_head": lam,
-            "reward": reward, "total": encoder + decoder + psi + lam + reward}
+    return {
+        "encoder": encoder,
+        "decoder": decoder,
+        "psi_head": psi,
+        "lambda_head": lam,
+        "reward": reward,
+        "total": encoder + decoder + psi + lam + reward,
+    }
 
 
 @pytest.mark.parametrize("preset, z", [("linear", 512), ("second_order", 256)])
@@ -103,9 +115,13 @@ def test_uint8_and_unbatched_pixels():
 
 def test_shape_mismatches_raise_clear_errors():
     op = make_sf_conv(OBS, 4, feature_dim=8)
-    with pytest.raises(ValueError, match=r"expects pixels of shape \[\.\.\., 12, 84, 84\], got \(2, 3, 84, 84\)"):
+    with pytest.raises(
+        ValueError, match=r"expects pixels of shape \[\.\.\., 12, 84, 84\], got \(2, 3, 84, 84\)"
+    ):
         op(TensorDict({"pixels": torch.rand(2, 3, 84, 84)}, [2]))
-    with pytest.raises(ValueError, match=r"encoder layer 2 \(kernel 3, stride 1\) does not fit its 2x2 input"):
+    with pytest.raises(
+        ValueError, match=r"encoder layer 2 \(kernel 3, stride 1\) does not fit its 2x2 input"
+    ):
         make_sf_conv((12, 30, 30), 4, preset="linear")
     with pytest.raises(ValueError, match="observation_shape must be"):
         make_sf_conv((84, 84), 4)
@@ -119,8 +135,14 @@ def test_shape_mismatches_raise_clear_errors():
 
 @pytest.mark.parametrize(
     "preset, z, z_factor, strided",
-    [("linear", 512, 1, True), ("second_order", 256, 1, True), ("second_order", 16, 2, True),
-     ("linear", 512, 4, False), ("second_order", 256, 8, True), ("second_order", 256, 4, False)],
+    [
+        ("linear", 512, 1, True),
+        ("second_order", 256, 1, True),
+        ("second_order", 16, 2, True),
+        ("linear", 512, 4, False),
+        ("second_order", 256, 8, True),
+        ("second_order", 256, 4, False),
+    ],
 )
 def test_parameter_counts_match_formula(preset, z, z_factor, strided):
     kw = {} if strided else {"strides": 1, "decoder_strides": 1, "decoder_padding": 0}
@@ -166,11 +188,19 @@ def test_gradient_routing_with_conv_encoder(preset):
     out = loss(_pixel_batch())
     enc = list(loss.encoder_network_params.values(True, True))
     dec = list(op.decoder.parameters())
-    heads = [p for k in ("psi_network_params", "lambda_network_params") if hasattr(loss, k)
-             for p in getattr(loss, k).values(True, True)]
-    names = ["loss_psi", "loss_reward", "loss_reconstruction"] + (["loss_lambda"] if preset != "linear" else [])
+    heads = [
+        p
+        for k in ("psi_network_params", "lambda_network_params")
+        if hasattr(loss, k)
+        for p in getattr(loss, k).values(True, True)
+    ]
+    names = ["loss_psi", "loss_reward", "loss_reconstruction"] + (
+        ["loss_lambda"] if preset != "linear" else []
+    )
     grads = {
-        name: torch.autograd.grad(out[name], enc + dec + heads, allow_unused=True, retain_graph=True)
+        name: torch.autograd.grad(
+            out[name], enc + dec + heads, allow_unused=True, retain_graph=True
+        )
         for name in names
     }
     touched = lambda gs: [g is not None and g.abs().sum() > 0 for g in gs]  # noqa: E731
@@ -179,7 +209,7 @@ def test_gradient_routing_with_conv_encoder(preset):
         if name in grads:
             t = touched(grads[name])
             assert not any(t[: n_enc + n_dec]), f"{name} reached the encoder / decoder"
-            assert any(t[n_enc + n_dec:])
+            assert any(t[n_enc + n_dec :])
     assert all(touched(grads["loss_reconstruction"])[: n_enc + n_dec])
     assert any(touched(grads["loss_reward"])[:n_enc])
 

@@ -35,6 +35,14 @@ def test_nav_pages_exist():
     pages = _nav_pages(cfg["nav"])
     missing = [p for p in pages if not (DOCS / p).is_file()]
     assert not missing and len(pages) >= 20, missing
-    for required in ("install.md", "quickstart.md", "tutorial_dqn_to_sf.md", "trainer.md",
-                     "faq.md", "changelog.md", "results/index.md", "api/modules.md"):
+    for required in (
+        "install.md",
+        "quickstart.md",
+        "tutorial_dqn_to_sf.md",
+        "trainer.md",
+        "faq.md",
+        "changelog.md",
+        "results/index.md",
+        "api/modules.md",
+    ):
         assert required in pages

@@ -28,18 +28,42 @@ EXTRAS = {
 # issue): the check below fails once one of these gets an example, so the list shrinks.
 NO_EXAMPLE_YET = {
     "torchrl_sosf.experiments.builders": {
-        "resolve_device", "make_env", "make_model", "make_loss", "make_target_updater",
-        "make_exploration", "make_collector", "make_replay_buffer", "make_optimizers",
-        "make_logger", "annealed_values",
+        "resolve_device",
+        "make_env",
+        "make_model",
+        "make_loss",
+        "make_target_updater",
+        "make_exploration",
+        "make_collector",
+        "make_replay_buffer",
+        "make_optimizers",
+        "make_logger",
+        "annealed_values",
     },
     "torchrl_sosf.experiments.cli": {"run_from_cli"},
     "torchrl_sosf.experiments.config": {
-        "ConfigError", "EnvConfig", "ModelConfig", "LossConfig", "OptimConfig", "TargetConfig",
-        "CollectorConfig", "ExplorationConfig", "BufferConfig", "EvalConfig", "LoggerConfig",
-        "TransferConfig", "TrainConfig", "as_dict", "register_configs",
+        "ConfigError",
+        "EnvConfig",
+        "ModelConfig",
+        "LossConfig",
+        "OptimConfig",
+        "TargetConfig",
+        "CollectorConfig",
+        "ExplorationConfig",
+        "BufferConfig",
+        "EvalConfig",
+        "LoggerConfig",
+        "TransferConfig",
+        "TrainConfig",
+        "as_dict",
+        "register_configs",
     },
     "torchrl_sosf.experiments.loop": {
-        "RunResult", "save_checkpoint", "load_checkpoint", "evaluate", "run",
+        "RunResult",
+        "save_checkpoint",
+        "load_checkpoint",
+        "evaluate",
+        "run",
     },
     "torchrl_sosf.experiments.reproduce": {"ReproduceConfig", "reproduce"},
 }
@@ -82,4 +106,6 @@ def test_every_public_class_and_function_has_an_example(name):
     missing = {n for n, obj in _public_defs(module).items() if ">>>" not in (obj.__doc__ or "")}
     allowed = NO_EXAMPLE_YET.get(name, set())
     assert missing <= allowed, f"{name}: no docstring example for {sorted(missing - allowed)}"
-    assert not allowed - missing, f"{name}: now has examples, drop from NO_EXAMPLE_YET: {sorted(allowed - missing)}"
+    assert not allowed - missing, (
+        f"{name}: now has examples, drop from NO_EXAMPLE_YET: {sorted(allowed - missing)}"
+    )

@@ -137,8 +137,12 @@ def test_spawn_regions_inside_rooms():
         assert region.x0 == room.rect.x0 + m and region.x1 == room.rect.x1 - m
         assert region.y0 == room.rect.y0 + m and region.y1 == room.rect.y1 - m
         for door in layout.doors:
-            assert not (door.rect.x0 < region.x1 and region.x0 < door.rect.x1
-                        and door.rect.y0 < region.y1 and region.y0 < door.rect.y1)
+            assert not (
+                door.rect.x0 < region.x1
+                and region.x0 < door.rect.x1
+                and door.rect.y0 < region.y1
+                and region.y0 < door.rect.y1
+            )
     with pytest.raises(ValueError, match="door_mode"):
         four_rooms_layout(door_mode="slide")
     with pytest.raises(ValueError, match="spawn_margin"):
@@ -370,15 +374,21 @@ def _episode(env, actions, goal_at: int):
 
 
 @pytest.mark.parametrize(
-    "dtype, mode", [(torch.uint8, "bilinear"), (torch.float32, "bilinear"), (torch.uint8, "nearest")]
+    "dtype, mode",
+    [(torch.uint8, "bilinear"), (torch.float32, "bilinear"), (torch.uint8, "nearest")],
 )
 def test_stack_env_equals_transform_stack(dtype, mode):
     kw = dict(seed=4, max_steps=12, pixels_dtype=dtype, resize_mode=mode)
     ref, fast = make_doom_env(**kw), make_doom_env(fast=True, **kw)
     try:
         assert isinstance(fast, DoomStackEnv) and not hasattr(fast, "transform")
-        for name in ("full_observation_spec", "full_state_spec", "full_action_spec",
-                     "full_reward_spec", "full_done_spec"):
+        for name in (
+            "full_observation_spec",
+            "full_state_spec",
+            "full_action_spec",
+            "full_reward_spec",
+            "full_done_spec",
+        ):
             assert getattr(fast, name) == getattr(ref, name), name
         g = torch.Generator().manual_seed(0)
         # forward-heavy random actions: 30 steps, truncations at 12 and 24 ...
@@ -439,7 +449,9 @@ def test_stack_proc_data_is_noop():
             EnvBase._complete_done(env.full_done_spec, ref)
             assert set(ref.keys()) == set(out.keys())
             assert (ref == out).all()
-        assert torch.equal(EnvBase._step_proc_data(env, outs[1].clone())["reward"], outs[1]["reward"])
+        assert torch.equal(
+            EnvBase._step_proc_data(env, outs[1].clone())["reward"], outs[1]["reward"]
+        )
     finally:
         env.close()
 
@@ -447,8 +459,9 @@ def test_stack_proc_data_is_noop():
 def test_stack_env_serial_equals_transform_stack():
     # A batched env passes the state entries ("step_count", "episode_reward") to _step.
     def make(fast):
-        return SerialEnv(1, lambda: make_doom_env(seed=7, max_steps=3, fast=fast,
-                                                  pixels_dtype=torch.uint8))
+        return SerialEnv(
+            1, lambda: make_doom_env(seed=7, max_steps=3, fast=fast, pixels_dtype=torch.uint8)
+        )
 
     ro = []
     for fast in (False, True):
@@ -497,9 +510,13 @@ def test_bad_factory_arguments():
         make_doom_env(pixels_dtype=torch.uint8, resize_uint8=False)
     with pytest.raises(ValueError, match="resize_uint8"):
         make_doom_env(fast=True, resize_uint8=False)
-    for kwargs, field in (({"max_steps": 0}, "max_steps"), ({"frame_stack": 1.5}, "frame_stack"),
-                          ({"pixels_dtype": torch.int32}, "pixels_dtype"),
-                          ({"resize_mode": "lanczos"}, "mode"), ({"size": 0}, "w")):
+    for kwargs, field in (
+        ({"max_steps": 0}, "max_steps"),
+        ({"frame_stack": 1.5}, "frame_stack"),
+        ({"pixels_dtype": torch.int32}, "pixels_dtype"),
+        ({"resize_mode": "lanczos"}, "mode"),
+        ({"size": 0}, "w"),
+    ):
         with pytest.raises(ValueError, match=field):
             DoomStackEnv(**kwargs)
 

@@ -65,9 +65,12 @@ def _hand_made(psi, packed_lambda, o, A, beta=1.0):
         reward.L.copy_(A)  # A = L R^T with R = I
         reward.R.copy_(torch.eye(z))
     return SFValueOperator(
-        encoder=nn.Linear(1, z), psi_head=_FixedHeads(psi),
-        lambda_head=_FixedHeads(packed_lambda), reward=reward,
-        num_actions=psi.shape[0], beta=beta,
+        encoder=nn.Linear(1, z),
+        psi_head=_FixedHeads(psi),
+        lambda_head=_FixedHeads(packed_lambda),
+        reward=reward,
+        num_actions=psi.shape[0],
+        beta=beta,
     )
 
 
@@ -76,7 +79,8 @@ def _hand_made(psi, packed_lambda, o, A, beta=1.0):
 def test_pass_through_under_deterministic(cls):
     op = _model()
     explore = (
-        LambdaNoiseExploration(op, alpha_init=5.0) if cls == "noise"
+        LambdaNoiseExploration(op, alpha_init=5.0)
+        if cls == "noise"
         else VarianceBonusExploration(op, gamma=0.9, kappa_init=50.0)
     )
     policy = TensorDictSequential(op, explore)
@@ -116,7 +120,9 @@ def test_alpha_annealing_and_buffers():
     fresh = LambdaNoiseExploration(op, alpha_init=2.0, alpha_end=0.5, annealing_num_steps=300)
     fresh.load_state_dict(explore.state_dict())
     assert fresh.alpha.item() == pytest.approx(0.5)
-    bonus = VarianceBonusExploration(op, gamma=0.9, kappa_init=1.0, kappa_end=0.0, annealing_num_steps=10)
+    bonus = VarianceBonusExploration(
+        op, gamma=0.9, kappa_init=1.0, kappa_end=0.0, annealing_num_steps=10
+    )
     bonus.step(4)
     assert bonus.kappa.item() == pytest.approx(0.6)
     assert builders.annealed_values(bonus) == {"kappa": pytest.approx(0.6)}
@@ -275,7 +281,9 @@ def test_variance_bonus_closed_form():
     td = TensorDict({"observation": torch.zeros(3, 1)}, [3])
     explore = VarianceBonusExploration(op, gamma=gamma, kappa_init=0.0, kappa_end=0.0)
     out = explore(op(td.clone()))
-    torch.testing.assert_close(out["reward_std"][0], torch.tensor([0.0, std1]), atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(
+        out["reward_std"][0], torch.tensor([0.0, std1]), atol=1e-4, rtol=1e-4
+    )
     assert (out["action"].argmax(-1) == 0).all()  # kappa = 0: greedy (Q0 = 2.0 > Q1 = 1.8)
     # the bonus kappa * std1 / (1 - gamma) overtakes the gap 0.2 when kappa > 0.1 / std1
     threshold = 0.1 / std1
@@ -311,7 +319,9 @@ def _policy(kind="lambda", alpha=3.0):
         op.reward.L.normal_()
         op.reward.R.normal_()
     if kind == "lambda":
-        explore = LambdaNoiseExploration(op, alpha_init=alpha, alpha_end=0.0, annealing_num_steps=10**6)
+        explore = LambdaNoiseExploration(
+            op, alpha_init=alpha, alpha_end=0.0, annealing_num_steps=10**6
+        )
     else:
         explore = VarianceBonusExploration(op, gamma=0.99, kappa_init=alpha)
     return op, explore, TensorDictSequential(op, explore)
@@ -326,8 +336,9 @@ def test_single_process_collector(kind):
     torch.manual_seed(0)
     op, explore, policy = _policy(kind)
     env = AxesEnv(16, "hard", seed=0)
-    collector = Collector(env, policy, frames_per_batch=256, total_frames=512,
-                          auto_register_policy_transforms=False)
+    collector = Collector(
+        env, policy, frames_per_batch=256, total_frames=512, auto_register_policy_transforms=False
+    )
     for data in collector:
         action = data["action"]
         assert action.shape == (16, 16, 4) and (action.sum(-1) == 1).all()
@@ -350,7 +361,10 @@ def test_multi_process_collector_syncs_alpha():
     torch.manual_seed(0)
     op, explore, policy = _policy("lambda", alpha=3.0)
     collector = MultiSyncCollector(
-        [_axes_env, _axes_env], policy, frames_per_batch=128, total_frames=128 * 6,
+        [_axes_env, _axes_env],
+        policy,
+        frames_per_batch=128,
+        total_frames=128 * 6,
         auto_register_policy_transforms=False,
     )
     try:
@@ -433,5 +447,3 @@ def test_make_exploration_rejects_linear_model():
     model = builders.make_model(cfg, env)
     with pytest.raises(ConfigError, match="exploration.kind must be 'egreedy'"):
         builders.make_exploration(cfg, model)
-
-

@@ -107,10 +107,16 @@ def test_training_survives_injected_crashes_and_keeps_its_checkpoint(tmp_path, m
     def crashing_env(cfg, *, num_envs=None, seed=None, device=None):
         if num_envs is not None:  # the evaluation env
             return make_env(cfg, num_envs=num_envs, seed=seed, device=device)
-        return RestartingEnv(lambda: CrashingAxes(
-            batch_size=(cfg.num_envs,), seed=seed, variant=cfg.variant, goals=cfg.goals,
-            max_steps=cfg.max_steps, crash_at={20, 50},
-        ))
+        return RestartingEnv(
+            lambda: CrashingAxes(
+                batch_size=(cfg.num_envs,),
+                seed=seed,
+                variant=cfg.variant,
+                goals=cfg.goals,
+                max_steps=cfg.max_steps,
+                crash_at={20, 50},
+            )
+        )
 
     monkeypatch.setattr(builders, "make_env", crashing_env)
     result = run(_cfg(tmp_path))
@@ -126,7 +132,8 @@ def test_training_survives_injected_crashes_and_keeps_its_checkpoint(tmp_path, m
 
 def _children() -> list[int]:
     return [
-        int(pid) for f in glob.glob(f"/proc/{os.getpid()}/task/*/children")
+        int(pid)
+        for f in glob.glob(f"/proc/{os.getpid()}/task/*/children")
         for pid in open(f).read().split()
     ]
 
@@ -192,7 +199,9 @@ def _poison(monkeypatch, at: set[int], how: str = "nan"):
 
 
 def test_nonfinite_loss_stops_with_the_last_good_checkpoint_intact(tmp_path, monkeypatch):
-    _poison(monkeypatch, {7})  # 7th update: batch 4 (frames 256), after the 128/256-frame checkpoints
+    _poison(
+        monkeypatch, {7}
+    )  # 7th update: batch 4 (frames 256), after the 128/256-frame checkpoints
     with pytest.raises(NonFiniteError, match=r"loss_psi \(nan\) at update 6 \(frame 320\)"):
         run(_cfg(tmp_path))
     state = load_run_checkpoint(tmp_path)
@@ -247,7 +256,9 @@ def test_nonfinite_parameter_always_stops_and_names_it(tmp_path, monkeypatch):
         return optims
 
     monkeypatch.setattr(builders, "make_optimizers", breaking)
-    with pytest.raises(NonFiniteError, match=r"parameters \['[\w.]+'\] became non-finite after the step on loss_"):
+    with pytest.raises(
+        NonFiniteError, match=r"parameters \['[\w.]+'\] became non-finite after the step on loss_"
+    ):
         run(_cfg(tmp_path, on_nonfinite="skip"))
     assert load_run_checkpoint(tmp_path)["frames"] == 128
 
@@ -272,13 +283,27 @@ def test_doom_training_survives_its_game_process_being_killed(tmp_path):
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore", HYDRA_FULL_ERROR="0")
     proc = subprocess.Popen(
-        [sys.executable, str(root / "examples" / "train_doom.py"),
-         "collector.total_frames=1024", "collector.frames_per_batch=64",
-         "collector.init_random_frames=128", "optim.updates_per_batch=1", "buffer.size=1024",
-         "eval.steps=10", "eval.interval_frames=0", "checkpoint_interval_frames=128",
-         "logger.backend=none", "progress=false", f"output_dir={tmp_path}",
-         f"hydra.run.dir={tmp_path / 'hydra'}"],
-        cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            str(root / "examples" / "train_doom.py"),
+            "collector.total_frames=1024",
+            "collector.frames_per_batch=64",
+            "collector.init_random_frames=128",
+            "optim.updates_per_batch=1",
+            "buffer.size=1024",
+            "eval.steps=10",
+            "eval.interval_frames=0",
+            "checkpoint_interval_frames=128",
+            "logger.backend=none",
+            "progress=false",
+            f"output_dir={tmp_path}",
+            f"hydra.run.dir={tmp_path / 'hydra'}",
+        ],
+        cwd=root,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
 
     def games() -> list[int]:

@@ -31,7 +31,9 @@ def _rollout(cfg: EnvConfig, steps: int = 40):
 
 @pytest.mark.parametrize("prob", [0.5, 0.2])
 def test_config_half_random_flips_only_for_positive_x(prob):
-    env, flipped, column = _rollout(EnvConfig(variant="hard", random_region="x>0", random_prob=prob))
+    env, flipped, column = _rollout(
+        EnvConfig(variant="hard", random_region="x>0", random_prob=prob)
+    )
     assert env.random_region == "x>0" and env.random_prob == prob
     expected = 0.75 * prob
     checked = 0

@@ -22,10 +22,20 @@ def _script(name: str, tmp_path: Path, *overrides: str) -> subprocess.CompletedP
     env = dict(os.environ, HYDRA_FULL_ERROR="0", PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     return subprocess.run(
-        [sys.executable, str(ROOT / "examples" / name), "preset=fast",
-         f"output_dir={tmp_path / 'out'}", f"runs_dir={tmp_path / 'runs'}",
-         f"hydra.run.dir={tmp_path / 'hydra'}", *overrides],
-        capture_output=True, text=True, cwd=ROOT, env=env, timeout=900,
+        [
+            sys.executable,
+            str(ROOT / "examples" / name),
+            "preset=fast",
+            f"output_dir={tmp_path / 'out'}",
+            f"runs_dir={tmp_path / 'runs'}",
+            f"hydra.run.dir={tmp_path / 'hydra'}",
+            *overrides,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=900,
     )
 
 
@@ -51,11 +61,18 @@ def test_lambda_map_fast(tmp_path):
     rows = _csv(out / "lambda_score.csv")
     assert len(rows) == 2 * (z + 4) and {r["run"] for r in rows} == {"half_random", "deterministic"}
     assert {r["entry"] for r in rows} == {
-        *map(str, range(z)), "trace", "reward_std", "inner_trace", "inner_reward_std"}
+        *map(str, range(z)),
+        "trace",
+        "reward_std",
+        "inner_trace",
+        "inner_reward_std",
+    }
     assert all(math.isfinite(float(r["variance_score"])) for r in rows)
     data = json.loads((out / "lambda_map.json").read_text())
     assert sorted(r["run"] for r in data["runs"]) == ["deterministic", "half_random"]
-    assert all(set(r["scores"]) == {"variance", "diag_max", "trace", "reward_std"} for r in data["runs"])
+    assert all(
+        set(r["scores"]) == {"variance", "diag_max", "trace", "reward_std"} for r in data["runs"]
+    )
     assert 0 <= data["best_entry"] < z
     assert all(-30 < r["score"] < 0 for r in data["runs"])
     md = (out / "lambda_score.md").read_text()

@@ -16,9 +16,18 @@ from torchrl_sosf.experiments import TrainConfig, run
 
 # what loop.py logs per collected batch once learning has started
 EXPECTED = {
-    "train/loss_psi", "train/loss_lambda", "train/loss_reward", "train/loss_reconstruction",
-    "train/td_error_psi", "train/td_error_lambda", "train/lambda_trace", "train/reward_error",
-    "train/psi_norm", "train/epsilon", "train/fps", "train/reward_per_step",
+    "train/loss_psi",
+    "train/loss_lambda",
+    "train/loss_reward",
+    "train/loss_reconstruction",
+    "train/td_error_psi",
+    "train/td_error_lambda",
+    "train/lambda_trace",
+    "train/reward_error",
+    "train/psi_norm",
+    "train/epsilon",
+    "train/fps",
+    "train/reward_per_step",
 }
 
 
@@ -53,7 +62,9 @@ def test_csv_logger_writes_every_metric(tmp_path):
     assert logged == pytest.approx([float(r["train/loss_psi"]) for r in rows], rel=1e-6)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("tensorboard") is None, reason="extra `loggers` missing")
+@pytest.mark.skipif(
+    importlib.util.find_spec("tensorboard") is None, reason="extra `loggers` missing"
+)
 def test_tensorboard_logger_writes_event_files(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

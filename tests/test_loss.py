@@ -102,7 +102,9 @@ def test_beta_zero_is_linear_successor_features():
     for key in ("loss_psi", "loss_reward", "loss_reconstruction"):
         torch.testing.assert_close(out[key], out2[key])
     # a beta=1 loss on the same weights differs (A now matters)
-    assert not torch.allclose(SecondOrderSFLoss(model(1.0), gamma=0.95)(data)["loss_reward"], out["loss_reward"])
+    assert not torch.allclose(
+        SecondOrderSFLoss(model(1.0), gamma=0.95)(data)["loss_reward"], out["loss_reward"]
+    )
 
 
 def test_termination_stops_bootstrap_truncation_does_not():
@@ -167,7 +169,9 @@ def test_parameter_groups_are_disjoint_and_complete():
     assert not feats & succ
     assert feats | succ == {id(p) for p in loss.parameters()}
     op = loss.value_operator
-    assert {id(p) for p in op.psi_head.parameters()} | {id(p) for p in op.lambda_head.parameters()} == succ
+    assert {id(p) for p in op.psi_head.parameters()} | {
+        id(p) for p in op.lambda_head.parameters()
+    } == succ
 
 
 def _flat(params):
@@ -294,7 +298,9 @@ def test_diagnostics_switch():
 @pytest.mark.parametrize("trailing_dim", [False, True])
 def test_categorical_actions_give_the_one_hot_losses(trailing_dim):
     one_hot_op = model()
-    categorical_op = make_sf_mlp(N_OBS, N_ACT, feature_dim=4, beta=1.0, z_factor=2, action_space="categorical")
+    categorical_op = make_sf_mlp(
+        N_OBS, N_ACT, feature_dim=4, beta=1.0, z_factor=2, action_space="categorical"
+    )
     categorical_op.load_state_dict(one_hot_op.state_dict())
     data = batch()
     expected = SecondOrderSFLoss(one_hot_op, gamma=0.9)(data.clone())

@@ -90,8 +90,10 @@ def test_second_order_reward_formula(rank):
     torch.testing.assert_close(reward(phi), dense, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(reward(phi, beta=0.0), phi @ reward.o)
     torch.testing.assert_close(
-        reward(phi, beta=0.5), phi @ reward.o + 0.5 * torch.einsum("bi,ij,bj->b", phi, A, phi),
-        atol=1e-5, rtol=1e-5,
+        reward(phi, beta=0.5),
+        phi @ reward.o + 0.5 * torch.einsum("bi,ij,bj->b", phi, A, phi),
+        atol=1e-5,
+        rtol=1e-5,
     )
 
 
@@ -155,8 +157,12 @@ def test_beta_zero_never_evaluates_lambda_head():
 
     z, n_actions = 4, 3
     op = SFValueOperator(
-        nn.Linear(6, z), nn.Linear(z, n_actions * z), Exploding(), SecondOrderReward(z),
-        n_actions, beta=0.0,
+        nn.Linear(6, z),
+        nn.Linear(z, n_actions * z),
+        Exploding(),
+        SecondOrderReward(z),
+        n_actions,
+        beta=0.0,
     )
     td = op(TensorDict({"observation": torch.randn(5, 6)}, [5]))
     assert "lambda" not in td.keys()
@@ -190,7 +196,11 @@ def test_operator_multiple_in_keys_and_head_shapes():
             return self.lin(phi).reshape(*phi.shape[:-1], self.n, self.z)
 
     op = SFValueOperator(
-        TwoInputs(), ShapedHead(3, 2), nn.Linear(3, 2 * 6), SecondOrderReward(3), 2,
+        TwoInputs(),
+        ShapedHead(3, 2),
+        nn.Linear(3, 2 * 6),
+        SecondOrderReward(3),
+        2,
         in_keys=["a", ("nested", "b")],
     )
     td = TensorDict({"a": torch.randn(4, 2), ("nested", "b"): torch.randn(4, 3)}, [4])

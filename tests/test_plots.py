@@ -32,8 +32,16 @@ def run_dir(tmp_path_factory):
 
 def test_script_writes_the_standard_plots(run_dir, tmp_path):
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "plot_run.py"), str(run_dir), "--out", str(tmp_path)],
-        capture_output=True, text=True, check=True,
+        [
+            sys.executable,
+            str(ROOT / "examples" / "plot_run.py"),
+            str(run_dir),
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
     )
     printed = [Path(line) for line in proc.stdout.split()]
     names = sorted(p.name for p in printed)

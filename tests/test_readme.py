@@ -26,7 +26,9 @@ def test_two_setup_commands_on_top_and_ci_runs_the_test_one():
 def test_pipeline_snippet_runs(monkeypatch):
     (snippet,) = [b for b in _blocks("python") if "Collector(" in b]
     # same code, a few batches instead of 300k frames
-    snippet = snippet.replace("total_frames=300_000", "total_frames=2048").replace("range(32)", "range(2)")
+    snippet = snippet.replace("total_frames=300_000", "total_frames=2048").replace(
+        "range(32)", "range(2)"
+    )
     namespace: dict = {}
     exec(compile(snippet, "README.md", "exec"), namespace)
     assert namespace["out"]["loss_psi"].item() >= 0

@@ -20,9 +20,18 @@ ROOT = Path(__file__).resolve().parents[1]
 def fast_reproduction(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "reproduce.py"), "preset=fast",
-         f"output_dir={out}", "progress=false", "workers=2"],
-        capture_output=True, text=True, cwd=ROOT, timeout=900,
+        [
+            sys.executable,
+            str(ROOT / "examples" / "reproduce.py"),
+            "preset=fast",
+            f"output_dir={out}",
+            "progress=false",
+            "workers=2",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=900,
         env=dict(os.environ, PYTHONWARNINGS="ignore"),
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -34,8 +43,14 @@ def test_table_has_every_cell_beside_the_paper(fast_reproduction):
     table = (out / "results.md").read_text()
     assert table in proc.stdout
     scores = table.split("Parameters")[0]
-    rows = {line.split("|")[1].strip(): line for line in scores.splitlines() if line.startswith("| ")}
-    for model, paper in [("Random", "(-3.43)"), ("Linear SF", "(-1.58)"), ("Second-Order SF", "(-1.31)")]:
+    rows = {
+        line.split("|")[1].strip(): line for line in scores.splitlines() if line.startswith("| ")
+    }
+    for model, paper in [
+        ("Random", "(-3.43)"),
+        ("Linear SF", "(-1.58)"),
+        ("Second-Order SF", "(-1.31)"),
+    ]:
         assert model in rows
         cells = [c.strip() for c in rows[model].split("|")[2:-1]]
         assert len(cells) == 4 and all("+-" in c for c in cells), rows[model]
@@ -71,9 +86,18 @@ def test_reacher_pipeline_reports_episode_returns(tmp_path):
     pytest.importorskip("metaworld")
     out = tmp_path / "reacher"
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "reproduce.py"), "preset=reacher_fast",
-         f"output_dir={out}", "progress=false", "workers=2"],
-        capture_output=True, text=True, cwd=ROOT, timeout=900,
+        [
+            sys.executable,
+            str(ROOT / "examples" / "reproduce.py"),
+            "preset=reacher_fast",
+            f"output_dir={out}",
+            "progress=false",
+            "workers=2",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=900,
         env=dict(os.environ, PYTHONWARNINGS="ignore", MUJOCO_GL="egl"),
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -98,9 +122,17 @@ def test_reacher_pipeline_reports_episode_returns(tmp_path):
 
 def test_rejects_an_unknown_environment(tmp_path):
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "reproduce.py"), "environment=doom",
-         f"output_dir={tmp_path}", "progress=false"],
-        capture_output=True, text=True, cwd=ROOT, timeout=120,
+        [
+            sys.executable,
+            str(ROOT / "examples" / "reproduce.py"),
+            "environment=doom",
+            f"output_dir={tmp_path}",
+            "progress=false",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
     )
     assert proc.returncode == 2
     assert "environment must be one of ('axes', 'reacher'), got 'doom'" in proc.stderr

@@ -44,12 +44,28 @@ BATCHES = 24
 
 
 def _start(out: Path, *extra: str) -> subprocess.Popen:
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", HYDRA_FULL_ERROR="0",
-               PYTHONWARNINGS="ignore", PYTHONPATH=str(ROOT))
+    env = dict(
+        os.environ,
+        OMP_NUM_THREADS="1",
+        MKL_NUM_THREADS="1",
+        HYDRA_FULL_ERROR="0",
+        PYTHONWARNINGS="ignore",
+        PYTHONPATH=str(ROOT),
+    )
     return subprocess.Popen(
-        [sys.executable, str(ROOT / "examples" / "train.py"), *SMALL, f"output_dir={out}",
-         f"hydra.run.dir={out / 'hydra'}", *extra],
-        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            str(ROOT / "examples" / "train.py"),
+            *SMALL,
+            f"output_dir={out}",
+            f"hydra.run.dir={out / 'hydra'}",
+            *extra,
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
     )
 
 
@@ -97,7 +113,9 @@ def test_sigkill_and_resume_matches_uninterrupted_run(tmp_path):
     assert kills == 3
 
     ref, got = _rows(ref_dir / "metrics.csv"), _rows(run_dir / "metrics.csv")
-    assert len(ref) == BATCHES and [int(r["frames"]) for r in got] == [128 * (i + 1) for i in range(BATCHES)]
+    assert len(ref) == BATCHES and [int(r["frames"]) for r in got] == [
+        128 * (i + 1) for i in range(BATCHES)
+    ]
     assert got == ref  # every logged value, as text: bit for bit
     a = torch.load(ref_dir / "checkpoint.pt", weights_only=False)
     b = torch.load(run_dir / "checkpoint.pt", weights_only=False)
@@ -128,8 +146,11 @@ def test_crash_and_resume_in_process_matches_uninterrupted_run(tmp_path, monkeyp
     """The fast version of the SIGKILL test: the run dies inside a batch, twice."""
     from torchrl_sosf.experiments import builders
 
-    overrides = {"collector.total_frames": 1536, "checkpoint_interval_frames": 384,
-                 "eval.interval_frames": 512}
+    overrides = {
+        "collector.total_frames": 1536,
+        "checkpoint_interval_frames": 384,
+        "eval.interval_frames": 512,
+    }
     ref = run(_cfg(tmp_path / "ref", **overrides))
     make_buffer = builders.make_replay_buffer
 
@@ -146,6 +167,7 @@ def test_crash_and_resume_in_process_matches_uninterrupted_run(tmp_path, monkeyp
 
             rb.extend = extend_or_die
             return rb
+
         return make
 
     for k in (5, 4):  # dies at frame 640 (checkpoint: 384), then 1152 (checkpoint: 768)

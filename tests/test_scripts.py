@@ -32,7 +32,11 @@ def _script(name: str, *overrides: str) -> subprocess.CompletedProcess:
     hydra_dir = tempfile.mkdtemp(prefix="hydra-")
     return subprocess.run(
         [sys.executable, str(ROOT / "examples" / name), *overrides, f"hydra.run.dir={hydra_dir}"],
-        capture_output=True, text=True, cwd=ROOT, env=env, timeout=600,
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=600,
     )
 
 
@@ -55,7 +59,9 @@ def test_train_script_writes_results(trained):
     learned = [r for r in rows if r["train/loss_psi"]]
     assert learned and all(float(r["train/loss_psi"]) >= 0 for r in learned)
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["frames"] == 6144 and summary["updates"] == 4 * 6  # learning starts once 1024 frames are in
+    assert (
+        summary["frames"] == 6144 and summary["updates"] == 4 * 6
+    )  # learning starts once 1024 frames are in
     assert -30 < summary["score_reward_per_step_last_window"] < 0
     ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
     assert ckpt["config"]["model"]["beta"] == 1.0 and ckpt["frames"] == 6144
@@ -66,7 +72,9 @@ def test_train_script_writes_results(trained):
 def test_transfer_script_relearns_only_reward(trained, tmp_path):
     out, _ = trained
     proc = _script(
-        "transfer.py", *SMALL, f"transfer.checkpoint={out / 'checkpoint.pt'}",
+        "transfer.py",
+        *SMALL,
+        f"transfer.checkpoint={out / 'checkpoint.pt'}",
         f"output_dir={tmp_path}",
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -141,22 +149,44 @@ def test_default_config_is_valid():
 def test_train_script_runs_on_reacher(tmp_path):
     pytest.importorskip("metaworld", reason="needs the reacher extra")
     proc = _script(
-        "train.py", "env=reacher", *SMALL, "collector.total_frames=2048", f"output_dir={tmp_path}",
+        "train.py",
+        "env=reacher",
+        *SMALL,
+        "collector.total_frames=2048",
+        f"output_dir={tmp_path}",
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     assert ckpt["config"]["env"]["name"] == "reacher"
-    assert ckpt["config"]["optim"]["lr"] == 5e-4 and ckpt["config"]["exploration"]["eps_end"] == 0.05
+    assert (
+        ckpt["config"]["optim"]["lr"] == 5e-4 and ckpt["config"]["exploration"]["eps_end"] == 0.05
+    )
     assert ckpt["model"]["encoder.0.weight"].shape[1] == 6  # hard: ee xyz + goal xyz
     assert ckpt["model"]["psi_head.2.bias"].shape[0] == 9 * 8  # 9 actions x z, one hidden layer
     assert ckpt["model"]["psi_head.0.weight"].shape[0] == 16  # z_factor 2: hidden width 2z
     # the trained model drives the GIF of examples/render_reacher.py
     gif = tmp_path / "trained.gif"
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "render_reacher.py"), "--gif", str(gif),
-         "--goal", "2", "--gif-width", "64", "--gif-height", "48", "--every", "10",
-         "--checkpoint", str(tmp_path / "checkpoint.pt")],
-        capture_output=True, text=True, cwd=ROOT, timeout=300,
+        [
+            sys.executable,
+            str(ROOT / "examples" / "render_reacher.py"),
+            "--gif",
+            str(gif),
+            "--goal",
+            "2",
+            "--gif-width",
+            "64",
+            "--gif-height",
+            "48",
+            "--every",
+            "10",
+            "--checkpoint",
+            str(tmp_path / "checkpoint.pt"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
         env=dict(os.environ, MUJOCO_GL="egl"),
     )
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -132,7 +132,9 @@ def test_tabular_psi_lambda_q_match_closed_form(mdp, kind):
         features = torch.eye(N_STATES, dtype=torch.float64)
     else:
         g = torch.Generator().manual_seed(3)
-        features = (torch.rand(N_STATES, N_STATES, generator=g) + 0.5 * torch.eye(N_STATES)).double()
+        features = (
+            torch.rand(N_STATES, N_STATES, generator=g) + 0.5 * torch.eye(N_STATES)
+        ).double()
     op, td = fit(features, P, rewards)
     nt = [s for s in range(N_STATES) if s != TERMINAL]
 

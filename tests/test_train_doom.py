@@ -29,21 +29,34 @@ TINY = [
 
 def _train_doom(*overrides: str, tmp_path: Path) -> subprocess.CompletedProcess:
     env = dict(
-        os.environ, HYDRA_FULL_ERROR="1", PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1",
+        os.environ,
+        HYDRA_FULL_ERROR="1",
+        PYTHONWARNINGS="ignore",
+        OMP_NUM_THREADS="1",
         TORCHRL_SOSF_DOOM_CACHE=str(tmp_path / "doom_cache"),
     )
     return subprocess.run(
         # hydra.run.dir keeps Hydra's own run folder out of the repository
-        [sys.executable, str(ROOT / "examples" / "train_doom.py"), *overrides,
-         f"hydra.run.dir={tmp_path / 'hydra'}"],
-        capture_output=True, text=True, cwd=ROOT, env=env, timeout=120,
+        [
+            sys.executable,
+            str(ROOT / "examples" / "train_doom.py"),
+            *overrides,
+            f"hydra.run.dir={tmp_path / 'hydra'}",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=120,
     )
 
 
 def test_train_doom_cpu_preset(tmp_path):
     out = tmp_path / "run"
     # two games in a SerialEnv
-    proc = _train_doom("preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}", tmp_path=tmp_path)
+    proc = _train_doom(
+        "preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}", tmp_path=tmp_path
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "369,772 parameters" in proc.stdout  # z = 32 second-order conv model, printed at start
     for name in ("metrics.csv", "checkpoint.pt", "summary.json", "config.yaml"):
@@ -62,8 +75,12 @@ def test_train_doom_linear_model_choice(tmp_path):
     """preset=cpu model=doom_cpu_linear: the 3-layer encoder, no Lambda head."""
     out = tmp_path / "run"
     proc = _train_doom(
-        "preset=cpu", "model=doom_cpu_linear", *TINY, "collector.init_random_frames=256",
-        f"output_dir={out}", tmp_path=tmp_path,
+        "preset=cpu",
+        "model=doom_cpu_linear",
+        *TINY,
+        "collector.init_random_frames=256",
+        f"output_dir={out}",
+        tmp_path=tmp_path,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
@@ -89,10 +106,20 @@ def test_builder_makes_stack_env(monkeypatch, tmp_path):
 
 
 def _run_bench(name: str, *args: str, tmp_path: Path) -> str:
-    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1",
-               TORCHRL_SOSF_DOOM_CACHE=str(tmp_path / "doom_cache"))
-    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / name), *args],
-                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
+    env = dict(
+        os.environ,
+        PYTHONWARNINGS="ignore",
+        OMP_NUM_THREADS="1",
+        TORCHRL_SOSF_DOOM_CACHE=str(tmp_path / "doom_cache"),
+    )
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / name), *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc.stdout
 
@@ -106,6 +133,16 @@ def test_bench_doom_env_runs(tmp_path):
 
 @pytest.mark.slow
 def test_bench_doom_learner_runs(tmp_path):
-    out = _run_bench("bench_doom_learner.py", "--presets", "cpu", "--frames", "64",
-                     "--warmup", "0", "--updates", "1", tmp_path=tmp_path)
+    out = _run_bench(
+        "bench_doom_learner.py",
+        "--presets",
+        "cpu",
+        "--frames",
+        "64",
+        "--warmup",
+        "0",
+        "--updates",
+        "1",
+        tmp_path=tmp_path,
+    )
     assert "| cpu | second_order z=32 z_factor=2 | 369,772 | 32 | joint |" in out

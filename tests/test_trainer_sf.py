@@ -22,8 +22,14 @@ def _module():
 def test_trainer_runs_updates_targets_and_logs(tmp_path):
     logger = CSVLogger("t", log_dir=str(tmp_path))
     trainer = _module().make_trainer(
-        4096, num_envs=16, frames_per_batch=256, updates_per_batch=2, batch_size=32,
-        logger=logger, log_interval=256, progress_bar=False,
+        4096,
+        num_envs=16,
+        frames_per_batch=256,
+        updates_per_batch=2,
+        batch_size=32,
+        logger=logger,
+        log_interval=256,
+        progress_bar=False,
     )
     loss = trainer.loss_module
     online0 = [p.detach().clone() for p in loss.psi_network_params.values(True, True)]
@@ -38,8 +44,16 @@ def test_trainer_runs_updates_targets_and_logs(tmp_path):
     assert any(not torch.equal(a, b) for a, b in zip(target0, target))  # SoftUpdate stepped
     assert any(not torch.equal(a, b) for a, b in zip(online, target))  # ... and lags behind
     scalars = {p.stem for p in (tmp_path / "t" / "scalars").glob("*.csv")}
-    expected = {"loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction",
-                "td_error_psi", "lambda_trace", "psi_norm", "r_training"}
+    expected = {
+        "loss_psi",
+        "loss_lambda",
+        "loss_reward",
+        "loss_reconstruction",
+        "td_error_psi",
+        "lambda_trace",
+        "psi_norm",
+        "r_training",
+    }
     assert expected <= scalars, sorted(expected - scalars)
 
 
@@ -48,7 +62,9 @@ def test_trainer_learns_axes_hard():
     torch.set_num_threads(1)
     trainer = _module().make_trainer(60_000, progress_bar=False)
     rewards = []
-    trainer.register_op("pre_steps_log", lambda batch: rewards.append(batch["next", "reward"].mean().item()))
+    trainer.register_op(
+        "pre_steps_log", lambda batch: rewards.append(batch["next", "reward"].mean().item())
+    )
     trainer.train()
     # a uniformly random policy scores -3.38 per step on the train goals
     assert sum(rewards[-5:]) / 5 > -2.5, rewards[-10:]

@@ -25,7 +25,11 @@ def _code(name: str) -> list[str]:
 
 def script_diff() -> str:
     lines = difflib.unified_diff(
-        _code("dqn_stock.py"), _code("dqn_to_sf.py"), "dqn_stock.py", "dqn_to_sf.py", n=1,
+        _code("dqn_stock.py"),
+        _code("dqn_to_sf.py"),
+        "dqn_stock.py",
+        "dqn_to_sf.py",
+        n=1,
         lineterm="",
     )
     return "\n".join(lines) + "\n"
@@ -51,10 +55,14 @@ def test_the_swap_is_diff_sized():
 def _run(name: str, frames: int) -> float:
     proc = subprocess.run(
         [sys.executable, str(EXAMPLES / name), "--total-frames", str(frames)],
-        capture_output=True, text=True, timeout=600,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    (score,) = re.findall(r"score \(mean reward per step, last 1000 steps\): (-?[\d.]+)", proc.stdout)
+    (score,) = re.findall(
+        r"score \(mean reward per step, last 1000 steps\): (-?[\d.]+)", proc.stdout
+    )
     return float(score)
 
 

@@ -1,8 +1,8 @@
 """TorchRL environments of the paper: Axes (built in), Reacher and Doom (optional extras)."""
 
 from torchrl_sosf.envs.axes import AxesEnv
-from torchrl_sosf.envs.restart import RestartingEnv
 from torchrl_sosf.envs.gym_registration import register_envs
+from torchrl_sosf.envs.restart import RestartingEnv
 
 # `gymnasium.make("torchrl_sosf/AxesHard-v0")` works once this package is imported
 register_envs()

@@ -322,15 +322,13 @@ class AxesEnv(EnvBase):
         self._goal_x = self.goal_positions[:, 0].contiguous()
         self._goal_y = self.goal_positions[:, 1].contiguous()
         # easy-variant goal indicator: goal k -> one-hot of its slot k % 4
-        self._slot_one_hot = torch.eye(
-            self.GOALS_PER_SET, dtype=torch.float32, device=dev
-        ).repeat(2, 1)
+        self._slot_one_hot = torch.eye(self.GOALS_PER_SET, dtype=torch.float32, device=dev).repeat(
+            2, 1
+        )
         self.train_goal_ids: torch.Tensor = torch.arange(0, 4, device=dev)
         self.test_goal_ids: torch.Tensor = torch.arange(4, 8, device=dev)
         self._goal_set = self.train_goal_ids if goals == "train" else self.test_goal_ids
-        self._disp_cells = torch.tensor(
-            self.ACTION_DISPLACEMENTS, dtype=torch.float32, device=dev
-        )
+        self._disp_cells = torch.tensor(self.ACTION_DISPLACEMENTS, dtype=torch.float32, device=dev)
         self.action_displacements: torch.Tensor = self._disp_cells * step_size
 
         self._make_spec()
@@ -342,8 +340,7 @@ class AxesEnv(EnvBase):
     @staticmethod
     def _check_batch_size(batch_size: _BatchSize) -> torch.Size:
         msg = (
-            "batch_size must be an int or a tuple/torch.Size of positive ints, "
-            f"got {batch_size!r}"
+            f"batch_size must be an int or a tuple/torch.Size of positive ints, got {batch_size!r}"
         )
         if isinstance(batch_size, bool):
             raise ValueError(msg)

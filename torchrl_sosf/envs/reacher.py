@@ -36,7 +36,7 @@ from __future__ import annotations
 import atexit
 import math
 import weakref
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -171,7 +171,7 @@ _STATE_SIG = mujoco.mjtState.mjSTATE_INTEGRATION
 # MuJoCo's EGL backend terminates its display at exit (an atexit hook registered when the first
 # context is made); renderers garbage-collected after that print EGLError tracebacks. Close the
 # live ones first: our hook is registered after the first renderer exists, so it runs earlier.
-_LIVE_RENDERERS: "weakref.WeakSet" = weakref.WeakSet()
+_LIVE_RENDERERS: weakref.WeakSet = weakref.WeakSet()
 _ATEXIT_REGISTERED = False
 
 
@@ -325,7 +325,7 @@ class ReacherEnv(EnvBase):
         self._goals_np = GOAL_POSITIONS.copy()
         self._arange = np.arange(n)
         self._bs = tuple(batch_size)
-        self._renderers = {}
+        self._renderers: dict = {}
 
         self._make_specs()
         if seed is None:

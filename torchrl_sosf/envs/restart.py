@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import logging
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase
@@ -119,7 +119,11 @@ class RestartingEnv(EnvBase):
             ) from err
         _log.warning(
             "env %s crashed in %s (%r): restarting it (restart %d of at most %d)",
-            type(self._env).__name__, where, err, self.restarts, self.max_restarts,
+            type(self._env).__name__,
+            where,
+            err,
+            self.restarts,
+            self.max_restarts,
         )
         try:
             self._env.close()

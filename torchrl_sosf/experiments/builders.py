@@ -54,15 +54,20 @@ def make_env(
     num_envs = cfg.num_envs if num_envs is None else num_envs
     if cfg.name in ("axes", "reacher"):
         # natively batched envs with the same signature; Reacher needs its extra
-        from torchrl_sosf import envs
-
         import functools
+
+        from torchrl_sosf import envs
 
         env_cls = envs.AxesEnv if cfg.name == "axes" else envs.ReacherEnv
         # half-random Axes (Section 4.5); validate() rejects random_region elsewhere
-        extra = {} if cfg.random_region is None else {
-            "random_region": cfg.random_region, "random_prob": cfg.random_prob,
-        }
+        extra = (
+            {}
+            if cfg.random_region is None
+            else {
+                "random_region": cfg.random_region,
+                "random_prob": cfg.random_prob,
+            }
+        )
         factory = functools.partial(
             env_cls,
             **extra,
@@ -106,9 +111,12 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
     def factory(i: int, env_device):
         kwargs = {} if env_device is None else {"device": env_device}
         game = functools.partial(
-            make_doom_env, max_steps=cfg.max_steps, pixels_dtype=torch.uint8,
+            make_doom_env,
+            max_steps=cfg.max_steps,
+            pixels_dtype=torch.uint8,
             fast=True,  # DoomStackEnv: the transform stack's observations, 1.6-2x faster
-            seed=None if seed is None else seed + i, **kwargs,
+            seed=None if seed is None else seed + i,
+            **kwargs,
         )
         # each game restarts on its own when it crashes or hangs (picklable for ParallelEnv)
         return functools.partial(_restarting, cfg, game)
@@ -153,14 +161,22 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
         reconstruction=m.reconstruction,
     )
     if _is_pixel_env(env):
-        preset = m.name if m.name in ("linear", "second_order") else (
-            "linear" if m.beta == 0 else "second_order"
+        preset = (
+            m.name
+            if m.name in ("linear", "second_order")
+            else ("linear" if m.beta == 0 else "second_order")
         )
         n_conv = 3 if preset == "linear" else 2
         n_deconv = 5 if preset == "linear" else 2
-        strides = {} if m.conv_strides == "dqn" else {
-            "strides": (1,) * n_conv, "decoder_strides": (1,) * n_deconv, "decoder_padding": 0,
-        }
+        strides = (
+            {}
+            if m.conv_strides == "dqn"
+            else {
+                "strides": (1,) * n_conv,
+                "decoder_strides": (1,) * n_deconv,
+                "decoder_padding": 0,
+            }
+        )
         return make_sf_conv(
             tuple(env.observation_spec["pixels"].shape[-3:]),
             _num_actions(env),
@@ -178,9 +194,7 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
 
 
 def make_loss(cfg: TrainConfig, model: SFValueOperator) -> SecondOrderSFLoss:
-    return SecondOrderSFLoss(
-        model, gamma=cfg.loss.gamma, loss_function=cfg.loss.loss_function
-    )
+    return SecondOrderSFLoss(model, gamma=cfg.loss.gamma, loss_function=cfg.loss.loss_function)
 
 
 def make_target_updater(cfg: TrainConfig, loss: SecondOrderSFLoss):
@@ -218,13 +232,19 @@ def make_exploration(
         steps = int(e.annealing_frames if frames is None else frames)
         if e.kind == "variance_bonus":
             explore = VarianceBonusExploration(
-                model, gamma=cfg.loss.gamma, kappa_init=float(e.kappa_init),
-                kappa_end=float(e.kappa_end), annealing_num_steps=steps,
+                model,
+                gamma=cfg.loss.gamma,
+                kappa_init=float(e.kappa_init),
+                kappa_end=float(e.kappa_end),
+                annealing_num_steps=steps,
             )
         else:
             explore = LambdaNoiseExploration(
-                model, noise=e.kind.removeprefix("lambda_"), alpha_init=float(e.alpha_init),
-                alpha_end=float(e.alpha_end), annealing_num_steps=steps,
+                model,
+                noise=e.kind.removeprefix("lambda_"),
+                alpha_init=float(e.alpha_init),
+                alpha_end=float(e.alpha_end),
+                annealing_num_steps=steps,
             )
         return TensorDictSequential(model, explore), explore
     explore = EGreedyModule(
@@ -298,12 +318,20 @@ def make_collector(
         return Collector(
             env_fns, policy, device=device, auto_register_policy_transforms=False, **kwargs
         )
-    ray_init = {"address": c.ray_address} if c.ray_address else {
-        "address": "local", "num_cpus": n, "include_dashboard": False,
-    }
+    ray_init: dict[str, object] = (
+        {"address": c.ray_address}
+        if c.ray_address
+        else {
+            "address": "local",
+            "num_cpus": n,
+            "include_dashboard": False,
+        }
+    )
     ray_init["ignore_reinit_error"] = True  # a second run in the same process reuses Ray
     collector = Collector(
-        env_fns, policy, backend="ray",
+        env_fns,
+        policy,
+        backend="ray",
         backend_options={
             "ray_init_config": ray_init,
             "remote_configs": {"num_cpus": 1, "memory": 1024**3},
@@ -346,5 +374,10 @@ def make_logger(cfg: TrainConfig, output_dir: Path, name: str) -> Logger | None:
     kwargs = {}
     if backend == "wandb":
         os.environ.setdefault("WANDB_MODE", cfg.logger.wandb_mode)
-        kwargs = {"wandb_kwargs": {"project": cfg.logger.project, "offline": cfg.logger.wandb_mode == "offline"}}
+        kwargs = {
+            "wandb_kwargs": {
+                "project": cfg.logger.project,
+                "offline": cfg.logger.wandb_mode == "offline",
+            }
+        }
     return get_logger(backend, logger_name=str(output_dir / "logs"), experiment_name=name, **kwargs)

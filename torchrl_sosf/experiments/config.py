@@ -44,7 +44,9 @@ class EnvConfig:
     goals: str = "train"  # train | test (transfer uses the test goals)
     num_envs: int = 64  # batch size of the (natively batched) env
     max_steps: int = 25  # episode time limit (Axes: 25, Reacher: 150)
-    parallel: bool = False  # doom with num_envs > 1: ParallelEnv (one process each) instead of SerialEnv
+    parallel: bool = (
+        False  # doom with num_envs > 1: ParallelEnv (one process each) instead of SerialEnv
+    )
     random_region: Optional[str] = None  # Axes only: null | "x>0" (half-random Axes, Section 4.5)
     random_prob: float = 0.5  # probability that an action in the random region is replaced
     # fault tolerance (torchrl_sosf.envs.RestartingEnv): rebuild a crashed / hung simulator
@@ -59,7 +61,9 @@ class ModelConfig:
     name: str = "second_order"
     beta: float = 1.0
     feature_dim: int = 8  # z
-    z_factor: int = 1  # psi / Lambda hidden width = z_factor * z (1: the paper's 2,100 params on Axes)
+    z_factor: int = (
+        1  # psi / Lambda hidden width = z_factor * z (1: the paper's 2,100 params on Axes)
+    )
     num_hidden: int = 2  # hidden layers of the psi / Lambda pathways
     rank: Optional[int] = None  # inner dim f of A = L R^T (None: f = z)
     encoder_activation: str = "relu"  # relu | tanh | elu | none
@@ -110,7 +114,9 @@ class CollectorConfig:
     # worker processes; ray: Collector(backend="ray") (needs the `ray` extra)
     backend: str = "single"
     num_workers: int = 2  # collector processes of the multi_* / ray backends
-    ray_address: Optional[str] = None  # ray: None starts a local cluster, else ray.init(address=...)
+    ray_address: Optional[str] = (
+        None  # ray: None starts a local cluster, else ray.init(address=...)
+    )
 
 
 @dataclass
@@ -173,12 +179,16 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # cpu | cuda | cuda:N | auto
     output_dir: Optional[str] = None  # None: Hydra's run dir, else runs/<time>
-    metric_window: int = 1_000  # "mean reward per step over the last N steps" (episode returns: N steps per env)
+    metric_window: int = (
+        1_000  # "mean reward per step over the last N steps" (episode returns: N steps per env)
+    )
     progress: bool = True  # tqdm progress bar
     progress_position: int = 0  # tqdm row, when several runs share a terminal
     checkpoint_interval_frames: int = 50_000
     resume: bool = False  # continue the run in output_dir from its checkpoint (fresh start if none)
-    on_nonfinite: str = "stop"  # non-finite loss / gradient: stop (keep the last good checkpoint) | skip the batch
+    on_nonfinite: str = (
+        "stop"  # non-finite loss / gradient: stop (keep the last good checkpoint) | skip the batch
+    )
 
 
 _CHOICES: dict[str, tuple[Any, ...]] = {
@@ -195,7 +205,11 @@ _CHOICES: dict[str, tuple[Any, ...]] = {
     "mode": ("train", "transfer"),
     "env.random_region": (None, "x>0"),
     "exploration.kind": (
-        "egreedy", "lambda_uniform", "lambda_gaussian", "lambda_per_entry", "variance_bonus",
+        "egreedy",
+        "lambda_uniform",
+        "lambda_gaussian",
+        "lambda_per_entry",
+        "variance_bonus",
     ),
 }
 
@@ -216,7 +230,12 @@ _POSITIVE_INTS = (
     "metric_window",
     "checkpoint_interval_frames",
 )
-_NON_NEGATIVE_INTS = ("model.num_hidden", "model.encoder_hidden_factor", "collector.init_random_frames", "eval.interval_frames")
+_NON_NEGATIVE_INTS = (
+    "model.num_hidden",
+    "model.encoder_hidden_factor",
+    "collector.init_random_frames",
+    "eval.interval_frames",
+)
 _UNIT_INTERVAL = ("exploration.eps_init", "exploration.eps_end", "env.random_prob")
 # run control: resume, numerical guards, collector backends, env restarts
 _RUN_CHOICES: dict[str, tuple[Any, ...]] = {
@@ -333,7 +352,10 @@ def validate(cfg: Any) -> None:
     backend = _get(cfg, "collector.backend")
     if backend != "single":
         if _get(cfg, "env.num_envs") % workers:
-            fail("env.num_envs", f"a multiple of collector.num_workers ({workers}) with backend={backend}")
+            fail(
+                "env.num_envs",
+                f"a multiple of collector.num_workers ({workers}) with backend={backend}",
+            )
         if _get(cfg, "collector.frames_per_batch") % workers:
             fail("collector.frames_per_batch", f"a multiple of collector.num_workers ({workers})")
     if backend == "ray":

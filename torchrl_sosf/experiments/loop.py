@@ -38,14 +38,27 @@ from torchrl_sosf.experiments.episodes import EpisodeReturns
 from torchrl_sosf.modules import count_parameters
 
 __all__ = [
-    "RunResult", "NonFiniteError", "run", "save_checkpoint", "load_checkpoint", "evaluate",
+    "RunResult",
+    "NonFiniteError",
+    "run",
+    "save_checkpoint",
+    "load_checkpoint",
+    "evaluate",
     "evaluate_episodes",
 ]
 
 # columns of metrics.csv besides the per-batch ones (absent before learning starts)
 _LOGGED_LOSS_KEYS = (
-    "loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction",
-    "td_error", "td_error_psi", "td_error_lambda", "lambda_trace", "reward_error", "psi_norm",
+    "loss_psi",
+    "loss_lambda",
+    "loss_reward",
+    "loss_reconstruction",
+    "td_error",
+    "td_error_psi",
+    "td_error_lambda",
+    "lambda_trace",
+    "reward_error",
+    "psi_norm",
 )
 
 
@@ -100,7 +113,9 @@ def _default_output_dir(cfg: TrainConfig) -> Path:
         return Path(HydraConfig.get().runtime.output_dir)
     except (ImportError, ValueError):
         stamp = time.strftime("%Y%m%d-%H%M%S")
-        return Path("runs") / f"{stamp}_{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}"
+        return (
+            Path("runs") / f"{stamp}_{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}"
+        )
 
 
 def _to_config(cfg: Any) -> TrainConfig:
@@ -115,9 +130,20 @@ class NonFiniteError(FloatingPointError):
 
 # run-control fields that may change between a run and its resumption
 _RESUMABLE_CHANGES = (
-    "resume", "progress", "progress_position", "output_dir", "collector.total_frames",
-    "checkpoint_interval_frames", "on_nonfinite", "env.max_restarts", "env.step_timeout",
-    "collector.backend", "collector.num_workers", "collector.ray_address", "logger", "device",
+    "resume",
+    "progress",
+    "progress_position",
+    "output_dir",
+    "collector.total_frames",
+    "checkpoint_interval_frames",
+    "on_nonfinite",
+    "env.max_restarts",
+    "env.step_timeout",
+    "collector.backend",
+    "collector.num_workers",
+    "collector.ray_address",
+    "logger",
+    "device",
 )
 
 
@@ -146,7 +172,8 @@ def _check_resumable(saved: dict, cfg: TrainConfig, where: Path) -> None:
 
 def _nonfinite_losses(out: TensorDictBase) -> list[str]:
     return [
-        f"{k} ({out[k].item()})" for k in out.keys()
+        f"{k} ({out[k].item()})"
+        for k in out.keys()
         if k.startswith("loss_") and not torch.isfinite(out[k]).all()
     ]
 
@@ -256,12 +283,23 @@ def run(cfg: TrainConfig | Any) -> RunResult:
             target_updater.load_state_dict(resumed["target_updater"])
         frames, updates = resumed["frames"], resumed["updates"]
     if cfg.collector.backend != "single":
-        env.close(raise_if_closed=False)  # it only gave the model its specs: workers build their own
+        env.close(
+            raise_if_closed=False
+        )  # it only gave the model its specs: workers build their own
         env = None
     # a resumed run collects only what is left (rounded up to whole batches)
     remaining = cfg.collector.total_frames - frames
-    collector = None if remaining <= 0 else builders.make_collector(
-        cfg, env, policy, total_frames=remaining, device=device, seed=cfg.seed,
+    collector = (
+        None
+        if remaining <= 0
+        else builders.make_collector(
+            cfg,
+            env,
+            policy,
+            total_frames=remaining,
+            device=device,
+            seed=cfg.seed,
+        )
     )
     buffer = builders.make_replay_buffer(cfg, device=device)
     run_name = f"{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}_seed{cfg.seed}"
@@ -302,14 +340,21 @@ def run(cfg: TrainConfig | Any) -> RunResult:
             collector._traj_pool.load_state_dict(r["traj_pool"])
         rows_written = r["metrics_rows"]
         fields = _restore_metrics(metrics_path, rows_written)
-        tqdm.write(f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {frames:,}")
+        tqdm.write(
+            f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {frames:,}"
+        )
         torch.set_rng_state(r["torch_rng"])  # last: nothing may draw from it after this
     start_frames, saved_frames = frames, frames if resumed is not None else -1
     start = time.perf_counter()
     pbar = tqdm(
-        total=cfg.collector.total_frames, initial=frames, unit="frame", disable=not cfg.progress,
-        desc=f"{cfg.mode} {cfg.env.variant} {cfg.model.name} s{cfg.seed}", dynamic_ncols=True,
-        position=cfg.progress_position, leave=cfg.progress_position == 0,
+        total=cfg.collector.total_frames,
+        initial=frames,
+        unit="frame",
+        disable=not cfg.progress,
+        desc=f"{cfg.mode} {cfg.env.variant} {cfg.model.name} s{cfg.seed}",
+        dynamic_ncols=True,
+        position=cfg.progress_position,
+        leave=cfg.progress_position == 0,
     )
 
     def state() -> dict[str, Any]:
@@ -341,11 +386,15 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                 "metrics_rows": rows_written,
                 "torch_rng": torch.get_rng_state(),
                 "env_rng": None if _env_generator(env) is None else _env_generator(env).get_state(),
-                "eval_env_rng": None if _env_generator(eval_env) is None
+                "eval_env_rng": None
+                if _env_generator(eval_env) is None
                 else _env_generator(eval_env).get_state(),
                 "carrier": None if carrier is None else carrier.clone(),
-                "traj_pool": None if carrier is None else (
-                    collector._traj_pool.state_dict() if collector is not None
+                "traj_pool": None
+                if carrier is None
+                else (
+                    collector._traj_pool.state_dict()
+                    if collector is not None
                     else resumed["resume"]["traj_pool"]
                 ),
             },
@@ -357,7 +406,8 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         if stop or cfg.on_nonfinite == "stop":
             kept = (
                 f"its last good checkpoint ({saved_frames:,} frames, "
-                f"{output_dir / 'checkpoint.pt'}) is intact" if saved_frames >= 0
+                f"{output_dir / 'checkpoint.pt'}) is intact"
+                if saved_frames >= 0
                 else "no checkpoint had been written yet"
             )
             raise NonFiniteError(
@@ -410,7 +460,9 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                             skipped += 1
                             continue
                         name = list(optimizers)[updates % len(optimizers)]
-                        keys = group_losses[name] or [k for k in out.keys() if k.startswith("loss_")]
+                        keys = group_losses[name] or [
+                            k for k in out.keys() if k.startswith("loss_")
+                        ]
                         total = sum(out[k] for k in keys if k in out.keys())
                         optim = optimizers[name]
                         optim.zero_grad(set_to_none=True)
@@ -435,12 +487,16 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                         optim.step()
                         params = optim_params[name]
                         if not torch.isfinite(torch.stack(torch._foreach_norm(params)).sum()):
-                            names = [named_params.get(id(p), "?") for p in params
-                                     if not torch.isfinite(p).all()]
+                            names = [
+                                named_params.get(id(p), "?")
+                                for p in params
+                                if not torch.isfinite(p).all()
+                            ]
                             # the parameters are already bad: skipping cannot undo it
                             nonfinite(
                                 f"parameters {names} became non-finite after the step on "
-                                f"{' + '.join(keys)}", stop=True,
+                                f"{' + '.join(keys)}",
+                                stop=True,
                             )
                         if target_updater is not None:
                             target_updater.step()
@@ -473,7 +529,9 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                     next_eval += cfg.eval.interval_frames
                 row["eval/reward_per_step"] = eval_score
                 row["eval/episode_return"] = eval_return
-                if writer is None:  # columns fixed by the first row (+ losses absent before learning)
+                if (
+                    writer is None
+                ):  # columns fixed by the first row (+ losses absent before learning)
                     fields = sorted(
                         set(row) | {f"train/{k}" for k in _LOGGED_LOSS_KEYS},
                         key=lambda k: (k != "frames", k != "updates", k),

@@ -32,7 +32,13 @@ __all__ = ["read_metrics", "plot_run", "main", "LOSS_KEYS", "DIAGNOSTIC_KEYS"]
 
 LOSS_KEYS = ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction")
 DIAGNOSTIC_KEYS = (
-    "td_error_psi", "td_error_lambda", "lambda_trace", "reward_error", "psi_norm", "epsilon", "fps",
+    "td_error_psi",
+    "td_error_lambda",
+    "lambda_trace",
+    "reward_error",
+    "psi_norm",
+    "epsilon",
+    "fps",
 )
 
 
@@ -113,10 +119,14 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
         plt.close(fig)
         written.append(path)
 
-    curves = [(k, lbl) for k, lbl in (
-        ("train/reward_per_step", "train (epsilon-greedy, last window)"),
-        ("eval/reward_per_step", "greedy evaluation"),
-    ) if k in m and _has_data(m[k])]
+    curves = [
+        (k, lbl)
+        for k, lbl in (
+            ("train/reward_per_step", "train (epsilon-greedy, last window)"),
+            ("eval/reward_per_step", "greedy evaluation"),
+        )
+        if k in m and _has_data(m[k])
+    ]
     if curves:
         fig, ax = plt.subplots(figsize=(6, 4))
         for key, label in curves:
@@ -150,7 +160,7 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
             ax.set_title(key, fontsize=9)
             ax.tick_params(labelsize=7)
             ax.grid(alpha=0.3)
-        for ax in list(axes.flat)[len(diags):]:
+        for ax in list(axes.flat)[len(diags) :]:
             ax.axis("off")
         save(fig, "diagnostics.png")
     if not written:

@@ -55,11 +55,13 @@ PAPER_PARAMETERS = {"axes": (5_704, 2_100), "reacher": (16_710, 7_318)}
 # what a cell's score is: (metrics.csv column, RunResult attribute, description)
 SCORES = {
     "axes": (
-        "train/reward_per_step", "score",
+        "train/reward_per_step",
+        "score",
         "Mean reward per step over the last 1000 steps",
     ),
     "reacher": (
-        "train/episode_return", "episode_return",
+        "train/episode_return",
+        "episode_return",
         "Mean return per episode (the sum of -distance in metres over the episode) of the "
         "episodes that ended in the last 1000 steps of each training env",
     ),
@@ -92,7 +94,9 @@ class ReproduceConfig:
     progress: bool = True
 
 
-def _base_config(rc: ReproduceConfig, variant: str, model: str, seed: int, out: Path) -> TrainConfig:
+def _base_config(
+    rc: ReproduceConfig, variant: str, model: str, seed: int, out: Path
+) -> TrainConfig:
     from omegaconf import OmegaConf
 
     cfg = OmegaConf.structured(TrainConfig)
@@ -179,8 +183,10 @@ def _random_baseline(rc: ReproduceConfig, variant: str, goals: str, seed: int, r
     # the last-1000-step window alone swings by +-0.3 between seeds
     score = rewards.mean().item()
     curve = [
-        (min((i + 1) * per_batch, len(rewards)),
-         rewards[max(0, (i + 1) * per_batch - window):(i + 1) * per_batch].mean().item())
+        (
+            min((i + 1) * per_batch, len(rewards)),
+            rewards[max(0, (i + 1) * per_batch - window) : (i + 1) * per_batch].mean().item(),
+        )
         for i in range(math.ceil(len(rewards) / per_batch))
     ]
     return score, curve
@@ -197,7 +203,9 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     return mean, std
 
 
-def _plot(curves, variant, phase, path: Path, random_score: float | None, env: str = "axes") -> None:
+def _plot(
+    curves, variant, phase, path: Path, random_score: float | None, env: str = "axes"
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -216,7 +224,8 @@ def _plot(curves, variant, phase, path: Path, random_score: float | None, env: s
         ax.axhline(random_score, color="gray", ls="--", label="Random")
     ax.set_xlabel("frames")
     ax.set_ylabel(
-        "mean return per episode (last 1000 steps)" if SCORES[env][1] == "episode_return"
+        "mean return per episode (last 1000 steps)"
+        if SCORES[env][1] == "episode_return"
         else "mean reward per step (last 1000 steps)"
     )
     ax.set_title(f"{ENV_LABELS[env]}-{variant}, {phase}")
@@ -236,8 +245,13 @@ def _checks(scores, elapsed: float, env: str = "axes") -> list[str]:
     paper = PAPER[env]
     if env == "reacher":
         return _relative_checks(ms, paper, elapsed)
-    out = ["", "Checks (the reproduction issue's criteria):", "",
-           "| Check | Ours | Result |", "|---|---|---|"]
+    out = [
+        "",
+        "Checks (the reproduction issue's criteria):",
+        "",
+        "| Check | Ours | Result |",
+        "|---|---|---|",
+    ]
 
     def add(name, detail, ok):
         out.append(f"| {name} | {detail} | {'PASS' if ok else 'FAIL'} |")
@@ -248,26 +262,40 @@ def _checks(scores, elapsed: float, env: str = "axes") -> list[str]:
             add(f"Second-Order SF, hard {phase}: mean >= -1.45", f"{so[0]:.3f}", so[0] >= -1.45)
         if so and lin:
             margin = max(so[1], lin[1])
-            add(f"Second-Order beats Linear SF, hard {phase}, by > max std",
-                f"{so[0] - lin[0]:+.3f} vs {margin:.3f}", so[0] - lin[0] > margin)
+            add(
+                f"Second-Order beats Linear SF, hard {phase}, by > max std",
+                f"{so[0] - lin[0]:+.3f} vs {margin:.3f}",
+                so[0] - lin[0] > margin,
+            )
     for model in ("linear", "second_order"):
         for phase in ("train", "transfer"):
             ours = ms.get(("easy", phase, model))
             if ours:
                 ref = paper[("easy", phase)][model]
-                add(f"{MODEL_LABELS[model]}, easy {phase}: within 0.15 of {ref:.2f}",
-                    f"{ours[0]:.3f}", abs(ours[0] - ref) <= 0.15)
+                add(
+                    f"{MODEL_LABELS[model]}, easy {phase}: within 0.15 of {ref:.2f}",
+                    f"{ours[0]:.3f}",
+                    abs(ours[0] - ref) <= 0.15,
+                )
     for (variant, phase, model), (mean, _) in sorted(ms.items()):
         if model == "random":
-            add(f"Random, {variant} {phase}: within 0.1 of -3.43", f"{mean:.3f}",
-                abs(mean + 3.43) <= 0.1)
+            add(
+                f"Random, {variant} {phase}: within 0.1 of -3.43",
+                f"{mean:.3f}",
+                abs(mean + 3.43) <= 0.1,
+            )
     add("Wall time < 60 min (goal < 20)", f"{elapsed / 60:.1f} min", elapsed < 3600)
     return out
 
 
 def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list[str]:
-    out = ["", f"Checks (the paper's claims, each within {tolerance:.0%} of its figure):", "",
-           "| Check | Ours | Result |", "|---|---|---|"]
+    out = [
+        "",
+        f"Checks (the paper's claims, each within {tolerance:.0%} of its figure):",
+        "",
+        "| Check | Ours | Result |",
+        "|---|---|---|",
+    ]
 
     def add(name, detail, ok):
         out.append(f"| {name} | {detail} | {'PASS' if ok else 'FAIL'} |")
@@ -276,12 +304,18 @@ def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list
         so, lin = ms.get(("hard", phase, "second_order")), ms.get(("hard", phase, "linear"))
         if so and lin:
             margin = max(so[1], lin[1])
-            add(f"Second-Order beats Linear SF, hard {phase}, by > max std",
-                f"{so[0] - lin[0]:+.2f} vs {margin:.2f}", so[0] - lin[0] > margin)
+            add(
+                f"Second-Order beats Linear SF, hard {phase}, by > max std",
+                f"{so[0] - lin[0]:+.2f} vs {margin:.2f}",
+                so[0] - lin[0] > margin,
+            )
     for (variant, phase, model), (mean, _) in sorted(ms.items()):
         ref = paper[(variant, phase)][model]
-        add(f"{MODEL_LABELS[model]}, {variant} {phase}: within {tolerance:.0%} of {ref:.2f}",
-            f"{mean:.2f}", abs(mean - ref) <= tolerance * abs(ref))
+        add(
+            f"{MODEL_LABELS[model]}, {variant} {phase}: within {tolerance:.0%} of {ref:.2f}",
+            f"{mean:.2f}",
+            abs(mean - ref) <= tolerance * abs(ref),
+        )
     add("Wall time < 60 min", f"{elapsed / 60:.1f} min", elapsed < 3600)
     return out
 
@@ -293,26 +327,41 @@ def reproduce(rc: ReproduceConfig) -> Path:
     for name, allowed in (("variants", ("easy", "hard")), ("models", tuple(MODELS))):
         bad = [v for v in getattr(rc, name) if v not in allowed]
         if bad or not getattr(rc, name):
-            raise ConfigError(f"{name} must be a non-empty list of {allowed}, got {getattr(rc, name)!r}")
+            raise ConfigError(
+                f"{name} must be a non-empty list of {allowed}, got {getattr(rc, name)!r}"
+            )
     root = Path(rc.output_dir)
     root.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    chains = [
-        (v, m, s) for v in rc.variants for m in rc.models for s in rc.seeds
-    ]
+    chains = [(v, m, s) for v in rc.variants for m in rc.models for s in rc.seeds]
     rows: list[dict[str, Any]] = []
     random_curves: dict[tuple[str, str], list] = {}
     for v in rc.variants:
         for phase, goals in (("train", "train"), ("transfer", "test")):
             for s in rc.seeds:
                 score, curve = _random_baseline(rc, v, goals, s, root)
-                rows.append({"variant": v, "model": "random", "phase": phase, "seed": s,
-                             "score": score, "eval_score": score, "num_parameters": 0, "run_dir": ""})
+                rows.append(
+                    {
+                        "variant": v,
+                        "model": "random",
+                        "phase": phase,
+                        "seed": s,
+                        "score": score,
+                        "eval_score": score,
+                        "num_parameters": 0,
+                        "run_dir": "",
+                    }
+                )
                 random_curves.setdefault((v, phase), []).append(curve)
 
     workers = max(1, min(rc.workers, len(chains)))
-    overall = tqdm(total=len(chains), desc="reproduction (train+transfer chains)", position=0,
-                   disable=not rc.progress, dynamic_ncols=True)
+    overall = tqdm(
+        total=len(chains),
+        desc="reproduction (train+transfer chains)",
+        position=0,
+        disable=not rc.progress,
+        dynamic_ncols=True,
+    )
     args = [(rc, v, m, s, i % workers, root) for i, (v, m, s) in enumerate(chains)]
     if workers == 1:
         for a in args:
@@ -328,7 +377,16 @@ def reproduce(rc: ReproduceConfig) -> Path:
     elapsed = time.perf_counter() - start
 
     # -- raw results ---------------------------------------------------------------
-    fields = ["variant", "model", "phase", "seed", "score", "eval_score", "num_parameters", "run_dir"]
+    fields = [
+        "variant",
+        "model",
+        "phase",
+        "seed",
+        "score",
+        "eval_score",
+        "num_parameters",
+        "run_dir",
+    ]
     rows.sort(key=lambda r: (r["variant"], r["phase"], r["model"], r["seed"]))
     with open(root / "cells.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
@@ -338,19 +396,23 @@ def reproduce(rc: ReproduceConfig) -> Path:
     with open(root / "curves.csv", "w", newline="") as f:
         w = csv.writer(f)
         value_name = (
-            "episode_return_last1000" if SCORES[rc.environment][1] == "episode_return"
+            "episode_return_last1000"
+            if SCORES[rc.environment][1] == "episode_return"
             else "reward_per_step_last1000"
         )
         w.writerow(["variant", "model", "phase", "seed", "frames", value_name])
         for r in rows:
             curve = (
-                _read_curve(r["run_dir"], SCORES[rc.environment][0]) if r["model"] != "random"
+                _read_curve(r["run_dir"], SCORES[rc.environment][0])
+                if r["model"] != "random"
                 else random_curves[(r["variant"], r["phase"])][rc.seeds.index(r["seed"])]
             )
             if r["model"] != "random":
                 curves[(r["variant"], r["phase"])][r["model"]].append(curve)
             for frames, value in curve:
-                w.writerow([r["variant"], r["model"], r["phase"], r["seed"], frames, f"{value:.5f}"])
+                w.writerow(
+                    [r["variant"], r["model"], r["phase"], r["seed"], frames, f"{value:.5f}"]
+                )
 
     scores: dict[tuple[str, str, str], list[float]] = defaultdict(list)
     params: dict[tuple[str, str], int] = {}

@@ -1,17 +1,22 @@
 """TensorDict modules: the second-order reward, packed Lambda helpers, the SF value operator."""
 
-from torchrl_sosf.modules.models import (
-    count_parameters,
-    make_sf_mlp,
-    mlp_head,
-    sf_operator_from_encoder,
-)
 from torchrl_sosf.modules.conv import (
     PixelDecoder,
     PixelEncoder,
     PixelReplayTransform,
     make_sf_conv,
     parameter_breakdown,
+)
+from torchrl_sosf.modules.exploration import (
+    LambdaNoiseExploration,
+    VarianceBonusExploration,
+    occupancy_covariance,
+)
+from torchrl_sosf.modules.models import (
+    count_parameters,
+    make_sf_mlp,
+    mlp_head,
+    sf_operator_from_encoder,
 )
 from torchrl_sosf.modules.packed import (
     feature_dim_from_packed,
@@ -25,11 +30,6 @@ from torchrl_sosf.modules.packed import (
 )
 from torchrl_sosf.modules.reward import SecondOrderReward
 from torchrl_sosf.modules.value_operator import SFValueOperator
-from torchrl_sosf.modules.exploration import (
-    LambdaNoiseExploration,
-    VarianceBonusExploration,
-    occupancy_covariance,
-)
 
 __all__ = [
     "SecondOrderReward",

@@ -97,8 +97,12 @@ def to_float_pixels(x: torch.Tensor) -> torch.Tensor:
 
 def _check_shape(shape, name: str = "observation_shape") -> tuple[int, int, int]:
     shape = tuple(shape)
-    if len(shape) != 3 or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape):
-        raise ValueError(f"{name} must be (channels, height, width) of positive ints, got {shape!r}")
+    if len(shape) != 3 or not all(
+        isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape
+    ):
+        raise ValueError(
+            f"{name} must be (channels, height, width) of positive ints, got {shape!r}"
+        )
     return shape  # type: ignore[return-value]
 
 
@@ -246,7 +250,9 @@ class PixelDecoder(nn.Module):
             last = i == n - 1
             out = out_ch if last else out
             blocks.append(
-                nn.ConvTranspose2d(channels, out, kernel, stride, padding=pad, output_padding=pads_out[i])
+                nn.ConvTranspose2d(
+                    channels, out, kernel, stride, padding=pad, output_padding=pads_out[i]
+                )
             )
             if not last:
                 blocks.append(nn.ReLU())
@@ -258,7 +264,9 @@ class PixelDecoder(nn.Module):
         x = self.fc(phi).reshape(-1, *self.seed_shape)
         x = self.deconv(x)
         if tuple(x.shape[-3:]) != self.observation_shape:  # pragma: no cover - solved above
-            raise RuntimeError(f"decoder produced {tuple(x.shape[-3:])}, not {self.observation_shape}")
+            raise RuntimeError(
+                f"decoder produced {tuple(x.shape[-3:])}, not {self.observation_shape}"
+            )
         return x.reshape(*lead, *self.observation_shape)
 
 
@@ -326,21 +334,34 @@ def make_sf_conv(
     hidden = z_factor * z
 
     encoder = PixelEncoder(
-        observation_shape, z, layers=p["encoder"],
+        observation_shape,
+        z,
+        layers=p["encoder"],
         strides=p["encoder_strides"] if strides is None else strides,
         activation=encoder_activation,
     )
     decoder = None
     if reconstruction:
         decoder = PixelDecoder(
-            observation_shape, z, in_channels=p["encoder"][-1][0], layers=p["decoder"],
+            observation_shape,
+            z,
+            in_channels=p["encoder"][-1][0],
+            layers=p["decoder"],
             strides=p["decoder_strides"] if decoder_strides is None else decoder_strides,
             padding=p["decoder_padding"] if decoder_padding is None else decoder_padding,
         )
     return sf_operator_from_encoder(
-        encoder, decoder, feature_dim=z, num_actions=num_actions, beta=beta,
-        hidden_features=hidden, num_hidden=num_hidden, rank=rank,
-        head_activation=head_activation, in_keys=in_keys, action_space=action_space,
+        encoder,
+        decoder,
+        feature_dim=z,
+        num_actions=num_actions,
+        beta=beta,
+        hidden_features=hidden,
+        num_hidden=num_hidden,
+        rank=rank,
+        head_activation=head_activation,
+        in_keys=in_keys,
+        action_space=action_space,
     )
 
 
@@ -358,7 +379,8 @@ def parameter_breakdown(op: SFValueOperator) -> dict[str, int]:
         "decoder": count(op.decoder),
         "psi_head": count(op.psi_head),
         "lambda_head": count(op.lambda_head),
-        "reward": op.reward.o.numel() + (0 if op.beta == 0 else op.reward.L.numel() + op.reward.R.numel()),
+        "reward": op.reward.o.numel()
+        + (0 if op.beta == 0 else op.reward.L.numel() + op.reward.R.numel()),
     }
     parts["total"] = sum(parts.values())
     return parts
@@ -386,7 +408,11 @@ class PixelReplayTransform(Transform):
 
     DROP_KEYS = ("phi", "psi", "lambda", "action_value", "chosen_action_value")
 
-    def __init__(self, pixel_keys: Sequence[NestedKey] = ("pixels",), drop_keys: Sequence[NestedKey] | None = None):
+    def __init__(
+        self,
+        pixel_keys: Sequence[NestedKey] = ("pixels",),
+        drop_keys: Sequence[NestedKey] | None = None,
+    ):
         super().__init__(in_keys=[], out_keys=[])
         keys = [pixel_keys] if isinstance(pixel_keys, str) else list(pixel_keys)
         self.pixel_keys = keys + [("next", k) if isinstance(k, str) else ("next", *k) for k in keys]

@@ -118,9 +118,7 @@ class _AnnealedSFExploration(TensorDictModuleBase):
     ) -> None:
         super().__init__()
         if not isinstance(operator, SFValueOperator):
-            raise TypeError(
-                f"operator must be an SFValueOperator, got {type(operator).__name__}"
-            )
+            raise TypeError(f"operator must be an SFValueOperator, got {type(operator).__name__}")
         if operator.beta == 0 or operator.lambda_head is None:
             raise ValueError(
                 f"{type(self).__name__} needs Lambda: the operator must have beta != 0 "

@@ -125,11 +125,17 @@ def make_sf_mlp(
         raise ValueError(f"num_hidden must be an int >= 0, got {num_hidden!r}")
     hidden = z_factor * z
 
-    if not isinstance(encoder_hidden, int) or isinstance(encoder_hidden, bool) or encoder_hidden < 0:
+    if (
+        not isinstance(encoder_hidden, int)
+        or isinstance(encoder_hidden, bool)
+        or encoder_hidden < 0
+    ):
         raise ValueError(f"encoder_hidden must be an int >= 0, got {encoder_hidden!r}")
     if encoder_hidden:
         encoder_layers: list[nn.Module] = [
-            nn.Linear(observation_dim, encoder_hidden), nn.ReLU(), nn.Linear(encoder_hidden, z)
+            nn.Linear(observation_dim, encoder_hidden),
+            nn.ReLU(),
+            nn.Linear(encoder_hidden, z),
         ]
     else:
         encoder_layers = [nn.Linear(observation_dim, z)]
@@ -139,9 +145,17 @@ def make_sf_mlp(
     encoder = nn.Sequential(*encoder_layers)
     decoder = nn.Linear(z, observation_dim) if reconstruction else None
     return sf_operator_from_encoder(
-        encoder, decoder, feature_dim=z, num_actions=num_actions, beta=beta,
-        hidden_features=hidden, num_hidden=num_hidden, rank=rank,
-        head_activation=head_activation, in_keys=in_keys, action_space=action_space,
+        encoder,
+        decoder,
+        feature_dim=z,
+        num_actions=num_actions,
+        beta=beta,
+        hidden_features=hidden,
+        num_hidden=num_hidden,
+        rank=rank,
+        head_activation=head_activation,
+        in_keys=in_keys,
+        action_space=action_space,
     )
 
 

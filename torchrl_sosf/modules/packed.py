@@ -58,9 +58,7 @@ def feature_dim_from_packed(size: int) -> int:
     """
     z = (math.isqrt(8 * size + 1) - 1) // 2
     if z <= 0 or packed_size(z) != size:
-        raise ValueError(
-            f"packed size must be z*(z+1)/2 for a positive integer z, got {size}"
-        )
+        raise ValueError(f"packed size must be z*(z+1)/2 for a positive integer z, got {size}")
     return z
 
 

@@ -38,9 +38,7 @@ class SecondOrderReward(nn.Module):
     def __init__(self, feature_dim: int, rank: int | None = None, *, init_scale: float = 0.1):
         super().__init__()
         if not isinstance(feature_dim, int) or isinstance(feature_dim, bool) or feature_dim <= 0:
-            raise ValueError(
-                f"feature_dim (z) must be a positive int, got {feature_dim!r}"
-            )
+            raise ValueError(f"feature_dim (z) must be a positive int, got {feature_dim!r}")
         if rank is None:
             rank = feature_dim
         if not isinstance(rank, int) or isinstance(rank, bool) or rank <= 0:

@@ -100,18 +100,14 @@ class SFValueOperator(TensorDictModuleBase):
         if not isinstance(num_actions, int) or isinstance(num_actions, bool) or num_actions <= 0:
             raise ValueError(f"num_actions must be a positive int, got {num_actions!r}")
         if not isinstance(reward, SecondOrderReward):
-            raise TypeError(
-                f"reward must be a SecondOrderReward, got {type(reward).__name__}"
-            )
+            raise TypeError(f"reward must be a SecondOrderReward, got {type(reward).__name__}")
         beta = float(beta)
         if not beta >= 0 or beta != beta:
             raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
         if beta != 0 and lambda_head is None:
             raise ValueError("lambda_head is required when beta != 0 (got None)")
         if action_space not in _ACTION_SPACES:
-            raise ValueError(
-                f"action_space must be one of {_ACTION_SPACES}, got {action_space!r}"
-            )
+            raise ValueError(f"action_space must be one of {_ACTION_SPACES}, got {action_space!r}")
         # a plain string is one key; a nested key must be given inside a list
         in_keys = [in_keys] if isinstance(in_keys, str) else list(in_keys)
         if not in_keys:
@@ -135,9 +131,7 @@ class SFValueOperator(TensorDictModuleBase):
         out_keys += ["action_value", "action", "chosen_action_value"]
         self.out_keys = out_keys
 
-        action_spec = (
-            OneHot(num_actions) if action_space == "one-hot" else Categorical(num_actions)
-        )
+        action_spec = OneHot(num_actions) if action_space == "one-hot" else Categorical(num_actions)
         self._spec = Composite(
             action=action_spec,
             action_value=Unbounded(num_actions),
@@ -179,7 +173,7 @@ class SFValueOperator(TensorDictModuleBase):
         return phi
 
     def _reshape_head(self, out: torch.Tensor, width: int, name: str, lead: torch.Size):
-        if out.shape[len(lead):] == (self.num_actions, width):
+        if out.shape[len(lead) :] == (self.num_actions, width):
             return out
         if out.shape[-1] == self.num_actions * width:
             return out.unflatten(-1, (self.num_actions, width))

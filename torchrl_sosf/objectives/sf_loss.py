@@ -152,8 +152,7 @@ class SecondOrderSFLoss(LossModule):
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
-                "value_operator must be an SFValueOperator, got "
-                f"{type(value_operator).__name__}"
+                f"value_operator must be an SFValueOperator, got {type(value_operator).__name__}"
             )
         gamma = float(gamma)
         if not 0.0 <= gamma < 1.0:
@@ -162,9 +161,7 @@ class SecondOrderSFLoss(LossModule):
         if not beta >= 0:
             raise ValueError(f"beta must be >= 0, got {beta}")
         if beta != 0 and value_operator.lambda_head is None:
-            raise ValueError(
-                f"beta={beta} needs a lambda_head, but the operator has none"
-            )
+            raise ValueError(f"beta={beta} needs a lambda_head, but the operator has none")
         if loss_function not in _LOSS_FUNCTIONS:
             raise ValueError(
                 f"loss_function must be one of {_LOSS_FUNCTIONS}, got {loss_function!r}"
@@ -172,7 +169,7 @@ class SecondOrderSFLoss(LossModule):
         if reduction not in _REDUCTIONS:
             raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
         super().__init__()
-        self._in_keys = None
+        self._in_keys: list[NestedKey] | None = None
         self.gamma = gamma
         self.beta = beta
         self.delay_value = delay_value
@@ -252,7 +249,7 @@ class SecondOrderSFLoss(LossModule):
     }
 
     # -- transfer -------------------------------------------------------------
-    def transfer_mode(self, init_value: float = 0.1, init_noise: float = 0.0) -> "SecondOrderSFLoss":
+    def transfer_mode(self, init_value: float = 0.1, init_noise: float = 0.0) -> SecondOrderSFLoss:
         """Enters transfer mode (Appendix E) in place and returns ``self``.
 
         ``o``, ``L`` and ``R`` are set to ``init_value`` (plus optional
@@ -378,22 +375,30 @@ class SecondOrderSFLoss(LossModule):
         with torch.no_grad():
             phi_next_target = self._target("encoder_network")(*next_obs)
             psi_next = op._reshape_head(
-                self._target("psi_network")(phi_next_target), op.feature_dim, "psi_head",
+                self._target("psi_network")(phi_next_target),
+                op.feature_dim,
+                "psi_head",
                 phi_next_target.shape[:-1],
             )
             lambda_next = None
             if self.has_lambda:
                 lambda_next = op._reshape_head(
-                    self._target("lambda_network")(phi_next_target), op.packed_lambda_size,
-                    "lambda_head", phi_next_target.shape[:-1],
+                    self._target("lambda_network")(phi_next_target),
+                    op.packed_lambda_size,
+                    "lambda_head",
+                    phi_next_target.shape[:-1],
                 )
             q_next = self.reward_model.value(psi_next, lambda_next, beta)
             best = q_next.argmax(-1)
             discount = self.gamma * continuing
             psi_target = phi_next_target + discount * self._pick(psi_next, best)
             if self.has_lambda:
-                lambda_target = packed_outer(phi_next_target) + discount * self._pick(lambda_next, best)
-            q_target = reward + self.gamma * continuing.squeeze(-1) * q_next.gather(-1, best.unsqueeze(-1)).squeeze(-1)
+                lambda_target = packed_outer(phi_next_target) + discount * self._pick(
+                    lambda_next, best
+                )
+            q_target = reward + self.gamma * continuing.squeeze(-1) * q_next.gather(
+                -1, best.unsqueeze(-1)
+            ).squeeze(-1)
 
         # psi / Lambda TD losses on detached features: they never reach the encoder.
         phi_detached = phi.detach()
@@ -438,7 +443,6 @@ class SecondOrderSFLoss(LossModule):
             out["reward_error"] = (reward_pred - reward).abs().mean()
             out["psi_norm"] = psi.norm(dim=-1).mean()
         return TensorDict(out, [])
-
 
 
 def _next_key(key: NestedKey) -> NestedKey:

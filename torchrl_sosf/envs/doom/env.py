@@ -327,7 +327,7 @@ class DoomEnv(EnvBase):
         self._actions = [[1.0 if i == a else 0.0 for i in range(5)] for a in range(4)]
         self._noop = [0.0] * 5
         # Per-step state lives in a plain dict: EnvBase.__setattr__ is slow.
-        self._ep = {
+        self._ep: dict = {
             "last_frame": np.zeros((self.height, self.width, 3), dtype=np.uint8),
             "goal_start": 0.0,
             "over": True,  # no episode yet

@@ -88,9 +88,7 @@ class Rect:
         return (0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1))
 
     def contains(self, x: float, y: float, tol: float = 0.0) -> bool:
-        return (
-            self.x0 - tol <= x <= self.x1 + tol and self.y0 - tol <= y <= self.y1 + tol
-        )
+        return self.x0 - tol <= x <= self.x1 + tol and self.y0 - tol <= y <= self.y1 + tol
 
 
 @dataclass(frozen=True)
@@ -347,7 +345,7 @@ def _room_outline(layout: FourRoomsLayout, room: Room):
     """
     r = room.rect
     corners = [(r.x0, r.y0), (r.x0, r.y1), (r.x1, r.y1), (r.x1, r.y0)]
-    segments = []
+    segments: list = []
     for c in range(4):
         a, b = corners[c], corners[(c + 1) % 4]
         cuts = []  # (t0, t1, door) along a -> b, t in map units from a.
