@@ -27,44 +27,6 @@ EXTRAS = {
 # public names still without an example (owned by the experiments work; see the docs
 # issue): the check below fails once one of these gets an example, so the list shrinks.
 NO_EXAMPLE_YET = {
-    "torchrl_sosf.experiments.builders": {
-        "resolve_device",
-        "make_env",
-        "make_model",
-        "make_loss",
-        "make_target_updater",
-        "make_exploration",
-        "make_collector",
-        "make_replay_buffer",
-        "make_optimizers",
-        "make_logger",
-        "annealed_values",
-    },
-    "torchrl_sosf.experiments.cli": {"run_from_cli"},
-    "torchrl_sosf.experiments.config": {
-        "ConfigError",
-        "EnvConfig",
-        "ModelConfig",
-        "LossConfig",
-        "OptimConfig",
-        "TargetConfig",
-        "CollectorConfig",
-        "ExplorationConfig",
-        "BufferConfig",
-        "EvalConfig",
-        "LoggerConfig",
-        "TransferConfig",
-        "TrainConfig",
-        "as_dict",
-        "register_configs",
-    },
-    "torchrl_sosf.experiments.loop": {
-        "RunResult",
-        "save_checkpoint",
-        "load_checkpoint",
-        "evaluate",
-        "run",
-    },
     "torchrl_sosf.experiments.reproduce": {"ReproduceConfig", "reproduce"},
 }
 

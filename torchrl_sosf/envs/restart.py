@@ -27,7 +27,28 @@ _log = logging.getLogger(__name__)
 
 
 class EnvHangError(TimeoutError):
-    """A ``step`` / ``reset`` of the wrapped env took longer than ``step_timeout``."""
+    """A ``step`` / ``reset`` of the wrapped env took longer than ``step_timeout``.
+
+    :class:`RestartingEnv` restarts the env on it; past ``max_restarts`` it is re-raised
+    as the cause of a ``RuntimeError``.
+
+    Examples:
+        >>> import time
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> class StuckAxes(AxesEnv):  # a simulator whose step stops answering
+        ...     def _step(self, tensordict):
+        ...         time.sleep(2.0)
+        ...         return super()._step(tensordict)
+        >>> env = RestartingEnv(
+        ...     lambda: StuckAxes(batch_size=(1,)), max_restarts=0, step_timeout=0.5
+        ... )
+        >>> env.rollout(2)
+        Traceback (most recent call last):
+        ...
+        RuntimeError: the env crashed in step more than max_restarts=0 times; last error:
+        EnvHangError('StuckAxes._step took more than 0.5 s')
+        >>> env.close()
+    """
 
 
 class RestartingEnv(EnvBase):

@@ -34,7 +34,14 @@ __all__ = [
 
 
 def resolve_device(name: str) -> torch.device:
-    """``"auto"`` picks CUDA when available; other names are passed to torch."""
+    """``"auto"`` picks CUDA when available; other names are passed to torch.
+
+    Examples:
+        >>> resolve_device("cpu")
+        device(type='cpu')
+        >>> resolve_device("auto") == torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        True
+    """
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     device = torch.device(name)
@@ -50,7 +57,16 @@ def make_env(
     seed: int | None = None,
     device: torch.device | str | None = None,
 ) -> EnvBase:
-    """The environment named by ``cfg.name``, batched over ``num_envs`` copies."""
+    """The environment named by ``cfg.name``, batched over ``num_envs`` copies.
+
+    Examples:
+        >>> env = make_env(EnvConfig(num_envs=4), seed=0)
+        >>> type(env).__name__, env.batch_size
+        ('AxesEnv', torch.Size([4]))
+        >>> env = make_env(EnvConfig(variant="easy"), num_envs=2, seed=0)
+        >>> env.rollout(3, break_when_any_done=False).shape  # [envs, time]
+        torch.Size([2, 3])
+    """
     num_envs = cfg.num_envs if num_envs is None else num_envs
     if cfg.name in ("axes", "reacher"):
         # natively batched envs with the same signature; Reacher needs its extra
@@ -148,6 +164,16 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
     Pixel envs (a ``"pixels"`` and no ``"observation"`` entry, i.e. Doom) get the
     conv model of Appendix D.3 (:func:`make_sf_conv`): its conv stacks follow
     ``model.name`` when it is ``linear`` / ``second_order``, else ``model.beta``.
+
+    Examples:
+        >>> from torchrl_sosf.modules import count_parameters
+        >>> cfg = TrainConfig()
+        >>> env = make_env(cfg.env, num_envs=4, seed=0)
+        >>> model = make_model(cfg, env)
+        >>> count_parameters(model)
+        2084
+        >>> model(env.reset())["action_value"].shape  # one value per env and action
+        torch.Size([4, 4])
     """
     m = cfg.model
     # settings both factories take from the model config
@@ -194,6 +220,17 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
 
 
 def make_loss(cfg: TrainConfig, model: SFValueOperator) -> SecondOrderSFLoss:
+    """:class:`SecondOrderSFLoss` of ``model`` with ``loss.gamma`` and ``loss.loss_function``.
+
+    Examples:
+        >>> cfg = TrainConfig()
+        >>> env = make_env(cfg.env, num_envs=4, seed=0)
+        >>> model = make_model(cfg, env)
+        >>> loss = make_loss(cfg, model)
+        >>> out = loss(env.rollout(5, model).reshape(-1))
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_lambda', 'loss_psi', 'loss_reconstruction', 'loss_reward']
+    """
     return SecondOrderSFLoss(model, gamma=cfg.loss.gamma, loss_function=cfg.loss.loss_function)
 
 
@@ -202,6 +239,16 @@ def make_target_updater(cfg: TrainConfig, loss: SecondOrderSFLoss):
 
     Both count calls to ``step()``, i.e. gradient updates, so the frame period is
     converted with the configured updates per frame.
+
+    Examples:
+        >>> cfg = TrainConfig()
+        >>> loss = make_loss(cfg, make_model(cfg, make_env(cfg.env, num_envs=1)))
+        >>> type(make_target_updater(cfg, loss)).__name__
+        'SoftUpdate'
+        >>> cfg.target.kind = "hard"  # every 25,000 frames = 781 updates of 32 per 1,024 frames
+        >>> updater = make_target_updater(cfg, loss)
+        >>> type(updater).__name__, updater.value_network_update_interval
+        ('HardUpdate', 781)
     """
     if cfg.target.kind == "soft":
         return SoftUpdate(loss, tau=cfg.target.tau)
@@ -219,6 +266,23 @@ def make_exploration(
     :class:`~torchrl_sosf.modules.LambdaNoiseExploration`; ``variance_bonus``:
     :class:`~torchrl_sosf.modules.VarianceBonusExploration`. All anneal over
     ``exploration.annealing_frames`` (or ``frames``).
+
+    Examples:
+        >>> cfg = TrainConfig()
+        >>> env = make_env(cfg.env, num_envs=4, seed=0)
+        >>> model = make_model(cfg, env)
+        >>> policy, explore = make_exploration(cfg, model)
+        >>> type(explore).__name__, policy(env.reset())["action"].shape
+        ('EGreedyModule', torch.Size([4, 4]))
+        >>> cfg.exploration.kind = "lambda_gaussian"
+        >>> type(make_exploration(cfg, model)[1]).__name__
+        'LambdaNoiseExploration'
+        >>> cfg.model.beta = 0.0  # a linear SF model has no Lambda to perturb
+        >>> make_exploration(cfg, make_model(cfg, env))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: exploration.kind must be 'egreedy' for a
+        linear SF model (beta=0, no Lambda), got 'lambda_gaussian'
     """
     e = cfg.exploration
     if e.kind != "egreedy":
@@ -258,7 +322,18 @@ def make_exploration(
 
 def annealed_values(explore) -> dict[str, float]:
     """The exploration module's annealed strength, for logging: ``{"epsilon": ...}``,
-    ``{"alpha": ...}`` or ``{"kappa": ...}``."""
+    ``{"alpha": ...}`` or ``{"kappa": ...}``.
+
+    Examples:
+        >>> cfg = TrainConfig()
+        >>> cfg.exploration.annealing_frames = 100  # 1.0 -> 0.1 over 100 frames
+        >>> _, explore = make_exploration(cfg, make_model(cfg, make_env(cfg.env, num_envs=1)))
+        >>> annealed_values(explore)
+        {'epsilon': 1.0}
+        >>> explore.step(50)
+        >>> round(annealed_values(explore)["epsilon"], 3)
+        0.55
+    """
     if isinstance(explore, EGreedyModule):
         return {"epsilon": explore.eps.item()}
     return {explore.annealed_name: explore.annealed_value.item()}
@@ -282,6 +357,16 @@ def make_collector(
 
     The workers build their own envs (``env`` is ignored); ``update_policy_weights_()``
     sends them the policy's parameters *and buffers* (so the annealed epsilon too).
+
+    Examples:
+        >>> cfg = TrainConfig(env=EnvConfig(num_envs=4))
+        >>> cfg.collector.frames_per_batch = 16  # 4 steps of each of the 4 envs
+        >>> env = make_env(cfg.env, seed=0)
+        >>> policy, _ = make_exploration(cfg, make_model(cfg, env))
+        >>> collector = make_collector(cfg, env, policy, total_frames=40)  # -> 3 batches
+        >>> [batch.shape for batch in collector]  # [envs, time]
+        [torch.Size([4, 4]), torch.Size([4, 4]), torch.Size([4, 4])]
+        >>> collector.shutdown()
     """
     c = cfg.collector
     per_batch = c.frames_per_batch
@@ -344,6 +429,19 @@ def make_collector(
 
 
 def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer:
+    """Uniform replay of ``buffer.size`` transitions, sampled ``optim.batch_size`` at a time.
+
+    Examples:
+        >>> import logging
+        >>> logging.getLogger("torchrl").setLevel(logging.WARNING)  # no storage INFO lines
+        >>> cfg = TrainConfig()
+        >>> cfg.optim.batch_size = 8
+        >>> buffer = make_replay_buffer(cfg)
+        >>> env = make_env(cfg.env, num_envs=4, seed=0)
+        >>> _ = buffer.extend(env.rollout(5, break_when_any_done=False).reshape(-1))
+        >>> len(buffer), buffer.sample().shape
+        (20, torch.Size([8]))
+    """
     # Uniform sampling: torchrl 0.14.1's C++ extension (needed by PrioritizedSampler)
     # does not load next to torch 2.13.
     # Doom: store uint8 pixels without the policy outputs, sample float pixels
@@ -358,7 +456,17 @@ def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer
 def make_optimizers(
     cfg: TrainConfig, loss: SecondOrderSFLoss, lr: float
 ) -> dict[str, torch.optim.Optimizer]:
-    """One Adam per parameter group (alternating) or a single one (joint)."""
+    """One Adam per parameter group (alternating) or a single one (joint).
+
+    Examples:
+        >>> cfg = TrainConfig()
+        >>> loss = make_loss(cfg, make_model(cfg, make_env(cfg.env, num_envs=1)))
+        >>> list(make_optimizers(cfg, loss, lr=1e-3))
+        ['all']
+        >>> cfg.optim.update_scheme = "alternating"
+        >>> list(make_optimizers(cfg, loss, lr=1e-3))
+        ['features', 'successor']
+    """
     groups = loss.parameter_groups()
     kwargs = {"lr": lr, "eps": cfg.optim.adam_eps, "fused": cfg.optim.fused or None}
     if loss.transfer or cfg.optim.update_scheme == "joint":
@@ -368,6 +476,19 @@ def make_optimizers(
 
 
 def make_logger(cfg: TrainConfig, output_dir: Path, name: str) -> Logger | None:
+    """The TorchRL logger of ``logger.backend``, writing under ``output_dir / "logs"``.
+
+    ``None`` for ``backend="none"`` (``metrics.csv`` is written either way).
+
+    Examples:
+        >>> import tempfile
+        >>> from torchrl_sosf.experiments.config import LoggerConfig
+        >>> logger = make_logger(TrainConfig(), Path(tempfile.mkdtemp()), "demo")
+        >>> type(logger).__name__, logger.exp_name
+        ('CSVLogger', 'demo')
+        >>> make_logger(TrainConfig(logger=LoggerConfig(backend="none")), Path("."), "demo") is None
+        True
+    """
     backend = cfg.logger.backend
     if backend == "none":
         return None

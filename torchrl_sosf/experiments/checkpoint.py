@@ -46,7 +46,18 @@ def _fsync_tree(root: Path) -> None:
 
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """Writes ``state`` atomically: a crash mid-write leaves the old file intact."""
+    """Writes ``state`` atomically: a crash mid-write leaves the old file intact.
+
+    Examples:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "run" / "checkpoint.pt"  # folders are created
+        >>> save_checkpoint(path, {"frames": 1024, "w": torch.ones(2)})
+        >>> state = load_checkpoint(path)
+        >>> state["frames"], state["w"]
+        (1024, tensor([1., 1.]))
+        >>> sorted(p.name for p in path.parent.iterdir())  # no temporary file left behind
+        ['checkpoint.pt']
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -59,6 +70,19 @@ def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """The state saved by :func:`save_checkpoint`, on CPU; a missing file names the field.
+
+    Examples:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "checkpoint.pt"
+        >>> save_checkpoint(path, {"config": {"mode": "train"}})
+        >>> load_checkpoint(str(path))["config"]
+        {'mode': 'train'}
+        >>> load_checkpoint("no/such/checkpoint.pt")
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: transfer.checkpoint: no checkpoint at 'no/such/checkpoint.pt'
+    """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"transfer.checkpoint: no checkpoint at {str(path)!r}")
@@ -111,6 +135,16 @@ def load_run_checkpoint(output_dir: Path, buffer=None) -> dict[str, Any] | None:
     """The state saved by :func:`save_run_checkpoint` (``None`` if there is none).
 
     ``buffer`` is filled from the storage dump the state file names.
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> load_run_checkpoint(d) is None  # a new run
+        True
+        >>> _ = save_run_checkpoint(d, {"frames": 0})  # no buffer: state only
+        >>> state = load_run_checkpoint(d)
+        >>> state["frames"], state["replay_buffer_dir"]
+        (0, None)
     """
     ckpt = Path(output_dir) / CHECKPOINT
     if not ckpt.is_file():

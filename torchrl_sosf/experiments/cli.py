@@ -19,6 +19,30 @@ def run_from_cli(cfg: Any, label: str = "score", digits: int = 3) -> float:
     instead of showing a traceback. A run stopped by a non-finite loss, gradient or
     parameter (``on_nonfinite=stop``) prints which one and exits with status 3; its
     last good checkpoint is left as it was.
+
+    Examples:
+        A bad value ends the process with one line on stderr (shown here on stdout):
+
+        >>> import contextlib
+        >>> from torchrl_sosf.experiments.config import TrainConfig
+        >>> cfg = TrainConfig()
+        >>> cfg.loss.gamma = 1.5
+        >>> with contextlib.redirect_stderr(sys.stdout):
+        ...     try:
+        ...         run_from_cli(cfg)
+        ...     except SystemExit as exit:
+        ...         print("exit status", exit.code)
+        error: loss.gamma must be in [0, 1), got 1.5
+        exit status 2
+        >>> cfg = TrainConfig(mode="transfer")
+        >>> cfg.transfer.checkpoint = "no/such/checkpoint.pt"
+        >>> with contextlib.redirect_stderr(sys.stdout):
+        ...     try:
+        ...         run_from_cli(cfg)
+        ...     except SystemExit as exit:
+        ...         print("exit status", exit.code)
+        error: transfer.checkpoint: no checkpoint at 'no/such/checkpoint.pt'
+        exit status 2
     """
     try:
         result = run(cfg)

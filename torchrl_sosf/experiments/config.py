@@ -32,12 +32,33 @@ __all__ = [
 
 
 class ConfigError(ValueError):
-    """A config value outside its allowed range; the message names the field."""
+    """A config value outside its allowed range; the message names the field.
+
+    A ``ValueError``, so callers that catch bad arguments in general catch it too.
+
+    Examples:
+        >>> try:
+        ...     validate(TrainConfig(env=EnvConfig(name="atari")))
+        ... except ValueError as err:
+        ...     print(type(err).__name__, err)
+        ConfigError env.name must be one of ('axes', 'reacher', 'doom'), got 'atari'
+    """
 
 
 @dataclass
 class EnvConfig:
-    """Which environment, and how many copies run side by side."""
+    """Which environment, and how many copies run side by side.
+
+    Examples:
+        >>> cfg = EnvConfig(variant="easy", num_envs=8)
+        >>> cfg.name, cfg.goals, cfg.max_steps
+        ('axes', 'train', 25)
+        >>> validate(TrainConfig(env=EnvConfig(name="reacher", random_region="x>0")))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: env.random_region must be null unless
+        env.name is 'axes' (half-random Axes), got 'x>0'
+    """
 
     name: str = "axes"  # axes | reacher | doom
     variant: str = "hard"  # easy | hard (Axes, Reacher)
@@ -56,7 +77,18 @@ class EnvConfig:
 
 @dataclass
 class ModelConfig:
-    """The SF model (``make_sf_mlp``); ``beta=0`` is the linear SF baseline."""
+    """The SF model (``make_sf_mlp``); ``beta=0`` is the linear SF baseline.
+
+    Examples:
+        >>> linear = ModelConfig(name="linear", beta=0.0)
+        >>> linear.feature_dim, linear.reconstruction
+        (8, True)
+        >>> validate(TrainConfig(model=ModelConfig(beta=-1.0)))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: model.beta must be a number >= 0
+        (0: linear SF, 1: second-order), got -1.0
+    """
 
     name: str = "second_order"
     beta: float = 1.0
@@ -78,12 +110,36 @@ class ModelConfig:
 
 @dataclass
 class LossConfig:
+    """Discount and TD loss of :class:`~torchrl_sosf.objectives.SecondOrderSFLoss`.
+
+    Examples:
+        >>> LossConfig()
+        LossConfig(gamma=0.99, loss_function='l2')
+        >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: loss.loss_function must be one of
+        ('l2', 'l1', 'smooth_l1'), got 'huber'
+    """
+
     gamma: float = 0.99
     loss_function: str = "l2"  # l2 | l1 | smooth_l1
 
 
 @dataclass
 class OptimConfig:
+    """Adam, the batch size and how many gradient steps each collected batch gets.
+
+    Examples:
+        >>> cfg = OptimConfig()
+        >>> cfg.lr, cfg.batch_size, cfg.update_scheme
+        (0.001, 256, 'joint')
+        >>> validate(TrainConfig(optim=OptimConfig(lr=0.0)))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: optim.lr must be a number > 0, got 0.0
+    """
+
     # Appendix D.1 uses 2.5e-4 (with far more frames); 1e-3 reaches the same scores
     # within this default budget of 300k frames (docs/concepts.md#hyper-parameters).
     lr: float = 1e-3
@@ -100,6 +156,17 @@ class OptimConfig:
 
 @dataclass
 class TargetConfig:
+    """Target network: Polyak averaging (``soft``) or a periodic copy (``hard``).
+
+    Examples:
+        >>> TargetConfig(kind="hard").period_frames
+        25000
+        >>> validate(TrainConfig(target=TargetConfig(tau=1.0)))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: target.tau must be in (0, 1), got 1.0
+    """
+
     kind: str = "soft"  # soft | hard
     period_frames: int = 25_000  # hard: copy online -> target every this many frames
     tau: float = 0.01  # soft: target <- (1 - tau) * target + tau * online, every update
@@ -107,6 +174,19 @@ class TargetConfig:
 
 @dataclass
 class CollectorConfig:
+    """How many frames, in batches of how many, collected by which backend.
+
+    Examples:
+        >>> cfg = CollectorConfig(total_frames=20_000)
+        >>> cfg.frames_per_batch, cfg.backend
+        (1024, 'single')
+        >>> validate(TrainConfig(collector=CollectorConfig(frames_per_batch=1000)))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: collector.frames_per_batch must be a
+        multiple of env.num_envs (64), got 1000
+    """
+
     total_frames: int = 300_000
     frames_per_batch: int = 1_024  # = num_envs x steps per env per batch
     init_random_frames: int = 5_000  # frames collected before the first update (eps is ~1 then)
@@ -121,6 +201,19 @@ class CollectorConfig:
 
 @dataclass
 class ExplorationConfig:
+    """The exploration module and the schedule its strength is annealed on.
+
+    Examples:
+        >>> cfg = ExplorationConfig(kind="lambda_gaussian")
+        >>> cfg.alpha_init, cfg.alpha_end, cfg.annealing_frames
+        (2.0, 0.1, 250000)
+        >>> validate(TrainConfig(exploration=ExplorationConfig(eps_init=0.05)))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: exploration.eps_end must be <=
+        exploration.eps_init (epsilon only decays), got 0.1
+    """
+
     # egreedy | lambda_uniform | lambda_gaussian | lambda_per_entry (LambdaNoiseExploration,
     # Section 4.6) | variance_bonus (VarianceBonusExploration, docs/exploration.md)
     kind: str = "egreedy"
@@ -135,11 +228,35 @@ class ExplorationConfig:
 
 @dataclass
 class BufferConfig:
+    """Capacity (transitions) of the replay buffer.
+
+    Examples:
+        >>> BufferConfig().size
+        100000
+        >>> validate(TrainConfig(buffer=BufferConfig(size=0)))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: buffer.size must be a positive integer,
+        got 0
+    """
+
     size: int = 100_000  # uniform sampling: PrioritizedSampler is unavailable with torch 2.13
 
 
 @dataclass
 class EvalConfig:
+    """Periodic greedy evaluation on a separate copy of the env.
+
+    Examples:
+        >>> EvalConfig(interval_frames=0).steps  # 0: only the final evaluation
+        100
+        >>> validate(TrainConfig(eval=EvalConfig(interval_frames=-1)))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: eval.interval_frames must be an
+        integer >= 0, got -1
+    """
+
     interval_frames: int = 25_000  # greedy evaluation every this many frames (0: off)
     num_envs: int = 64
     steps: int = 100  # steps per env of each evaluation rollout
@@ -147,6 +264,18 @@ class EvalConfig:
 
 @dataclass
 class LoggerConfig:
+    """The TorchRL logger the scalars go to (``metrics.csv`` is always written).
+
+    Examples:
+        >>> LoggerConfig(backend="none").project
+        'torchrl-sosf'
+        >>> validate(TrainConfig(logger=LoggerConfig(backend="mlflow")))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: logger.backend must be one of
+        ('csv', 'tensorboard', 'wandb', 'none'), got 'mlflow'
+    """
+
     backend: str = "csv"  # csv | tensorboard | wandb | none
     project: str = "torchrl-sosf"
     wandb_mode: str = "offline"
@@ -154,7 +283,20 @@ class LoggerConfig:
 
 @dataclass
 class TransferConfig:
-    """Transfer (Appendix E): re-learn only ``o`` and ``A`` on the test goals."""
+    """Transfer (Appendix E): re-learn only ``o`` and ``A`` on the test goals.
+
+    Examples:
+        >>> cfg = TrainConfig(mode="transfer")
+        >>> cfg.transfer = TransferConfig(checkpoint="runs/train/checkpoint.pt")
+        >>> validate(cfg)
+        >>> cfg.transfer.init_value, cfg.transfer.lr_factor
+        (0.1, 2.0)
+        >>> validate(TrainConfig(mode="transfer"))
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: transfer.checkpoint must be the path of
+        a training checkpoint when mode=transfer, got None
+    """
 
     checkpoint: Optional[str] = None  # path to a training run's checkpoint.pt
     init_value: float = 0.1  # o, L, R re-initialised to this constant
@@ -164,6 +306,26 @@ class TransferConfig:
 
 @dataclass
 class TrainConfig:
+    """A whole run: one sub-config per concern plus the run-control fields.
+
+    Fields can be set by construction or by assignment (Hydra merges YAML into it the
+    same way); :func:`validate` checks the result as a whole.
+
+    Examples:
+        >>> cfg = TrainConfig(seed=3, logger=LoggerConfig(backend="none"))
+        >>> cfg.env.num_envs = 8
+        >>> cfg.collector.frames_per_batch = 256
+        >>> validate(cfg)
+        >>> cfg.mode, cfg.seed, cfg.model.beta
+        ('train', 3, 1.0)
+        >>> cfg.env.num_envs = 100
+        >>> validate(cfg)
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: collector.frames_per_batch must be a
+        multiple of env.num_envs (100), got 256
+    """
+
     env: EnvConfig = field(default_factory=EnvConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
@@ -372,14 +534,31 @@ def validate(cfg: Any) -> None:
 
 
 def as_dict(cfg: Any) -> dict:
-    """Plain nested dict of a dataclass config (for saving next to the results)."""
+    """Plain nested dict of a dataclass config (for saving next to the results).
+
+    Examples:
+        >>> as_dict(LossConfig())
+        {'gamma': 0.99, 'loss_function': 'l2'}
+        >>> d = as_dict(TrainConfig())
+        >>> d["env"]["num_envs"], d["optim"]["lr"]
+        (64, 0.001)
+    """
     if is_dataclass(cfg):
         return {f.name: as_dict(getattr(cfg, f.name)) for f in fields(cfg)}
     return cfg
 
 
 def register_configs() -> None:
-    """Registers :class:`TrainConfig` with Hydra's ConfigStore as ``train_schema``."""
+    """Registers :class:`TrainConfig` with Hydra's ConfigStore as ``train_schema``.
+
+    Examples:
+        >>> from hydra.core.config_store import ConfigStore
+        >>> register_configs()
+        >>> "train_schema.yaml" in ConfigStore.instance().list("")
+        True
+        >>> sorted(ConfigStore.instance().list("model"))
+        ['model_schema.yaml']
+    """
     from hydra.core.config_store import ConfigStore
 
     cs = ConfigStore.instance()

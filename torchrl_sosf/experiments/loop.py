@@ -64,7 +64,20 @@ _LOGGED_LOSS_KEYS = (
 
 @dataclass
 class RunResult:
-    """What a run produced: its score and where it wrote its files."""
+    """What a run produced: its score and where it wrote its files.
+
+    :func:`run` returns one (its example shows a real run); the episode returns stay
+    ``nan`` when no episode ended in the window.
+
+    Examples:
+        >>> out = Path("runs/demo")
+        >>> result = RunResult(
+        ...     output_dir=out, score=-0.3, eval_score=-0.2, frames=4096, num_parameters=2084,
+        ...     checkpoint=out / "checkpoint.pt", metrics=out / "metrics.csv",
+        ... )
+        >>> result.frames, result.checkpoint.name, math.isnan(result.episode_return)
+        (4096, 'checkpoint.pt', True)
+    """
 
     output_dir: Path
     score: float  # mean reward per step over the last `metric_window` training steps
@@ -102,7 +115,22 @@ def evaluate_episodes(model, env, steps: int) -> tuple[float, float]:
 
 
 def evaluate(model, env, steps: int) -> float:
-    """Mean reward per step of the greedy policy over ``steps`` steps of each env."""
+    """Mean reward per step of the greedy policy over ``steps`` steps of each env.
+
+    The first value of :func:`evaluate_episodes`.
+
+    Examples:
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> from torchrl_sosf.modules import make_sf_mlp
+        >>> model = make_sf_mlp(4, 4, feature_dim=8, beta=1.0)
+        >>> def make_env():
+        ...     return AxesEnv(batch_size=(4,), variant="hard", seed=0)
+        >>> score = evaluate(model, make_env(), steps=30)
+        >>> score == evaluate_episodes(model, make_env(), steps=30)[0]
+        True
+        >>> score < 0  # the reward is minus the distance to the goal
+        True
+    """
     return evaluate_episodes(model, env, steps)[0]
 
 
@@ -125,7 +153,18 @@ def _to_config(cfg: Any) -> TrainConfig:
 
 
 class NonFiniteError(FloatingPointError):
-    """A loss, gradient or parameter became NaN/inf; the message names it and the step."""
+    """A loss, gradient or parameter became NaN/inf; the message names it and the step.
+
+    :func:`run` raises it with ``on_nonfinite="stop"``; being a ``FloatingPointError``,
+    it is caught by code that handles numerical errors in general.
+
+    Examples:
+        >>> try:
+        ...     raise NonFiniteError("non-finite loss: loss_psi (nan) at update 7 (frame 8,192)")
+        ... except FloatingPointError as err:
+        ...     print(type(err).__name__, err)
+        NonFiniteError non-finite loss: loss_psi (nan) at update 7 (frame 8,192)
+    """
 
 
 # run-control fields that may change between a run and its resumption
@@ -217,6 +256,41 @@ def run(cfg: TrainConfig | Any) -> RunResult:
 
     With ``cfg.resume`` and a checkpoint in ``cfg.output_dir`` the run continues from it
     (see docs/scaling.md for what is restored and what is bit-for-bit).
+
+    Examples:
+        A tiny run (2,048 frames, under a second on a CPU):
+
+        >>> import json, tempfile
+        >>> from torchrl_sosf.experiments.config import (
+        ...     BufferConfig, CollectorConfig, EnvConfig, EvalConfig, LoggerConfig, OptimConfig,
+        ... )
+        >>> cfg = TrainConfig(
+        ...     env=EnvConfig(num_envs=8),
+        ...     collector=CollectorConfig(
+        ...         total_frames=2048, frames_per_batch=256, init_random_frames=512
+        ...     ),
+        ...     optim=OptimConfig(batch_size=64, updates_per_batch=4),
+        ...     buffer=BufferConfig(size=4096),
+        ...     eval=EvalConfig(interval_frames=0, num_envs=8, steps=25),
+        ...     logger=LoggerConfig(backend="none"),
+        ...     metric_window=200,
+        ...     progress=False,
+        ...     output_dir=tempfile.mkdtemp(),
+        ... )
+        >>> result = run(cfg)
+        [torchrl-sosf] train second_order (beta=1.0, z=8) on axes-hard/train: 2,084 parameters;
+        output in ...
+        >>> result.frames, result.num_parameters
+        (2048, 2084)
+        >>> result.score <= 0 and result.eval_score <= 0  # rewards are minus distances
+        True
+        >>> len(result.metrics.read_text().splitlines())  # header + one row per batch
+        9
+        >>> load_checkpoint(result.checkpoint)["frames"]
+        2048
+        >>> summary = json.loads((result.output_dir / "summary.json").read_text())
+        >>> summary["updates"]  # 4 per batch from frame 512 on: 7 batches
+        28
     """
     cfg = _to_config(cfg)
     validate(cfg)
