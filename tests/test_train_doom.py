@@ -91,6 +91,7 @@ def test_train_doom_linear_model_choice(tmp_path):
 
 def test_builder_makes_stack_env(monkeypatch, tmp_path):
     """Training uses DoomStackEnv: the transform stack's uint8 observations, built in the env."""
+    from torchrl_sosf.envs import RestartingEnv
     from torchrl_sosf.envs.doom import DoomStackEnv
     from torchrl_sosf.experiments import builders
     from torchrl_sosf.experiments.config import EnvConfig
@@ -98,8 +99,10 @@ def test_builder_makes_stack_env(monkeypatch, tmp_path):
     monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
     env = builders.make_env(EnvConfig(name="doom", num_envs=1, max_steps=7), seed=3)
     try:
-        assert isinstance(env, DoomStackEnv)
-        assert env.max_steps == 7 and env.pixels_dtype == torch.uint8
+        # the game runs inside a RestartingEnv (a crashed ViZDoom process is rebuilt)
+        assert isinstance(env, RestartingEnv) and isinstance(env.base_env, DoomStackEnv)
+        game = env.base_env
+        assert game.max_steps == 7 and game.pixels_dtype == torch.uint8
         assert env.reset()["pixels"].shape == (12, 84, 84)
     finally:
         env.close()
