@@ -71,6 +71,7 @@ nav:
   - Concepts:
       - Concepts and conventions: concepts.md
       - Exploration with Lambda: exploration.md
+      - "Runs that survive, runs that scale": scaling.md
   - Environments:
       - Axes: envs/axes.md
       - Reacher: envs/reacher.md
