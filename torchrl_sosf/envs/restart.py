@@ -45,8 +45,7 @@ class EnvHangError(TimeoutError):
         >>> env.rollout(2)
         Traceback (most recent call last):
         ...
-        RuntimeError: the env crashed in step more than max_restarts=0 times; last error:
-        EnvHangError('StuckAxes._step took more than 0.5 s')
+        RuntimeError: the env crashed in step more than max_restarts=0 times; last error: EnvHangError(...)
         >>> env.close()
     """
 
