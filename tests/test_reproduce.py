@@ -107,10 +107,12 @@ def test_reacher_pipeline_reports_episode_returns(tmp_path):
     assert "7,318" in table  # the paper's parameter count beside ours
     with open(out / "curves.csv") as f:
         rows = list(csv.DictReader(f))
-    values = [float(r["episode_return_last1000"]) for r in rows]
-    finite = [v for v in values if v == v]
-    # returns of 150-step episodes at -0.1..-0.6 m per step; nan only before the first episode ends
-    assert len(finite) > 0.8 * len(values) and all(-151 < v < 0 for v in finite)
+    values = [(int(r["frames"]), float(r["episode_return_last1000"])) for r in rows]
+    finite = [v for _, v in values if v == v]
+    # returns of 150-step episodes at -0.1..-0.6 m per step
+    assert len(finite) > len(values) / 2 and all(-151 < v < 0 for v in finite)
+    # nan only before the first episode can have ended (150 steps of each of the 8 envs)
+    assert all(frames < 150 * 8 for frames, v in values if v != v)
     with open(out / "cells.csv") as f:
         cells = list(csv.DictReader(f))
     assert len(cells) == 24
