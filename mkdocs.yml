@@ -80,6 +80,8 @@ nav:
       - results/index.md
       - Axes: results/axes/README.md
       - Axes table: results/axes/results.md
+      - Reacher: results/reacher/README.md
+      - Reacher table: results/reacher/results.md
       - Lambda (Figures 5 and 6): results/lambda/README.md
       - Benchmarks: benchmarks.md
   - API reference:

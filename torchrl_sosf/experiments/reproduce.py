@@ -224,7 +224,7 @@ def _plot(
         ax.axhline(random_score, color="gray", ls="--", label="Random")
     ax.set_xlabel("frames")
     ax.set_ylabel(
-        "mean return per episode (last 1000 steps)"
+        "mean return per episode (last 1000 steps of each env)"
         if SCORES[env][1] == "episode_return"
         else "mean reward per step (last 1000 steps)"
     )
