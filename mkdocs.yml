@@ -83,6 +83,7 @@ nav:
       - Reacher: results/reacher/README.md
       - Reacher table: results/reacher/results.md
       - Lambda (Figures 5 and 6): results/lambda/README.md
+      - Doom: results/doom/README.md
       - Benchmarks: benchmarks.md
   - API reference:
       - api/index.md
