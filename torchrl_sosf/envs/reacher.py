@@ -44,6 +44,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_sosf.envs.complete_output import CompleteOutputMixin
+
 _EXTRA_MSG = "ReacherEnv needs the `reacher` extra: pip install 'torchrl-sosf[reacher]'"
 
 try:
@@ -200,7 +202,7 @@ def _check_choice(name, value, allowed):
         raise ValueError(f"{name} must be one of {tuple(allowed)}, got {value!r}")
 
 
-class ReacherEnv(EnvBase):
+class ReacherEnv(CompleteOutputMixin, EnvBase):
     """Batched Sawyer Reacher of the paper, as a stateful TorchRL environment.
 
     Args:
@@ -509,30 +511,6 @@ class ReacherEnv(EnvBase):
         if not self._out_cpu:
             td = td.to(self.device, non_blocking=True)
         return td
-
-    # EnvBase post-processes every step/reset output: it reshapes the reward and fills in
-    # missing done keys (``_complete_done``), which costs as much as the physics of a step.
-    # ``_make_td`` always writes reward/done/terminated/truncated with their final shapes and
-    # dtypes, so that work is a no-op here and is skipped (``test_fast_proc_data_is_noop``
-    # checks that EnvBase's own processing leaves our outputs unchanged).
-    _DONE_KEYS = ("done", "terminated", "truncated")
-
-    def _step_proc_data(self, next_tensordict_out):
-        if self.run_type_checks or not self._owns_output(next_tensordict_out):
-            return super()._step_proc_data(next_tensordict_out)
-        return next_tensordict_out
-
-    def _complete_done(self, done_spec, data):  # noqa: D102 - instance-level override
-        if self._owns_output(data):
-            return data
-        return EnvBase._complete_done(done_spec, data)
-
-    def _owns_output(self, data) -> bool:
-        try:
-            keys = data.keys()
-            return all(k in keys for k in self._DONE_KEYS) and data.batch_size == self.batch_size
-        except Exception:  # pragma: no cover
-            return False
 
     # ---------------------------------------------------------------- helpers
     @property

@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
-from torchrl.envs import EnvBase
 
+from torchrl_sosf.envs.complete_output import CompleteOutputMixin
 from torchrl_sosf.envs.doom.env import DoomEnv, _make_td
 from torchrl_sosf.envs.doom.transforms import TorchResize
 
@@ -24,7 +24,7 @@ __all__ = ["DoomStackEnv"]
 _INT64_MAX = torch.iinfo(torch.int64).max
 
 
-class DoomStackEnv(DoomEnv):
+class DoomStackEnv(CompleteOutputMixin, DoomEnv):
     """:class:`DoomEnv` with the observation stack of ``make_doom_env`` built in.
 
     Gives the same data as ``make_doom_env(fast=False)``, i.e. ``DoomEnv`` +
@@ -227,29 +227,6 @@ class DoomStackEnv(DoomEnv):
         if self.device.type != "cpu":
             td = td.to(self.device, non_blocking=True)
         return td
-
-    # EnvBase post-processes every step/reset output: it reshapes the reward and fills
-    # in missing done keys (``_complete_done``). ``_step``/``_reset`` write every entry
-    # with its final shape and dtype, so that work is a no-op here and is skipped
-    # (as in ReacherEnv; ``test_stack_proc_data_is_noop`` checks it).
-    _DONE_KEYS = ("done", "terminated", "truncated")
-
-    def _step_proc_data(self, next_tensordict_out):
-        if self.run_type_checks or not self._owns_output(next_tensordict_out):
-            return super()._step_proc_data(next_tensordict_out)
-        return next_tensordict_out
-
-    def _complete_done(self, done_spec, data):  # noqa: D102 - instance-level override
-        if self._owns_output(data):
-            return data
-        return EnvBase._complete_done(done_spec, data)
-
-    def _owns_output(self, data) -> bool:
-        try:
-            keys = data.keys()
-            return all(k in keys for k in self._DONE_KEYS) and data.batch_size == self.batch_size
-        except Exception:  # pragma: no cover
-            return False
 
     def __repr__(self) -> str:
         r = self._resize
