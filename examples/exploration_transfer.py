@@ -305,15 +305,9 @@ def main_impl(ec: ExplorationTransferConfig) -> Path:
 
 @hydra.main(config_path="configs/exploration_transfer", config_name="config", version_base="1.3")
 def main(cfg) -> None:
-    from torchrl_sosf.experiments.config import ConfigError
+    from torchrl_sosf.experiments.cli import table_from_cli
 
-    try:
-        table = main_impl(OmegaConf.to_object(cfg))
-    except (ConfigError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(table.read_text())
-    print(f"results written to {table.parent}")
+    table_from_cli(main_impl, OmegaConf.to_object(cfg))
 
 
 if __name__ == "__main__":

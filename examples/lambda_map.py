@@ -436,15 +436,9 @@ def main_impl(lc: LambdaMapConfig) -> Path:
 
 @hydra.main(config_path="configs/lambda_map", config_name="config", version_base="1.3")
 def main(cfg) -> None:
-    from torchrl_sosf.experiments.config import ConfigError
+    from torchrl_sosf.experiments.cli import table_from_cli
 
-    try:
-        table = main_impl(OmegaConf.to_object(cfg))
-    except (ConfigError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(table.read_text())
-    print(f"results written to {table.parent}")
+    table_from_cli(main_impl, OmegaConf.to_object(cfg))
 
 
 if __name__ == "__main__":

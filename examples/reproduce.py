@@ -12,13 +12,11 @@ and writes results.md (our figure beside the paper's in every cell), learning-cu
 PNGs, the per-seed CSVs they come from, and every run's resolved config.
 """
 
-import sys
-
 import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_sosf.experiments import ConfigError
+from torchrl_sosf.experiments.cli import table_from_cli
 from torchrl_sosf.experiments.reproduce import ReproduceConfig, reproduce
 
 ConfigStore.instance().store(name="reproduce_schema", node=ReproduceConfig)
@@ -26,13 +24,7 @@ ConfigStore.instance().store(name="reproduce_schema", node=ReproduceConfig)
 
 @hydra.main(config_path="configs", config_name="reproduce", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    try:
-        table = reproduce(OmegaConf.to_object(cfg))
-    except (ConfigError, FileNotFoundError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        sys.exit(2)
-    print(table.read_text())
-    print(f"results written to {table.parent}")
+    table_from_cli(reproduce, OmegaConf.to_object(cfg))
 
 
 if __name__ == "__main__":

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from torchrl_sosf.experiments.config import ConfigError
 from torchrl_sosf.experiments.loop import NonFiniteError, run
 
-__all__ = ["run_from_cli"]
+__all__ = ["run_from_cli", "table_from_cli"]
 
 
 def run_from_cli(cfg: Any, label: str = "score", digits: int = 3) -> float:
@@ -60,3 +62,40 @@ def run_from_cli(cfg: Any, label: str = "score", digits: int = 3) -> float:
         f"checkpoint.pt, config.yaml)"
     )
     return result.score
+
+
+def table_from_cli(job: Callable[[Any], Path], cfg: Any) -> Path:
+    """Runs a results job (``job(cfg)`` writes a Markdown table and returns its path),
+    then prints the table and where it went.
+
+    User errors (a bad value, a missing file) print one ``error: ...`` line and exit
+    with status 2, as in :func:`run_from_cli`.
+
+    Examples:
+        >>> import contextlib, tempfile
+        >>> from pathlib import Path
+        >>> def job(cfg):
+        ...     path = Path(tempfile.mkdtemp()) / "table.md"
+        ...     path.write_text(f"| seeds | {cfg} |")
+        ...     return path
+        >>> _ = table_from_cli(job, 3)  # doctest: +ELLIPSIS
+        | seeds | 3 |
+        results written to ...
+        >>> def bad(cfg):
+        ...     raise ConfigError(f"seeds must be a non-empty list, got {cfg!r}")
+        >>> with contextlib.redirect_stderr(sys.stdout):
+        ...     try:
+        ...         table_from_cli(bad, [])
+        ...     except SystemExit as exit:
+        ...         print("exit status", exit.code)
+        error: seeds must be a non-empty list, got []
+        exit status 2
+    """
+    try:
+        table = job(cfg)
+    except (ConfigError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(table.read_text())
+    print(f"results written to {table.parent}")
+    return table
