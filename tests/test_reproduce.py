@@ -16,24 +16,22 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def fast_reproduction(tmp_path_factory):
-    out = tmp_path_factory.mktemp("reproduce")
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "examples" / "reproduce.py"),
-            "preset=fast",
-            f"output_dir={out}",
-            "progress=false",
-            "workers=2",
-        ],
+def _reproduce(*overrides: str, timeout: int = 900) -> subprocess.CompletedProcess:
+    """``examples/reproduce.py`` with Hydra ``overrides``, in a subprocess (no progress bars)."""
+    return subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "reproduce.py"), *overrides, "progress=false"],
         capture_output=True,
         text=True,
         cwd=ROOT,
-        timeout=900,
-        env=dict(os.environ, PYTHONWARNINGS="ignore"),
+        timeout=timeout,
+        env=dict(os.environ, PYTHONWARNINGS="ignore", MUJOCO_GL="egl"),
     )
+
+
+@pytest.fixture(scope="module")
+def fast_reproduction(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    proc = _reproduce("preset=fast", f"output_dir={out}", "workers=2")
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, proc
 
@@ -85,21 +83,7 @@ def test_reacher_pipeline_reports_episode_returns(tmp_path):
     """preset=reacher_fast: the same table, in returns per episode, beside the Reacher columns."""
     pytest.importorskip("metaworld")
     out = tmp_path / "reacher"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "examples" / "reproduce.py"),
-            "preset=reacher_fast",
-            f"output_dir={out}",
-            "progress=false",
-            "workers=2",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=900,
-        env=dict(os.environ, PYTHONWARNINGS="ignore", MUJOCO_GL="egl"),
-    )
+    proc = _reproduce("preset=reacher_fast", f"output_dir={out}", "workers=2")
     assert proc.returncode == 0, proc.stderr[-3000:]
     table = (out / "results.md").read_text()
     assert table.startswith("# Reacher") and "Mean return per episode" in table
@@ -123,18 +107,6 @@ def test_reacher_pipeline_reports_episode_returns(tmp_path):
 
 
 def test_rejects_an_unknown_environment(tmp_path):
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "examples" / "reproduce.py"),
-            "environment=doom",
-            f"output_dir={tmp_path}",
-            "progress=false",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=120,
-    )
+    proc = _reproduce("environment=doom", f"output_dir={tmp_path}", timeout=120)
     assert proc.returncode == 2
     assert "environment must be one of ('axes', 'reacher'), got 'doom'" in proc.stderr
