@@ -12,6 +12,7 @@ output the env did not produce, EnvBase's processing runs as usual.
 
 from __future__ import annotations
 
+import torch
 from torchrl.envs import EnvBase
 
 __all__ = ["CompleteOutputMixin"]
@@ -45,6 +46,9 @@ class CompleteOutputMixin:
     """
 
     _DONE_KEYS = ("done", "terminated", "truncated")
+    # provided by EnvBase (annotations only: nothing is shadowed)
+    batch_size: torch.Size
+    run_type_checks: bool
 
     def _step_proc_data(self, next_tensordict_out):
         if self.run_type_checks or not self._owns_output(next_tensordict_out):
