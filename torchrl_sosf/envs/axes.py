@@ -8,7 +8,6 @@ See :class:`AxesEnv` and ``docs/envs/axes.md``.
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Sequence
 
 import torch
@@ -16,29 +15,16 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
-__all__ = ["AxesEnv"]
+from torchrl_sosf._validation import check_batch_size, check_choice, check_int, check_number
+
+__all__ = ["AxesEnv", "VARIANTS", "GOAL_SETS", "RANDOM_REGIONS"]
 
 _BatchSize = int | Sequence[int] | torch.Size
 
-
-def _check_real(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return value
-
-
-def _check_int(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be an int, got {value!r}")
-    return int(value)
-
-
-def _check_choice(name: str, value: object, allowed: tuple) -> None:
-    if value not in allowed:
-        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+# the observation variants and goal sets of Axes and Reacher (also the config's choices)
+VARIANTS: tuple[str, ...] = ("easy", "hard")
+GOAL_SETS: tuple[str, ...] = ("train", "test")
+RANDOM_REGIONS: tuple[str | None, ...] = (None, "x>0")  # half-random Axes (Section 4.5)
 
 
 def _lattice_cells(name: str, value: float, step_size: float) -> int:
@@ -236,9 +222,9 @@ class AxesEnv(EnvBase):
 
     ACTIONS: tuple[str, ...] = ("up", "down", "left", "right")
     ACTION_DISPLACEMENTS: tuple[tuple[int, int], ...] = ((0, 1), (0, -1), (-1, 0), (1, 0))
-    VARIANTS: tuple[str, ...] = ("easy", "hard")
-    GOAL_SETS: tuple[str, ...] = ("train", "test")
-    RANDOM_REGIONS: tuple[str | None, ...] = (None, "x>0")
+    VARIANTS: tuple[str, ...] = VARIANTS
+    GOAL_SETS: tuple[str, ...] = GOAL_SETS
+    RANDOM_REGIONS: tuple[str | None, ...] = RANDOM_REGIONS
     NUM_GOALS: int = 8
     GOALS_PER_SET: int = 4
 
@@ -266,30 +252,26 @@ class AxesEnv(EnvBase):
         random_region: str | None = None,
         random_prob: float = 0.5,
     ) -> None:
-        batch_size = self._check_batch_size(batch_size)
-        _check_choice("variant", variant, self.VARIANTS)
-        _check_choice("goals", goals, self.GOAL_SETS)
-        step_size = _check_real("step_size", step_size)
+        batch_size = check_batch_size(batch_size)
+        check_choice("variant", variant, self.VARIANTS)
+        check_choice("goals", goals, self.GOAL_SETS)
+        step_size = check_number("step_size", step_size)
         if step_size <= 0:
             raise ValueError(f"step_size must be > 0, got {step_size!r}")
-        goal_radius = _check_real("goal_radius", goal_radius)
+        goal_radius = check_number("goal_radius", goal_radius)
         radius_cells = _lattice_cells("goal_radius", goal_radius, step_size)
         if test_goal_coord is None:
             diag_cells = max(2, round(radius_cells / math.sqrt(2)))
         else:
-            test_goal_coord = _check_real("test_goal_coord", test_goal_coord)
+            test_goal_coord = check_number("test_goal_coord", test_goal_coord)
             diag_cells = _lattice_cells("test_goal_coord", test_goal_coord, step_size)
-        max_steps = _check_int("max_steps", max_steps)
-        if max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
+        max_steps = check_int("max_steps", max_steps, 1)
         if seed is not None:
-            seed = _check_int("seed", seed)
+            seed = check_int("seed", seed)
             if not 0 <= seed < 2**64:
                 raise ValueError(f"seed must be None or an int in [0, 2**64), got {seed!r}")
-        _check_choice("random_region", random_region, self.RANDOM_REGIONS)
-        random_prob = _check_real("random_prob", random_prob)
-        if not 0.0 <= random_prob <= 1.0:
-            raise ValueError(f"random_prob must be in [0, 1], got {random_prob!r}")
+        check_choice("random_region", random_region, self.RANDOM_REGIONS)
+        random_prob = check_number("random_prob", random_prob, minimum=0, maximum=1)
         if device is not None:
             try:
                 device = torch.device(device)
@@ -337,22 +319,6 @@ class AxesEnv(EnvBase):
         self.set_seed(seed)
 
     # ------------------------------------------------------------------ setup
-    @staticmethod
-    def _check_batch_size(batch_size: _BatchSize) -> torch.Size:
-        msg = (
-            f"batch_size must be an int or a tuple/torch.Size of positive ints, got {batch_size!r}"
-        )
-        if isinstance(batch_size, bool):
-            raise ValueError(msg)
-        if isinstance(batch_size, numbers.Integral):
-            batch_size = (int(batch_size),)
-        if not isinstance(batch_size, (tuple, list, torch.Size)):
-            raise ValueError(msg)
-        for dim in batch_size:
-            if isinstance(dim, bool) or not isinstance(dim, numbers.Integral) or dim < 1:
-                raise ValueError(msg)
-        return torch.Size([int(d) for d in batch_size])
-
     def _make_spec(self) -> None:
         bs = self.batch_size
         dev = self.device

@@ -44,6 +44,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_sosf._validation import check_batch_size, check_choice
+from torchrl_sosf.envs.axes import GOAL_SETS, VARIANTS
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
 
 _EXTRA_MSG = "ReacherEnv needs the `reacher` extra: pip install 'torchrl-sosf[reacher]'"
@@ -193,15 +195,6 @@ def _track_renderer(renderer) -> None:
         _ATEXIT_REGISTERED = True
 
 
-_VARIANTS = ("easy", "hard")
-_GOAL_SETS = ("train", "test")
-
-
-def _check_choice(name, value, allowed):
-    if not isinstance(value, str) or value not in allowed:
-        raise ValueError(f"{name} must be one of {tuple(allowed)}, got {value!r}")
-
-
 class ReacherEnv(CompleteOutputMixin, EnvBase):
     """Batched Sawyer Reacher of the paper, as a stateful TorchRL environment.
 
@@ -263,9 +256,9 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         device=None,
         seed: int | None = None,
     ):
-        batch_size = self._check_batch_size(batch_size)
-        _check_choice("variant", variant, _VARIANTS)
-        _check_choice("goals", goals, _GOAL_SETS)
+        batch_size = check_batch_size(batch_size)
+        check_choice("variant", variant, VARIANTS)
+        check_choice("goals", goals, GOAL_SETS)
         if (
             isinstance(max_steps, bool)
             or not isinstance(max_steps, (int, np.integer))
@@ -335,22 +328,6 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         self.set_seed(int(seed))
 
     # ---------------------------------------------------------------- construction helpers
-    @staticmethod
-    def _check_batch_size(batch_size):
-        if isinstance(batch_size, (int, np.integer)) and not isinstance(batch_size, bool):
-            batch_size = (int(batch_size),)
-        try:
-            bs = torch.Size(batch_size)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"batch_size must be a tuple of positive integers (or () for a single env), got {batch_size!r}"
-            ) from None
-        if any(s < 1 for s in bs):
-            raise ValueError(
-                f"batch_size must be a tuple of positive integers (or () for a single env), got {batch_size!r}"
-            )
-        return bs
-
     def _make_specs(self):
         bs = self.batch_size
         obs_dim = 13 if self.variant == "easy" else 6

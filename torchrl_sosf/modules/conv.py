@@ -41,7 +41,8 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs.transforms import Transform
 
-from torchrl_sosf.modules.models import _activation, _positive_int, sf_operator_from_encoder
+from torchrl_sosf._validation import check_choice, check_int, check_ints
+from torchrl_sosf.modules.models import _activation, sf_operator_from_encoder
 from torchrl_sosf.modules.value_operator import SFValueOperator
 
 __all__ = [
@@ -95,28 +96,11 @@ def to_float_pixels(x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-def _check_shape(shape, name: str = "observation_shape") -> tuple[int, int, int]:
-    shape = tuple(shape)
-    if len(shape) != 3 or not all(
-        isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in shape
-    ):
-        raise ValueError(
-            f"{name} must be (channels, height, width) of positive ints, got {shape!r}"
-        )
-    return shape  # type: ignore[return-value]
+_CHW = "(channels, height, width)"  # how the messages name an observation shape
 
 
 def _conv_out(size: int, kernel: int, stride: int, padding: int = 0) -> int:
     return (size + 2 * padding - kernel) // stride + 1
-
-
-def _seq(value, n: int, name: str) -> tuple[int, ...]:
-    if isinstance(value, int) and not isinstance(value, bool):
-        value = (value,) * n
-    value = tuple(value)
-    if len(value) != n or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
-        raise ValueError(f"{name} must be an int or {n} ints, got {value!r}")
-    return value
 
 
 class PixelEncoder(nn.Module):
@@ -150,9 +134,11 @@ class PixelEncoder(nn.Module):
         activation: str | None = "relu",
     ) -> None:
         super().__init__()
-        self.observation_shape = _check_shape(observation_shape)
-        z = _positive_int(feature_dim, "feature_dim (z)")
-        strides = _seq(strides, len(layers), "strides")
+        self.observation_shape = check_ints(
+            "observation_shape", observation_shape, 3, minimum=1, what=_CHW
+        )
+        z = check_int("feature_dim (z)", feature_dim, 1)
+        strides = check_ints("strides", strides, len(layers), broadcast=True)
         channels, h, w = self.observation_shape
         convs: list[nn.Module] = []
         for i, ((out_ch, kernel), stride) in enumerate(zip(layers, strides)):
@@ -218,12 +204,14 @@ class PixelDecoder(nn.Module):
         padding: Sequence[int] | int = 0,
     ) -> None:
         super().__init__()
-        self.observation_shape = _check_shape(observation_shape)
-        z = _positive_int(feature_dim, "feature_dim (z)")
-        in_channels = _positive_int(in_channels, "decoder in_channels")
+        self.observation_shape = check_ints(
+            "observation_shape", observation_shape, 3, minimum=1, what=_CHW
+        )
+        z = check_int("feature_dim (z)", feature_dim, 1)
+        in_channels = check_int("decoder in_channels", in_channels, 1)
         n = len(layers)
-        strides = _seq(strides, n, "decoder_strides")
-        padding = _seq(padding, n, "decoder_padding")
+        strides = check_ints("decoder_strides", strides, n, broadcast=True)
+        padding = check_ints("decoder_padding", padding, n, broadcast=True)
         out_ch, out_h, out_w = self.observation_shape
         # backwards: out = (in - 1) * s - 2 p + k + op, 0 <= op < s
         sizes = [(out_h, out_w)]
@@ -321,16 +309,13 @@ def make_sf_conv(
         >>> op.lambda_head[-1].out_features == 4 * 16 * 17 // 2
         True
     """
-    if preset not in CONV_PRESETS:
-        raise ValueError(f"preset must be one of {tuple(CONV_PRESETS)}, got {preset!r}")
-    p = CONV_PRESETS[preset]
-    observation_shape = _check_shape(observation_shape)
-    num_actions = _positive_int(num_actions, "num_actions")
-    z = _positive_int(p["feature_dim"] if feature_dim is None else feature_dim, "feature_dim (z)")
+    p = CONV_PRESETS[check_choice("preset", preset, CONV_PRESETS)]
+    observation_shape = check_ints("observation_shape", observation_shape, 3, minimum=1, what=_CHW)
+    num_actions = check_int("num_actions", num_actions, 1)
+    z = check_int("feature_dim (z)", p["feature_dim"] if feature_dim is None else feature_dim, 1)
     beta = p["beta"] if beta is None else beta
-    z_factor = _positive_int(z_factor, "z_factor")
-    if not isinstance(num_hidden, int) or isinstance(num_hidden, bool) or num_hidden < 0:
-        raise ValueError(f"num_hidden must be an int >= 0, got {num_hidden!r}")
+    z_factor = check_int("z_factor", z_factor, 1)
+    num_hidden = check_int("num_hidden", num_hidden, 0)
     hidden = z_factor * z
 
     encoder = PixelEncoder(

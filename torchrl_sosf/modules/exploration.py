@@ -19,14 +19,13 @@ weight synchronisation carries it to worker processes.
 
 from __future__ import annotations
 
-import math
-
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_sosf._validation import check_number
 from torchrl_sosf.modules.packed import unpack_symmetric
 from torchrl_sosf.modules.value_operator import SFValueOperator
 
@@ -38,15 +37,6 @@ __all__ = [
 ]
 
 LAMBDA_NOISES = ("uniform", "gaussian", "per_entry")
-
-
-def _check_number(name: str, value, *, minimum: float = 0.0) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number >= {minimum:g}, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value) or value < minimum:
-        raise ValueError(f"{name} must be a finite number >= {minimum:g}, got {value!r}")
-    return value
 
 
 def occupancy_covariance(
@@ -125,8 +115,8 @@ class _AnnealedSFExploration(TensorDictModuleBase):
                 f"and a lambda_head (got beta={operator.beta})"
             )
         name = self.annealed_name
-        init = _check_number(f"{name}_init", init)
-        end = _check_number(f"{name}_end", end)
+        init = check_number(f"{name}_init", init, minimum=0)
+        end = check_number(f"{name}_end", end, minimum=0)
         if end > init:
             raise ValueError(
                 f"{name}_end must be <= {name}_init (the strength only decays), got "
@@ -368,7 +358,7 @@ class VarianceBonusExploration(_AnnealedSFExploration):
         **kwargs,
     ) -> None:
         super().__init__(operator, kappa_init, kappa_end, annealing_num_steps, **kwargs)
-        gamma = _check_number("gamma", gamma)
+        gamma = check_number("gamma", gamma, minimum=0)
         if gamma >= 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {gamma!r}")
         self.gamma = gamma

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from tensordict.utils import NestedKey
 from torch import nn
 
+from torchrl_sosf._validation import check_choice, check_int
 from torchrl_sosf.modules.packed import packed_size
 from torchrl_sosf.modules.reward import SecondOrderReward
 from torchrl_sosf.modules.value_operator import SFValueOperator
@@ -22,17 +23,8 @@ ACTIVATIONS: dict[str, type[nn.Module] | None] = {
 
 
 def _activation(name: str | None, field: str) -> nn.Module | None:
-    key = "none" if name is None else name
-    if key not in ACTIVATIONS:
-        raise ValueError(f"{field} must be one of {tuple(ACTIVATIONS)}, got {name!r}")
-    cls = ACTIVATIONS[key]
+    cls = ACTIVATIONS[check_choice(field, "none" if name is None else name, ACTIVATIONS)]
     return None if cls is None else cls()
-
-
-def _positive_int(value, field: str) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-        raise ValueError(f"{field} must be a positive int, got {value!r}")
-    return value
 
 
 def mlp_head(
@@ -117,20 +109,14 @@ def make_sf_mlp(
         >>> make_sf_mlp(4, 4, feature_dim=24, beta=0.0).lambda_head is None
         True
     """
-    observation_dim = _positive_int(observation_dim, "observation_dim")
-    num_actions = _positive_int(num_actions, "num_actions")
-    z = _positive_int(feature_dim, "feature_dim (z)")
-    z_factor = _positive_int(z_factor, "z_factor")
-    if not isinstance(num_hidden, int) or num_hidden < 0:
-        raise ValueError(f"num_hidden must be an int >= 0, got {num_hidden!r}")
+    observation_dim = check_int("observation_dim", observation_dim, 1)
+    num_actions = check_int("num_actions", num_actions, 1)
+    z = check_int("feature_dim (z)", feature_dim, 1)
+    z_factor = check_int("z_factor", z_factor, 1)
+    num_hidden = check_int("num_hidden", num_hidden, 0)
     hidden = z_factor * z
 
-    if (
-        not isinstance(encoder_hidden, int)
-        or isinstance(encoder_hidden, bool)
-        or encoder_hidden < 0
-    ):
-        raise ValueError(f"encoder_hidden must be an int >= 0, got {encoder_hidden!r}")
+    encoder_hidden = check_int("encoder_hidden", encoder_hidden, 0)
     if encoder_hidden:
         encoder_layers: list[nn.Module] = [
             nn.Linear(observation_dim, encoder_hidden),

@@ -25,6 +25,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from torchrl_sosf._validation import check_int
+
 __all__ = [
     "GOAL_CLASS",
     "Rect",
@@ -212,16 +214,16 @@ def four_rooms_layout(
         ...
         ValueError: door_mode must be one of 'raise', 'open'; got 'slide'
     """
-    _check_int("room_size", room_size, 256, 4096)
-    _check_int("wall", wall, 8, 256)
-    _check_int("door_width", door_width, 64, room_size - 64)
-    _check_int("spawn_margin", spawn_margin, 56, room_size // 2 - 8)
-    _check_int("ceiling", ceiling, 64, 1024)
+    check_int("room_size", room_size, 256, 4096)
+    check_int("wall", wall, 8, 256)
+    check_int("door_width", door_width, 64, room_size - 64)
+    check_int("spawn_margin", spawn_margin, 56, room_size // 2 - 8)
+    check_int("ceiling", ceiling, 64, 1024)
     if door_mode not in ("raise", "open"):
         raise ValueError(f"door_mode must be one of 'raise', 'open'; got {door_mode!r}")
-    _check_int("door_speed", door_speed, 1, 255)
-    _check_int("door_delay", door_delay, 0, 65535)
-    _check_int("light", light, 0, 255)
+    check_int("door_speed", door_speed, 1, 255)
+    check_int("door_delay", door_delay, 0, 65535)
+    check_int("light", light, 0, 255)
 
     step = room_size + wall
     rooms = []
@@ -263,11 +265,6 @@ def four_rooms_layout(
         doors=doors,
         player_start=rooms[0].rect.center,
     )
-
-
-def _check_int(name: str, value, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{name} must be an int in [{lo}, {hi}]; got {value!r}")
 
 
 class _MapBuilder:
