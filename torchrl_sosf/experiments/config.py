@@ -4,16 +4,39 @@ Hydra merges the YAML files of ``examples/configs`` into these dataclasses, so a
 unknown key or a value of the wrong type fails before any work starts;
 :func:`validate` then checks ranges and choices and names the offending field.
 Defaults follow Appendix D of the paper.
+
+Every field is declared once, with :func:`setting`: its default, a one-line doc, its
+range or choices (taken from the library's own constants, e.g.
+:data:`torchrl_sosf.envs.axes.VARIANTS`) and whether a resumed run may change it.
+Its type is the annotation. :func:`validate` and :func:`check_resumable` read these
+declarations (:func:`settings`), so adding a field is one edit::
+
+    warmup_frames: int = setting(0, "frames before the first update", low=0)
+
+Only constraints between fields (``eps_end <= eps_init``, ``frames_per_batch`` a
+multiple of ``num_envs``, ...) are written out in :func:`validate`.
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
+import functools
+import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, Optional
 
+from torchrl_sosf._validation import is_int, is_number
+from torchrl_sosf.envs.axes import GOAL_SETS, RANDOM_REGIONS, VARIANTS
+from torchrl_sosf.modules.exploration import LAMBDA_NOISES
+from torchrl_sosf.modules.models import ACTIVATIONS
+from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS
+
 __all__ = [
     "ConfigError",
+    "Setting",
+    "setting",
+    "settings",
     "EnvConfig",
     "ModelConfig",
     "LossConfig",
@@ -27,8 +50,24 @@ __all__ = [
     "TransferConfig",
     "TrainConfig",
     "validate",
+    "check_resumable",
+    "as_dict",
     "register_configs",
+    "ENV_NAMES",
+    "EXPLORATION_KINDS",
+    "COLLECTOR_BACKENDS",
+    "LOGGER_BACKENDS",
 ]
+
+# choices that belong to the experiments layer (the library's own come from its modules)
+ENV_NAMES: tuple[str, ...] = ("axes", "reacher", "doom")
+EXPLORATION_KINDS: tuple[str, ...] = (
+    "egreedy",  # TorchRL's EGreedyModule
+    *(f"lambda_{noise}" for noise in LAMBDA_NOISES),  # LambdaNoiseExploration(noise=...)
+    "variance_bonus",  # VarianceBonusExploration
+)
+COLLECTOR_BACKENDS: tuple[str, ...] = ("single", "multi_sync", "multi_async", "ray")
+LOGGER_BACKENDS: tuple[str, ...] = ("csv", "tensorboard", "wandb", "none")
 
 
 class ConfigError(ValueError):
@@ -43,6 +82,141 @@ class ConfigError(ValueError):
         ...     print(type(err).__name__, err)
         ConfigError env.name must be one of ('axes', 'reacher', 'doom'), got 'atari'
     """
+
+
+@dataclass(frozen=True)
+class Setting:
+    """What one config field accepts: the declaration :func:`setting` attaches to it.
+
+    ``type`` (``int``, ``float``, ``str`` or ``bool``) and ``nullable`` come from the
+    field's annotation (``Optional[...]``: ``None`` is allowed); :func:`settings` fills
+    them in. A number must lie in ``[low, high]`` (``low_open`` / ``high_open``: the
+    end is excluded; ``None``: unbounded).
+
+    Examples:
+        >>> spec = settings()["target.tau"]
+        >>> spec.type, spec.low, spec.high, spec.describe()
+        (<class 'float'>, 0, 1, 'in (0, 1)')
+        >>> spec.allows(0.01), spec.allows(1.0)
+        (True, False)
+        >>> settings()["model.rank"].describe()
+        'a positive integer or null'
+    """
+
+    doc: str
+    choices: Optional[tuple[Any, ...]] = None
+    low: Optional[float] = None
+    high: Optional[float] = None
+    low_open: bool = False
+    high_open: bool = False
+    unit: str = ""  # "a number of <unit> > 0"
+    hint: str = ""  # appended to the message in parentheses
+    resumable: bool = False  # a resumed run may change it (run control, not the experiment)
+    allowed: Optional[str] = None  # the message's "must be ..." text, when `accept` decides
+    accept: Optional[Callable[[Any], bool]] = None  # a custom test of the value
+    type: Any = None
+    nullable: bool = False
+
+    def allows(self, value: Any) -> bool:
+        """Whether ``value`` is a valid value of the field."""
+        if value is None and (self.nullable or self.choices is not None):
+            return self.choices is None or None in self.choices
+        if self.choices is not None:
+            try:
+                return value in self.choices
+            except TypeError:
+                return False
+        if self.accept is not None:
+            return self.accept(value)
+        if self.type is bool or self.type is str:
+            return isinstance(value, self.type)
+        if not (is_int(value) if self.type is int else is_number(value)):
+            return False
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        return self.high is None or (value < self.high if self.high_open else value <= self.high)
+
+    def describe(self) -> str:
+        """The allowed values, as the error message words them (``"a positive integer"``)."""
+        if self.allowed is not None:
+            text = self.allowed
+        elif self.choices is not None:
+            text = f"one of {self.choices}"
+        elif self.type is bool:
+            text = "true or false"
+        elif self.type is str:
+            text = "a string"
+        elif self.low is not None and self.high is not None:
+            left = "(" if self.low_open else "["
+            right = ")" if self.high_open else "]"
+            kind = "an integer " if self.type is int else ""
+            text = f"{kind}in {left}{self.low:g}, {self.high:g}{right}"
+        elif self.type is int and self.low == 1 and not self.low_open and self.high is None:
+            text = "a positive integer"
+        else:
+            noun = "an integer" if self.type is int else "a number"
+            if self.unit:
+                noun += f" of {self.unit}"
+            if self.low is not None:
+                text = f"{noun} {'>' if self.low_open else '>='} {self.low:g}"
+            elif self.high is not None:
+                text = f"{noun} {'<' if self.high_open else '<='} {self.high:g}"
+            else:
+                text = noun
+        if self.hint:
+            text += f" ({self.hint})"
+        if self.nullable and self.choices is None:
+            text += " or null"
+        return text
+
+
+def setting(
+    default: Any,
+    doc: str,
+    *,
+    choices: Optional[tuple[Any, ...]] = None,
+    low: Optional[float] = None,
+    high: Optional[float] = None,
+    low_open: bool = False,
+    high_open: bool = False,
+    unit: str = "",
+    hint: str = "",
+    resumable: bool = False,
+    allowed: Optional[str] = None,
+    accept: Optional[Callable[[Any], bool]] = None,
+) -> Any:
+    """A dataclass field with its default and its :class:`Setting` (in ``field.metadata``).
+
+    OmegaConf and Hydra see an ordinary field with a default; :func:`validate` and
+    :func:`check_resumable` read the setting.
+
+    Examples:
+        >>> @dataclass
+        ... class Demo:
+        ...     steps: int = setting(10, "steps per rollout", low=1)
+        >>> Demo().steps, fields(Demo)[0].metadata["setting"].doc
+        (10, 'steps per rollout')
+    """
+    spec = Setting(
+        doc=doc,
+        choices=None if choices is None else tuple(choices),
+        low=low,
+        high=high,
+        low_open=low_open,
+        high_open=high_open,
+        unit=unit,
+        hint=hint,
+        resumable=resumable,
+        allowed=allowed,
+        accept=accept,
+    )
+    return field(default=default, metadata={"setting": spec})
+
+
+def _is_device(value: Any) -> bool:
+    return isinstance(value, str) and (
+        value in ("cpu", "cuda", "auto") or value.startswith("cuda:")
+    )
 
 
 @dataclass
@@ -60,19 +234,38 @@ class EnvConfig:
         env.name is 'axes' (half-random Axes), got 'x>0'
     """
 
-    name: str = "axes"  # axes | reacher | doom
-    variant: str = "hard"  # easy | hard (Axes, Reacher)
-    goals: str = "train"  # train | test (transfer uses the test goals)
-    num_envs: int = 64  # batch size of the (natively batched) env
-    max_steps: int = 25  # episode time limit (Axes: 25, Reacher: 150)
-    parallel: bool = (
-        False  # doom with num_envs > 1: ParallelEnv (one process each) instead of SerialEnv
+    name: str = setting("axes", "the environment", choices=ENV_NAMES)
+    variant: str = setting("hard", "observation variant (Axes, Reacher)", choices=VARIANTS)
+    goals: str = setting(
+        "train", "goal set the episodes draw from (transfer: test)", choices=GOAL_SETS
     )
-    random_region: Optional[str] = None  # Axes only: null | "x>0" (half-random Axes, Section 4.5)
-    random_prob: float = 0.5  # probability that an action in the random region is replaced
+    num_envs: int = setting(64, "batch size of the (natively batched) env", low=1)
+    max_steps: int = setting(25, "episode time limit (Axes: 25, Reacher: 150)", low=1)
+    parallel: bool = setting(
+        False, "doom with num_envs > 1: ParallelEnv (one process each) instead of SerialEnv"
+    )
+    random_region: Optional[str] = setting(
+        None, "Axes only: the half-random region (Section 4.5)", choices=RANDOM_REGIONS
+    )
+    random_prob: float = setting(
+        0.5, "probability that an action in the random region is replaced", low=0, high=1
+    )
     # fault tolerance (torchrl_sosf.envs.RestartingEnv): rebuild a crashed / hung simulator
-    max_restarts: int = 100  # give up (re-raise) after this many restarts; 0: no wrapper
-    step_timeout: Optional[float] = None  # seconds before a step/reset counts as hung (None: never)
+    max_restarts: int = setting(
+        100,
+        "give up (re-raise) after this many simulator restarts; 0: no wrapper",
+        low=0,
+        hint="0: no restarts",
+        resumable=True,
+    )
+    step_timeout: Optional[float] = setting(
+        None,
+        "seconds before a step/reset counts as hung (None: never)",
+        low=0,
+        low_open=True,
+        unit="seconds",
+        resumable=True,
+    )
 
 
 @dataclass
@@ -90,22 +283,33 @@ class ModelConfig:
         (0: linear SF, 1: second-order), got -1.0
     """
 
-    name: str = "second_order"
-    beta: float = 1.0
-    feature_dim: int = 8  # z
-    z_factor: int = (
-        1  # psi / Lambda hidden width = z_factor * z (1: the paper's 2,100 params on Axes)
+    name: str = setting(
+        "second_order",
+        "label of the run; on Doom 'linear' / 'second_order' pick the conv preset (else beta)",
     )
-    num_hidden: int = 2  # hidden layers of the psi / Lambda pathways
-    rank: Optional[int] = None  # inner dim f of A = L R^T (None: f = z)
-    encoder_activation: str = "relu"  # relu | tanh | elu | none
-    # 0: one-layer encoder Linear(obs, z) (Section 4's weak encoder); k > 0: one ReLU
-    # hidden layer of k x the observation size before it (Appendix D: "double the raw state size")
-    encoder_hidden_factor: int = 0
-    reconstruction: bool = True  # decoder + reconstruction loss
-    # pixel (Doom) model only: "dqn" strides (4, 2, 1) or "one" (stride 1 everywhere,
-    # the reading of Appendix D.3 that matches the paper's 343M parameters)
-    conv_strides: str = "dqn"
+    beta: float = setting(
+        1.0, "weight of the second-order term", low=0, hint="0: linear SF, 1: second-order"
+    )
+    feature_dim: int = setting(8, "z, the number of features phi", low=1)
+    z_factor: int = setting(
+        1, "psi / Lambda hidden width = z_factor * z (1: the paper's 2,100 params on Axes)", low=1
+    )
+    num_hidden: int = setting(2, "hidden layers of the psi / Lambda pathways", low=0)
+    rank: Optional[int] = setting(None, "inner dim f of A = L R^T (None: f = z)", low=1)
+    encoder_activation: str = setting("relu", "non-linearity on phi", choices=tuple(ACTIVATIONS))
+    encoder_hidden_factor: int = setting(
+        0,
+        "0: one-layer encoder Linear(obs, z) (Section 4's weak encoder); k > 0: one ReLU "
+        "hidden layer of k x the observation size before it (Appendix D)",
+        low=0,
+    )
+    reconstruction: bool = setting(True, "decoder + reconstruction loss")
+    conv_strides: str = setting(
+        "dqn",
+        "pixel (Doom) model: 'dqn' strides (4, 2, 1), or 'one' (stride 1 everywhere, the "
+        "reading of Appendix D.3 that matches the paper's 343M parameters)",
+        choices=("dqn", "one"),
+    )
 
 
 @dataclass
@@ -122,8 +326,8 @@ class LossConfig:
         ('l2', 'l1', 'smooth_l1'), got 'huber'
     """
 
-    gamma: float = 0.99
-    loss_function: str = "l2"  # l2 | l1 | smooth_l1
+    gamma: float = setting(0.99, "discount", low=0, high=1, high_open=True)
+    loss_function: str = setting("l2", "TD loss of every term", choices=LOSS_FUNCTIONS)
 
 
 @dataclass
@@ -142,16 +346,24 @@ class OptimConfig:
 
     # Appendix D.1 uses 2.5e-4 (with far more frames); 1e-3 reaches the same scores
     # within this default budget of 300k frames (docs/concepts.md#hyper-parameters).
-    lr: float = 1e-3
-    adam_eps: float = 1e-8
-    fused: bool = True  # fused Adam kernel: many small parameter tensors, less Python per step
-    batch_size: int = 256
-    updates_per_batch: int = 32  # gradient steps per collected batch (1 per 32 frames)
+    lr: float = setting(1e-3, "Adam learning rate", low=0, low_open=True)
+    adam_eps: float = setting(1e-8, "Adam epsilon", low=0, low_open=True)
+    fused: bool = setting(
+        True, "fused Adam kernel: many small parameter tensors, less Python per step"
+    )
+    batch_size: int = setting(256, "transitions per gradient step", low=1)
+    updates_per_batch: int = setting(
+        32, "gradient steps per collected batch (1 per 32 frames)", low=1
+    )
     # "joint": one optimiser on the sum of the four losses (the gradient routing
     # keeps psi/Lambda losses off the encoder either way);
     # "alternating": (psi, Lambda) and (encoder, decoder, o, A) take turns (Section 3.2).
-    update_scheme: str = "joint"
-    max_grad_norm: Optional[float] = 10.0
+    update_scheme: str = setting(
+        "joint", "one optimiser, or two taking turns", choices=("alternating", "joint")
+    )
+    max_grad_norm: Optional[float] = setting(
+        10.0, "gradient-norm clip per loss group (None: no clipping)", low=0, low_open=True
+    )
 
 
 @dataclass
@@ -167,9 +379,18 @@ class TargetConfig:
         torchrl_sosf.experiments.config.ConfigError: target.tau must be in (0, 1), got 1.0
     """
 
-    kind: str = "soft"  # soft | hard
-    period_frames: int = 25_000  # hard: copy online -> target every this many frames
-    tau: float = 0.01  # soft: target <- (1 - tau) * target + tau * online, every update
+    kind: str = setting("soft", "Polyak averaging or periodic copy", choices=("hard", "soft"))
+    period_frames: int = setting(
+        25_000, "hard: copy online -> target every this many frames", low=1
+    )
+    tau: float = setting(
+        0.01,
+        "soft: target <- (1 - tau) * target + tau * online, every update",
+        low=0,
+        high=1,
+        low_open=True,
+        high_open=True,
+    )
 
 
 @dataclass
@@ -187,15 +408,25 @@ class CollectorConfig:
         multiple of env.num_envs (64), got 1000
     """
 
-    total_frames: int = 300_000
-    frames_per_batch: int = 1_024  # = num_envs x steps per env per batch
-    init_random_frames: int = 5_000  # frames collected before the first update (eps is ~1 then)
-    # single: one in-process Collector; multi_sync / multi_async: Collector(num_collectors=N)
-    # worker processes; ray: Collector(backend="ray") (needs the `ray` extra)
-    backend: str = "single"
-    num_workers: int = 2  # collector processes of the multi_* / ray backends
-    ray_address: Optional[str] = (
-        None  # ray: None starts a local cluster, else ray.init(address=...)
+    total_frames: int = setting(
+        300_000, "frames of the run (may grow when a run is resumed)", low=1, resumable=True
+    )
+    frames_per_batch: int = setting(1_024, "= num_envs x steps per env per batch", low=1)
+    init_random_frames: int = setting(
+        5_000, "frames collected before the first update (eps is ~1 then)", low=0
+    )
+    backend: str = setting(
+        "single",
+        "single: one in-process Collector; multi_sync / multi_async: Collector("
+        "num_collectors=N) worker processes; ray: Collector(backend='ray') (the `ray` extra)",
+        choices=COLLECTOR_BACKENDS,
+        resumable=True,
+    )
+    num_workers: int = setting(
+        2, "collector processes of the multi_* / ray backends", low=1, resumable=True
+    )
+    ray_address: Optional[str] = setting(
+        None, "ray: None starts a local cluster, else ray.init(address=...)", resumable=True
     )
 
 
@@ -214,16 +445,25 @@ class ExplorationConfig:
         exploration.eps_init (epsilon only decays), got 0.1
     """
 
-    # egreedy | lambda_uniform | lambda_gaussian | lambda_per_entry (LambdaNoiseExploration,
-    # Section 4.6) | variance_bonus (VarianceBonusExploration, docs/exploration.md)
-    kind: str = "egreedy"
-    eps_init: float = 1.0
-    eps_end: float = 0.1  # Appendix D.1 (Axes); 0.05 on Reacher
-    annealing_frames: int = 250_000  # Appendix D (all kinds anneal over this many frames)
-    alpha_init: float = 2.0  # lambda_*: noise scale of eps in Lambda_hat = (1 + eps) Lambda
-    alpha_end: float = 0.1
-    kappa_init: float = 1.0  # variance_bonus: weight of the reward-std bonus
-    kappa_end: float = 0.0
+    kind: str = setting(
+        "egreedy",
+        "egreedy, lambda_* (LambdaNoiseExploration, Section 4.6) or variance_bonus "
+        "(VarianceBonusExploration, docs/exploration.md)",
+        choices=EXPLORATION_KINDS,
+    )
+    eps_init: float = setting(1.0, "epsilon at the start", low=0, high=1)
+    eps_end: float = setting(
+        0.1, "epsilon at the end (Appendix D.1, Axes; 0.05 on Reacher)", low=0, high=1
+    )
+    annealing_frames: int = setting(
+        250_000, "all kinds anneal over this many frames (Appendix D)", low=1
+    )
+    alpha_init: float = setting(
+        2.0, "lambda_*: noise scale of eps in Lambda_hat = (1 + eps) Lambda", low=0
+    )
+    alpha_end: float = setting(0.1, "lambda_*: the noise scale at the end", low=0)
+    kappa_init: float = setting(1.0, "variance_bonus: weight of the reward-std bonus", low=0)
+    kappa_end: float = setting(0.0, "variance_bonus: the weight at the end", low=0)
 
 
 @dataclass
@@ -240,7 +480,12 @@ class BufferConfig:
         got 0
     """
 
-    size: int = 100_000  # uniform sampling: PrioritizedSampler is unavailable with torch 2.13
+    size: int = setting(
+        100_000,
+        "capacity in transitions (uniform sampling: PrioritizedSampler is unavailable with "
+        "torch 2.13)",
+        low=1,
+    )
 
 
 @dataclass
@@ -257,9 +502,11 @@ class EvalConfig:
         integer >= 0, got -1
     """
 
-    interval_frames: int = 25_000  # greedy evaluation every this many frames (0: off)
-    num_envs: int = 64
-    steps: int = 100  # steps per env of each evaluation rollout
+    interval_frames: int = setting(
+        25_000, "greedy evaluation every this many frames (0: only the final one)", low=0
+    )
+    num_envs: int = setting(64, "copies of the env in an evaluation rollout", low=1)
+    steps: int = setting(100, "steps per env of each evaluation rollout", low=1)
 
 
 @dataclass
@@ -276,9 +523,11 @@ class LoggerConfig:
         ('csv', 'tensorboard', 'wandb', 'none'), got 'mlflow'
     """
 
-    backend: str = "csv"  # csv | tensorboard | wandb | none
-    project: str = "torchrl-sosf"
-    wandb_mode: str = "offline"
+    backend: str = setting("csv", "the TorchRL logger", choices=LOGGER_BACKENDS, resumable=True)
+    project: str = setting("torchrl-sosf", "wandb project", resumable=True)
+    wandb_mode: str = setting(
+        "offline", "WANDB_MODE", choices=("offline", "online", "disabled"), resumable=True
+    )
 
 
 @dataclass
@@ -298,10 +547,12 @@ class TransferConfig:
         a training checkpoint when mode=transfer, got None
     """
 
-    checkpoint: Optional[str] = None  # path to a training run's checkpoint.pt
-    init_value: float = 0.1  # o, L, R re-initialised to this constant
-    init_noise: float = 0.0  # optional noise that breaks the L/R symmetry
-    lr_factor: float = 2.0
+    checkpoint: Optional[str] = setting(None, "path to a training run's checkpoint.pt")
+    init_value: float = setting(0.1, "o, L, R re-initialised to this constant")
+    init_noise: float = setting(0.0, "optional noise that breaks the L/R symmetry", low=0)
+    lr_factor: float = setting(
+        2.0, "transfer learning rate = lr_factor * optim.lr", low=0, low_open=True
+    )
 
 
 @dataclass
@@ -337,74 +588,80 @@ class TrainConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     transfer: TransferConfig = field(default_factory=TransferConfig)
-    mode: str = "train"  # train | transfer
-    seed: int = 0
-    device: str = "cpu"  # cpu | cuda | cuda:N | auto
-    output_dir: Optional[str] = None  # None: Hydra's run dir, else runs/<time>
-    metric_window: int = (
-        1_000  # "mean reward per step over the last N steps" (episode returns: N steps per env)
+    mode: str = setting("train", "train, or transfer (Appendix E)", choices=("train", "transfer"))
+    seed: int = setting(0, "seed of torch, the envs and the collector", low=0)
+    device: str = setting(
+        "cpu",
+        "cpu | cuda | cuda:N | auto",
+        allowed="one of 'cpu', 'cuda', 'cuda:N', 'auto'",
+        accept=_is_device,
+        resumable=True,
     )
-    progress: bool = True  # tqdm progress bar
-    progress_position: int = 0  # tqdm row, when several runs share a terminal
-    checkpoint_interval_frames: int = 50_000
-    resume: bool = False  # continue the run in output_dir from its checkpoint (fresh start if none)
-    on_nonfinite: str = (
-        "stop"  # non-finite loss / gradient: stop (keep the last good checkpoint) | skip the batch
+    output_dir: Optional[str] = setting(
+        None, "None: Hydra's run dir, else runs/<time>", resumable=True
+    )
+    metric_window: int = setting(
+        1_000,
+        "mean reward per step over the last N steps (episode returns: N steps per env)",
+        low=1,
+    )
+    progress: bool = setting(True, "tqdm progress bar", resumable=True)
+    progress_position: int = setting(
+        0, "tqdm row, when several runs share a terminal", low=0, resumable=True
+    )
+    checkpoint_interval_frames: int = setting(
+        50_000, "write checkpoint.pt every this many frames", low=1, resumable=True
+    )
+    resume: bool = setting(
+        False,
+        "continue the run in output_dir from its checkpoint (fresh start if none)",
+        resumable=True,
+    )
+    on_nonfinite: str = setting(
+        "stop",
+        "non-finite loss / gradient: stop (keep the last good checkpoint) | skip the batch",
+        choices=("stop", "skip"),
+        resumable=True,
     )
 
 
-_CHOICES: dict[str, tuple[Any, ...]] = {
-    "env.name": ("axes", "reacher", "doom"),
-    "env.variant": ("easy", "hard"),
-    "env.goals": ("train", "test"),
-    "model.encoder_activation": ("relu", "tanh", "elu", "none"),
-    "model.conv_strides": ("dqn", "one"),
-    "loss.loss_function": ("l2", "l1", "smooth_l1"),
-    "optim.update_scheme": ("alternating", "joint"),
-    "target.kind": ("hard", "soft"),
-    "logger.backend": ("csv", "tensorboard", "wandb", "none"),
-    "logger.wandb_mode": ("offline", "online", "disabled"),
-    "mode": ("train", "transfer"),
-    "env.random_region": (None, "x>0"),
-    "exploration.kind": (
-        "egreedy",
-        "lambda_uniform",
-        "lambda_gaussian",
-        "lambda_per_entry",
-        "variance_bonus",
-    ),
-}
+def settings(cls: type = TrainConfig) -> dict[str, Setting]:
+    """Every field of a config dataclass, by dotted path, with its declared :class:`Setting`.
 
-_POSITIVE_INTS = (
-    "env.num_envs",
-    "env.max_steps",
-    "model.feature_dim",
-    "model.z_factor",
-    "optim.batch_size",
-    "optim.updates_per_batch",
-    "target.period_frames",
-    "collector.total_frames",
-    "collector.frames_per_batch",
-    "exploration.annealing_frames",
-    "buffer.size",
-    "eval.num_envs",
-    "eval.steps",
-    "metric_window",
-    "checkpoint_interval_frames",
-)
-_NON_NEGATIVE_INTS = (
-    "model.num_hidden",
-    "model.encoder_hidden_factor",
-    "collector.init_random_frames",
-    "eval.interval_frames",
-)
-_UNIT_INTERVAL = ("exploration.eps_init", "exploration.eps_end", "env.random_prob")
-# run control: resume, numerical guards, collector backends, env restarts
-_RUN_CHOICES: dict[str, tuple[Any, ...]] = {
-    "collector.backend": ("single", "multi_sync", "multi_async", "ray"),
-    "on_nonfinite": ("stop", "skip"),
-}
-_BOOLS = ("resume", "env.parallel")
+    Sub-configs (dataclass-typed fields) are walked; ``type`` and ``nullable`` are read
+    from the annotations. A field declared without :func:`setting` is an error, so no
+    field goes unchecked.
+
+    Examples:
+        >>> specs = settings()
+        >>> specs["env.variant"].choices, specs["env.variant"].doc
+        (('easy', 'hard'), 'observation variant (Axes, Reacher)')
+        >>> sorted(path for path, spec in specs.items() if spec.resumable)[:3]
+        ['checkpoint_interval_frames', 'collector.backend', 'collector.num_workers']
+    """
+    return dict(_settings(cls))
+
+
+@functools.cache
+def _settings(cls: type) -> dict[str, Setting]:
+    hints = typing.get_type_hints(cls)
+    out: dict[str, Setting] = {}
+    for f in fields(cls):
+        hint = hints[f.name]
+        if is_dataclass(hint):
+            out.update({f"{f.name}.{k}": v for k, v in _settings(hint).items()})
+            continue
+        spec = f.metadata.get("setting")
+        if spec is None:
+            raise TypeError(
+                f"{cls.__name__}.{f.name} has no setting(): declare it as "
+                f"`{f.name}: ... = setting(default, doc, ...)`"
+            )
+        args = typing.get_args(hint)
+        nullable = type(None) in args
+        base = next(a for a in args if a is not type(None)) if nullable else hint
+        out[f.name] = dataclasses.replace(spec, type=base, nullable=nullable)
+    return out
 
 
 def _get(cfg: Any, path: str) -> Any:
@@ -414,16 +671,11 @@ def _get(cfg: Any, path: str) -> Any:
     return value
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
 def validate(cfg: Any) -> None:
     """Checks ranges and choices of a :class:`TrainConfig` (or an equivalent DictConfig).
+
+    Each field is checked against its :func:`setting`, in declaration order; then the
+    constraints between fields.
 
     Raises:
         ConfigError: naming the first bad field, its allowed values and the value got.
@@ -441,47 +693,14 @@ def validate(cfg: Any) -> None:
     def fail(path: str, allowed: str) -> None:
         raise ConfigError(f"{path} must be {allowed}, got {_get(cfg, path)!r}")
 
-    for path, choices in _CHOICES.items():
-        if _get(cfg, path) not in choices:
-            fail(path, f"one of {choices}")
-    for path in _POSITIVE_INTS:
-        value = _get(cfg, path)
-        if not _is_int(value) or value <= 0:
-            fail(path, "a positive integer")
-    for path in _NON_NEGATIVE_INTS:
-        value = _get(cfg, path)
-        if not _is_int(value) or value < 0:
-            fail(path, "an integer >= 0")
-    for path in _UNIT_INTERVAL:
-        value = _get(cfg, path)
-        if not _is_number(value) or not 0.0 <= value <= 1.0:
-            fail(path, "in [0, 1]")
-    gamma = _get(cfg, "loss.gamma")
-    if not _is_number(gamma) or not 0.0 <= gamma < 1.0:
-        fail("loss.gamma", "in [0, 1)")
-    beta = _get(cfg, "model.beta")
-    if not _is_number(beta) or beta < 0:
-        fail("model.beta", "a number >= 0 (0: linear SF, 1: second-order)")
-    rank = _get(cfg, "model.rank")
-    if rank is not None and (not _is_int(rank) or rank <= 0):
-        fail("model.rank", "a positive integer or null")
-    for path in ("optim.lr", "optim.adam_eps", "transfer.lr_factor"):
-        value = _get(cfg, path)
-        if not _is_number(value) or value <= 0:
-            fail(path, "a number > 0")
-    grad = _get(cfg, "optim.max_grad_norm")
-    if grad is not None and (not _is_number(grad) or grad <= 0):
-        fail("optim.max_grad_norm", "a number > 0 or null")
-    tau = _get(cfg, "target.tau")
-    if not _is_number(tau) or not 0.0 < tau < 1.0:
-        fail("target.tau", "in (0, 1)")
+    for path, spec in _settings(TrainConfig).items():
+        if not spec.allows(_get(cfg, path)):
+            fail(path, spec.describe())
+
+    # constraints between fields
     if _get(cfg, "exploration.eps_end") > _get(cfg, "exploration.eps_init"):
         fail("exploration.eps_end", "<= exploration.eps_init (epsilon only decays)")
     for name in ("alpha", "kappa"):
-        for end in ("init", "end"):
-            value = _get(cfg, f"exploration.{name}_{end}")
-            if not _is_number(value) or value < 0:
-                fail(f"exploration.{name}_{end}", "a number >= 0")
         if _get(cfg, f"exploration.{name}_end") > _get(cfg, f"exploration.{name}_init"):
             fail(f"exploration.{name}_end", f"<= exploration.{name}_init (it only decays)")
     if _get(cfg, "env.random_region") is not None and _get(cfg, "env.name") != "axes":
@@ -491,27 +710,8 @@ def validate(cfg: Any) -> None:
             "collector.frames_per_batch",
             f"a multiple of env.num_envs ({_get(cfg, 'env.num_envs')})",
         )
-    device = _get(cfg, "device")
-    if not isinstance(device, str) or not (
-        device in ("cpu", "cuda", "auto") or device.startswith("cuda:")
-    ):
-        fail("device", "one of 'cpu', 'cuda', 'cuda:N', 'auto'")
-    for path, choices in _RUN_CHOICES.items():
-        if _get(cfg, path) not in choices:
-            fail(path, f"one of {choices}")
-    for path in _BOOLS:
-        if not isinstance(_get(cfg, path), bool):
-            fail(path, "true or false")
-    workers = _get(cfg, "collector.num_workers")
-    if not _is_int(workers) or workers <= 0:
-        fail("collector.num_workers", "a positive integer")
-    restarts = _get(cfg, "env.max_restarts")
-    if not _is_int(restarts) or restarts < 0:
-        fail("env.max_restarts", "an integer >= 0 (0: no restarts)")
-    timeout = _get(cfg, "env.step_timeout")
-    if timeout is not None and (not _is_number(timeout) or timeout <= 0):
-        fail("env.step_timeout", "a number of seconds > 0 or null")
     backend = _get(cfg, "collector.backend")
+    workers = _get(cfg, "collector.num_workers")
     if backend != "single":
         if _get(cfg, "env.num_envs") % workers:
             fail(
@@ -531,6 +731,55 @@ def validate(cfg: Any) -> None:
             )
     if _get(cfg, "mode") == "transfer" and not _get(cfg, "transfer.checkpoint"):
         fail("transfer.checkpoint", "the path of a training checkpoint when mode=transfer")
+
+
+def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def check_resumable(saved_config: dict, cfg: Any, where: Any) -> None:
+    """Refuses to resume a run whose config differs from the checkpoint's.
+
+    Only the fields declared ``resumable`` (run control: ``resume``, ``progress*``,
+    ``output_dir``, ``collector.total_frames`` / ``backend`` / ``num_workers`` /
+    ``ray_address``, ``checkpoint_interval_frames``, ``on_nonfinite``,
+    ``env.max_restarts`` / ``step_timeout``, ``logger.*``, ``device``) may change.
+
+    Args:
+        saved_config: the checkpoint's config, as :func:`as_dict` wrote it.
+        cfg: the :class:`TrainConfig` of the resumed run.
+        where: the run directory, for the message.
+
+    Raises:
+        ConfigError: naming the first field that differs, with both values.
+
+    Examples:
+        >>> saved = as_dict(TrainConfig())
+        >>> more = TrainConfig()
+        >>> more.collector.total_frames = 600_000  # run control: may grow
+        >>> check_resumable(saved, more, "runs/a")
+        >>> other = TrainConfig(seed=1)
+        >>> check_resumable(saved, other, "runs/a")
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: resume: seed is 1 but the checkpoint in
+        runs/a was written with seed=0; use the same value, or another output_dir for a new run
+    """
+    resumable = {path for path, spec in _settings(TrainConfig).items() if spec.resumable}
+    new = _flat(as_dict(cfg))
+    old = _flat(saved_config)
+    for key in sorted(set(new) | set(old)):
+        if key not in resumable and old.get(key) != new.get(key):
+            raise ConfigError(
+                f"resume: {key} is {new.get(key)!r} but the checkpoint in {where} was written "
+                f"with {key}={old.get(key)!r}; use the same value, or another output_dir for a new run"
+            )
 
 
 def as_dict(cfg: Any) -> dict:

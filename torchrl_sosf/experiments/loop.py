@@ -33,7 +33,14 @@ from torchrl_sosf.experiments.checkpoint import (
     save_checkpoint,
     save_run_checkpoint,
 )
-from torchrl_sosf.experiments.config import ConfigError, ModelConfig, TrainConfig, as_dict, validate
+from torchrl_sosf.experiments.config import (
+    ConfigError,
+    ModelConfig,
+    TrainConfig,
+    as_dict,
+    check_resumable,
+    validate,
+)
 from torchrl_sosf.experiments.episodes import EpisodeReturns
 from torchrl_sosf.modules import count_parameters
 
@@ -167,48 +174,6 @@ class NonFiniteError(FloatingPointError):
     """
 
 
-# run-control fields that may change between a run and its resumption
-_RESUMABLE_CHANGES = (
-    "resume",
-    "progress",
-    "progress_position",
-    "output_dir",
-    "collector.total_frames",
-    "checkpoint_interval_frames",
-    "on_nonfinite",
-    "env.max_restarts",
-    "env.step_timeout",
-    "collector.backend",
-    "collector.num_workers",
-    "collector.ray_address",
-    "logger",
-    "device",
-)
-
-
-def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def _check_resumable(saved: dict, cfg: TrainConfig, where: Path) -> None:
-    new = _flat(as_dict(cfg))
-    old = _flat(saved)
-    for key in sorted(set(new) | set(old)):
-        if any(key == p or key.startswith(p + ".") for p in _RESUMABLE_CHANGES):
-            continue
-        if old.get(key) != new.get(key):
-            raise ConfigError(
-                f"resume: {key} is {new.get(key)!r} but the checkpoint in {where} was written "
-                f"with {key}={old.get(key)!r}; use the same value, or another output_dir for a new run"
-            )
-
-
 def _nonfinite_losses(out: TensorDictBase) -> list[str]:
     return [
         f"{k} ({out[k].item()})"
@@ -314,7 +279,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         if resumed is None:
             tqdm.write(f"[torchrl-sosf] resume: no checkpoint in {output_dir}, starting a new run")
         else:
-            _check_resumable(resumed["config"], cfg, output_dir)
+            check_resumable(resumed["config"], cfg, output_dir)
     torch.manual_seed(cfg.seed)
     device = builders.resolve_device(cfg.device)
     output_dir.mkdir(parents=True, exist_ok=True)

@@ -17,9 +17,9 @@ from torchrl.objectives.utils import distance_loss
 from torchrl_sosf.modules.packed import packed_diagonal, packed_outer
 from torchrl_sosf.modules.value_operator import SFValueOperator
 
-__all__ = ["SecondOrderSFLoss"]
+__all__ = ["SecondOrderSFLoss", "LOSS_FUNCTIONS"]
 
-_LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
+LOSS_FUNCTIONS: tuple[str, ...] = ("l2", "l1", "smooth_l1")
 _REDUCTIONS = ("mean", "sum", "none")
 
 
@@ -162,9 +162,9 @@ class SecondOrderSFLoss(LossModule):
             raise ValueError(f"beta must be >= 0, got {beta}")
         if beta != 0 and value_operator.lambda_head is None:
             raise ValueError(f"beta={beta} needs a lambda_head, but the operator has none")
-        if loss_function not in _LOSS_FUNCTIONS:
+        if loss_function not in LOSS_FUNCTIONS:
             raise ValueError(
-                f"loss_function must be one of {_LOSS_FUNCTIONS}, got {loss_function!r}"
+                f"loss_function must be one of {LOSS_FUNCTIONS}, got {loss_function!r}"
             )
         if reduction not in _REDUCTIONS:
             raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
