@@ -30,6 +30,7 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
+from torchrl_sosf.envs.axes import VARIANTS
 from torchrl_sosf.experiments.config import ConfigError, TrainConfig, as_dict
 
 __all__ = ["ReproduceConfig", "PAPER", "PAPER_AXES", "PAPER_REACHER", "reproduce"]
@@ -81,7 +82,7 @@ class ReproduceConfig:
     environment: str = "axes"  # axes | reacher (`env` is a Hydra config group of train.py)
     output_dir: str = "docs/results/axes"
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
-    variants: list[str] = field(default_factory=lambda: ["easy", "hard"])
+    variants: list[str] = field(default_factory=lambda: list(VARIANTS))
     models: list[str] = field(default_factory=lambda: ["linear", "second_order"])
     workers: int = 2  # parallel runs (each single-threaded)
     train_frames: int = 300_000
@@ -324,7 +325,7 @@ def reproduce(rc: ReproduceConfig) -> Path:
     """Runs every cell and writes the table, curves and raw metrics; returns the table path."""
     if rc.environment not in PAPER:
         raise ConfigError(f"environment must be one of {tuple(PAPER)}, got {rc.environment!r}")
-    for name, allowed in (("variants", ("easy", "hard")), ("models", tuple(MODELS))):
+    for name, allowed in (("variants", VARIANTS), ("models", tuple(MODELS))):
         bad = [v for v in getattr(rc, name) if v not in allowed]
         if bad or not getattr(rc, name):
             raise ConfigError(
