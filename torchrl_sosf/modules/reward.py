@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from torchrl_sosf._validation import check_int
 from torchrl_sosf.modules.packed import packed_trace
 
 __all__ = ["SecondOrderReward"]
@@ -37,12 +38,8 @@ class SecondOrderReward(nn.Module):
 
     def __init__(self, feature_dim: int, rank: int | None = None, *, init_scale: float = 0.1):
         super().__init__()
-        if not isinstance(feature_dim, int) or isinstance(feature_dim, bool) or feature_dim <= 0:
-            raise ValueError(f"feature_dim (z) must be a positive int, got {feature_dim!r}")
-        if rank is None:
-            rank = feature_dim
-        if not isinstance(rank, int) or isinstance(rank, bool) or rank <= 0:
-            raise ValueError(f"rank (f) must be a positive int or None, got {rank!r}")
+        feature_dim = check_int("feature_dim (z)", feature_dim, 1)
+        rank = feature_dim if rank is None else check_int("rank (f)", rank, 1)
         self.feature_dim = feature_dim
         self.rank = rank
         self.o = nn.Parameter(torch.randn(feature_dim) * init_scale)
