@@ -12,6 +12,7 @@ from torchrl_sosf.modules.exploration import (
     VarianceBonusExploration,
     occupancy_covariance,
 )
+from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.models import (
     count_parameters,
     make_sf_mlp,
@@ -29,11 +30,13 @@ from torchrl_sosf.modules.packed import (
     unpack_symmetric,
 )
 from torchrl_sosf.modules.reward import SecondOrderReward
-from torchrl_sosf.modules.value_operator import SFValueOperator
+from torchrl_sosf.modules.value_operator import GreedyQValueModule, SFValueOperator
 
 __all__ = [
     "SecondOrderReward",
     "SFValueOperator",
+    "SFKeys",
+    "GreedyQValueModule",
     "make_sf_mlp",
     "sf_operator_from_encoder",
     "make_sf_conv",

@@ -41,6 +41,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs.transforms import Transform
 
+from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.models import _activation, _positive_int, sf_operator_from_encoder
 from torchrl_sosf.modules.value_operator import SFValueOperator
 
@@ -390,11 +391,26 @@ class PixelReplayTransform(Transform):
     """Replay-buffer transform for pixel observations.
 
     * on ``extend`` (``inv``): drops the policy outputs that the loss recomputes
-      (``phi``, ``psi``, ``lambda``, ``action_value``, ``chosen_action_value``): the
-      packed ``lambda`` alone is ``4 x 32,896`` floats per frame for ``z = 256``;
+      (``keys.recomputable()`` of :class:`~torchrl_sosf.modules.SFKeys`: ``phi``,
+      ``psi``, ``lambda``, ``action_value``, ``chosen_action_value``): the packed
+      ``lambda`` alone is ``4 x 32,896`` floats per frame for ``z = 256``;
     * on ``sample`` (``forward``): converts ``uint8`` pixels (root and ``"next"``)
       to ``float32`` in ``[0, 1]``, so the reconstruction target matches the
       decoder's output scale while the storage keeps ``uint8`` (4x smaller).
+
+    Built on TorchRL's documented ``Transform`` hooks: the pixel keys are its
+    ``in_keys`` and ``_apply_transform`` converts one of them (so ``forward`` and
+    ``_call`` are the base class's, and a missing key is skipped), and
+    ``_inv_call`` drops the keys (the hook that both ``inv`` and a ``Compose``, the
+    replay buffer's wrapper, call).
+
+    Args:
+        pixel_keys (sequence of NestedKey): the pixel entries; their ``"next"``
+            counterparts are converted too. Defaults to ``("pixels",)``.
+        drop_keys (sequence of NestedKey, optional): what ``inv`` drops. Defaults to
+            ``keys.recomputable()``.
+        keys (SFKeys, optional): the policy's keys, e.g. ``model.keys``, from which
+            the default ``drop_keys`` come. Defaults to ``SFKeys()``.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -406,28 +422,25 @@ class PixelReplayTransform(Transform):
         (False, 1.0)
     """
 
-    DROP_KEYS = ("phi", "psi", "lambda", "action_value", "chosen_action_value")
+    DROP_KEYS = SFKeys().recomputable()
 
     def __init__(
         self,
         pixel_keys: Sequence[NestedKey] = ("pixels",),
         drop_keys: Sequence[NestedKey] | None = None,
+        *,
+        keys: SFKeys | None = None,
     ):
-        super().__init__(in_keys=[], out_keys=[])
-        keys = [pixel_keys] if isinstance(pixel_keys, str) else list(pixel_keys)
-        self.pixel_keys = keys + [("next", k) if isinstance(k, str) else ("next", *k) for k in keys]
-        self.drop_keys = list(self.DROP_KEYS if drop_keys is None else drop_keys)
+        keys_ = [pixel_keys] if isinstance(pixel_keys, str) else list(pixel_keys)
+        pixels = keys_ + [("next", k) if isinstance(k, str) else ("next", *k) for k in keys_]
+        super().__init__(in_keys=pixels, out_keys=pixels)
+        self.set_missing_tolerance(True)
+        self.pixel_keys = pixels
+        default = (SFKeys() if keys is None else keys).recomputable()
+        self.drop_keys = list(default if drop_keys is None else drop_keys)
 
-    def inv(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         return tensordict.exclude(*self.drop_keys)
 
-    _inv_call = inv  # what Compose (the buffer's wrapper) calls
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        for key in self.pixel_keys:
-            value = tensordict.get(key, None)
-            if value is not None and value.dtype == torch.uint8:
-                tensordict.set(key, to_float_pixels(value))
-        return tensordict
-
-    _call = forward
+    def _apply_transform(self, value: torch.Tensor) -> torch.Tensor:
+        return to_float_pixels(value) if value.dtype == torch.uint8 else value

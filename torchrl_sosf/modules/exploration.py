@@ -109,11 +109,11 @@ class _AnnealedSFExploration(TensorDictModuleBase):
         end: float,
         annealing_num_steps: int,
         *,
-        psi_key: NestedKey = "psi",
-        lambda_key: NestedKey = "lambda",
-        action_key: NestedKey = "action",
-        action_value_key: NestedKey = "action_value",
-        chosen_action_value_key: NestedKey = "chosen_action_value",
+        psi_key: NestedKey | None = None,
+        lambda_key: NestedKey | None = None,
+        action_key: NestedKey | None = None,
+        action_value_key: NestedKey | None = None,
+        chosen_action_value_key: NestedKey | None = None,
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
@@ -146,12 +146,20 @@ class _AnnealedSFExploration(TensorDictModuleBase):
         # the reference pointing at the copy's own operator.
         self.__dict__["_operator"] = operator
         self.annealing_num_steps = annealing_num_steps
-        self.psi_key, self.lambda_key = psi_key, lambda_key
-        self.action_key = action_key
-        self.action_value_key = action_value_key
-        self.chosen_action_value_key = chosen_action_value_key
-        self.in_keys = [psi_key, lambda_key]
-        self.out_keys = [action_value_key, action_key, chosen_action_value_key]
+        # the operator's keys, with any override given here
+        overrides = {
+            "psi": psi_key,
+            "lambda_": lambda_key,
+            "action": action_key,
+            "action_value": action_value_key,
+            "chosen_action_value": chosen_action_value_key,
+        }
+        self.keys = operator.keys.replace(**{k: v for k, v in overrides.items() if v is not None})
+        # the operator's action selection (GreedyQValueModule: encoding, mask, ties)
+        self.action_selector = operator.make_action_selector(self.keys)
+        k = self.keys
+        self.in_keys = [k.psi, k.lambda_] + ([k.action_mask] if k.action_mask is not None else [])
+        self.out_keys = [k.action_value, k.action, k.chosen_action_value]
         self.register_buffer(f"{name}_init", torch.tensor(init, device=device))
         self.register_buffer(f"{name}_end", torch.tensor(end, device=device))
         self.register_buffer(name, torch.tensor(init, device=device))
@@ -183,19 +191,23 @@ class _AnnealedSFExploration(TensorDictModuleBase):
     ) -> tuple[torch.Tensor, dict]:
         raise NotImplementedError
 
+    # the keys, kept as attributes for compatibility
+    psi_key = property(lambda self: self.keys.psi)
+    lambda_key = property(lambda self: self.keys.lambda_)
+    action_key = property(lambda self: self.keys.action)
+    action_value_key = property(lambda self: self.keys.action_value)
+    chosen_action_value_key = property(lambda self: self.keys.chosen_action_value)
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if exploration_type() not in (ExplorationType.RANDOM, None):
             return tensordict
-        psi = tensordict.get(self.psi_key)
-        packed_lambda = tensordict.get(self.lambda_key)
+        psi = tensordict.get(self.keys.psi)
+        packed_lambda = tensordict.get(self.keys.lambda_)
         action_value, extras = self.explore_values(psi, packed_lambda)
-        action, chosen = self._operator.greedy(action_value)
         for key, value in extras.items():
             tensordict.set(key, value)
-        tensordict.set(self.action_value_key, action_value)
-        tensordict.set(self.action_key, action)
-        tensordict.set(self.chosen_action_value_key, chosen)
-        return tensordict
+        tensordict.set(self.keys.action_value, action_value)
+        return self.action_selector(tensordict)
 
     def extra_repr(self) -> str:
         name = self.annealed_name
@@ -242,7 +254,9 @@ class LambdaNoiseExploration(_AnnealedSFExploration):
 
     Keyword Args:
         psi_key, lambda_key, action_key, action_value_key, chosen_action_value_key
-            (NestedKey): the tensordict keys, defaulting to the operator's.
+            (NestedKey, optional): override the operator's keys (its
+            :class:`~torchrl_sosf.modules.SFKeys`, also the ``action_mask``, which is
+            honoured as by the operator); ``None`` (default) keeps them.
         device (torch.device, optional): device of the ``alpha`` buffers.
 
     Examples:

@@ -206,12 +206,11 @@ def sf_operator_from_encoder(
     )
 
 
-def count_parameters(module: nn.Module, *, beta: float | None = None) -> int:
+def count_parameters(module: nn.Module) -> int:
     """Number of scalar parameters of ``module``.
 
     For an :class:`SFValueOperator` with ``beta == 0`` the ``L``/``R`` factors of
-    ``A`` are not counted (they never affect the linear model); pass ``beta`` to
-    override the operator's own.
+    ``A`` are not counted (they never affect the linear model).
 
     Examples:
         >>> count_parameters(nn.Linear(3, 2))
@@ -219,8 +218,7 @@ def count_parameters(module: nn.Module, *, beta: float | None = None) -> int:
     """
     params = {id(p): p for p in module.parameters()}
     if isinstance(module, SFValueOperator):
-        beta = module.beta if beta is None else beta
-        if beta == 0:
+        if module.beta == 0:
             params.pop(id(module.reward.L), None)
             params.pop(id(module.reward.R), None)
     return sum(p.numel() for p in params.values())

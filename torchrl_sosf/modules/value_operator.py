@@ -9,36 +9,78 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.data import Categorical, Composite, OneHot, Unbounded
+from torchrl.data import Categorical, Composite, OneHot, TensorSpec, Unbounded
+from torchrl.modules import QValueModule
 
+from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.packed import packed_size
 from torchrl_sosf.modules.reward import SecondOrderReward
 
-__all__ = ["SFValueOperator"]
+__all__ = ["SFValueOperator", "GreedyQValueModule"]
 
 _ACTION_SPACES = ("one-hot", "categorical")
+_HEADS = ("psi_head", "lambda_head")
+
+
+class GreedyQValueModule(QValueModule):
+    """TorchRL's ``QValueModule`` that picks exactly one action, also on ties.
+
+    ``QValueModule``'s one-hot action is ``value == value.max()``: on an exact tie
+    (e.g. an untrained model with ``o = 0``) it has several ones, which a one-hot
+    action spec (and an env such as ``ReacherEnv``) rejects. Here the one-hot action
+    is that of ``argmax`` (the first maximal action, as for ``"categorical"``) and
+    ``chosen_action_value`` is gathered at it. Everything else (action masks, specs,
+    keys) is ``QValueModule``'s.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.modules import QValueModule
+        >>> from torchrl_sosf.modules import GreedyQValueModule
+        >>> tie = torch.tensor([[1.0, 3.0, 3.0]])
+        >>> QValueModule("one-hot")(tie)[0].tolist()  # two ones
+        [[0, 1, 1]]
+        >>> action, value, chosen = GreedyQValueModule("one-hot")(tie)
+        >>> action.tolist(), chosen.tolist()
+        ([[0, 1, 0]], [[3.0]])
+    """
+
+    @staticmethod
+    def _one_hot(value: torch.Tensor) -> torch.Tensor:
+        return nn.functional.one_hot(value.argmax(-1), value.shape[-1])
+
+    @staticmethod
+    def _default_action_value(values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        # a gather, not (action * values).sum(): exact, and finite next to masked values
+        return values.gather(-1, action.argmax(-1, keepdim=True))
 
 
 class SFValueOperator(TensorDictModuleBase):
     """Successor-feature Q-value operator, a drop-in for TorchRL's ``QValueActor``.
 
-    Computes, for observations read at ``in_keys``::
+    Composed like ``QValueActor``: the SF heads compute, for observations read at
+    ``in_keys``::
 
         phi    = encoder(observation)                      [..., z]
-        psi    = psi_head(phi)                             [..., A, z]
-        lambda = lambda_head(phi)                          [..., A, z(z+1)/2]  (packed)
+        psi    = psi_head(phi.detach())                    [..., A, z]
+        lambda = lambda_head(phi.detach())                 [..., A, z(z+1)/2]  (packed)
         action_value = psi^T o + beta * tr(A Lambda)       [..., A]
-        action = one-hot argmax of action_value            [..., A]
-        chosen_action_value = max of action_value          [..., 1]
 
-    and writes all of them into the tensordict. It can be placed wherever TorchRL
-    expects a ``QValueActor``: as a collector policy, followed by an
-    ``EGreedyModule`` in a ``TensorDictSequential``, or wrapped by
-    :class:`~torchrl_sosf.objectives.SecondOrderSFLoss`.
+    and a :class:`GreedyQValueModule` (TorchRL's ``QValueModule``, one action on
+    ties) turns ``action_value`` into::
 
-    The heads receive ``phi.detach()`` when ``detach_features`` is ``True``
-    (default), so no TD loss on ``psi`` or ``Lambda`` can change the encoder
-    (Section 3.2 of the paper).
+        action = one-hot (or categorical) argmax of action_value
+        chosen_action_value = action_value of that action   [..., 1]
+
+    All of them are written into the tensordict, at the keys of :attr:`keys`
+    (an :class:`~torchrl_sosf.modules.SFKeys`, changed with :meth:`set_keys`). With
+    an ``action_mask`` key, masked actions are never chosen (``QValueModule``
+    semantics: their ``action_value`` is written as the dtype's lowest value). The
+    operator can be placed wherever TorchRL expects a ``QValueActor``: as a
+    collector policy, followed by an ``EGreedyModule`` in a ``TensorDictSequential``,
+    or wrapped by :class:`~torchrl_sosf.objectives.SecondOrderSFLoss`.
+
+    The heads always receive ``phi.detach()``, so no TD loss on ``psi`` or
+    ``Lambda`` can change the encoder (Section 3.2 of the paper).
 
     Args:
         encoder (nn.Module): maps the ``in_keys`` tensors to features ``phi``
@@ -60,7 +102,9 @@ class SFValueOperator(TensorDictModuleBase):
             this order. Defaults to ``("observation",)``; a nested key goes inside a
             list, e.g. ``[("agent", "observation")]``.
         action_space (str): ``"one-hot"`` (default) or ``"categorical"``.
-        detach_features (bool): feed the heads with ``phi.detach()``. Defaults to ``True``.
+        action_mask_key (NestedKey, optional): boolean mask [..., A] of the allowed
+            actions, as ``QValueActor(action_mask_key=...)``. Defaults to ``None``
+            (no mask).
 
     Examples:
         >>> import torch
@@ -80,6 +124,10 @@ class SFValueOperator(TensorDictModuleBase):
         (torch.Size([7, 2, 3]), torch.Size([7, 2, 6]), torch.Size([7, 2]))
         >>> td["action"].sum(-1).unique().tolist()
         [1]
+        >>> op.set_keys(action_mask="mask")  # only action 1 is allowed
+        >>> td = op(td.set("mask", torch.tensor([[False, True]]).expand(7, 2)))
+        >>> td["action"].argmax(-1).unique().tolist()
+        [1]
     """
 
     def __init__(
@@ -94,7 +142,7 @@ class SFValueOperator(TensorDictModuleBase):
         decoder: nn.Module | None = None,
         in_keys: Sequence[NestedKey] = ("observation",),
         action_space: str = "one-hot",
-        detach_features: bool = True,
+        action_mask_key: NestedKey | None = None,
     ) -> None:
         super().__init__()
         if not isinstance(num_actions, int) or isinstance(num_actions, bool) or num_actions <= 0:
@@ -122,20 +170,50 @@ class SFValueOperator(TensorDictModuleBase):
         self.feature_dim = reward.feature_dim
         self.beta = beta
         self.action_space = action_space
-        self.detach_features = detach_features
+        self.observation_keys = in_keys
+        self.set_keys(action_mask=action_mask_key)
 
-        self.in_keys = in_keys
-        out_keys: list[NestedKey] = ["phi", "psi"]
-        if beta != 0:
-            out_keys.append("lambda")
-        out_keys += ["action_value", "action", "chosen_action_value"]
-        self.out_keys = out_keys
+    # -- keys -------------------------------------------------------------------
+    def set_keys(self, **keys: NestedKey | None) -> None:
+        """Renames the entries the operator writes (and the action mask it reads).
 
-        action_spec = OneHot(num_actions) if action_space == "one-hot" else Categorical(num_actions)
-        self._spec = Composite(
-            action=action_spec,
-            action_value=Unbounded(num_actions),
-            chosen_action_value=Unbounded(1),
+        Keyword names are the fields of :class:`~torchrl_sosf.modules.SFKeys`
+        (``phi``, ``psi``, ``lambda_``, ``action_value``, ``action``,
+        ``chosen_action_value``, ``action_mask``); exploration modules built after
+        the call follow the new keys. The observation keys are ``in_keys`` of the
+        constructor.
+        """
+        self.keys = getattr(self, "keys", SFKeys()).replace(**keys)
+        k = self.keys
+        self.in_keys = list(self.observation_keys)
+        if k.action_mask is not None:
+            self.in_keys.append(k.action_mask)
+        out_keys: list[NestedKey] = [k.phi, k.psi]
+        if self.beta != 0:
+            out_keys.append(k.lambda_)
+        self.out_keys = out_keys + [k.action_value, k.action, k.chosen_action_value]
+        spec = Composite()
+        spec[k.action] = self.action_spec_leaf()
+        spec[k.action_value] = Unbounded(self.num_actions)
+        spec[k.chosen_action_value] = Unbounded(1)
+        self._spec = spec
+        self.qvalue = self.make_action_selector(k)
+
+    def action_spec_leaf(self) -> TensorSpec:
+        """``OneHot(A)`` or ``Categorical(A)``, following ``action_space``."""
+        n = self.num_actions
+        return OneHot(n) if self.action_space == "one-hot" else Categorical(n)
+
+    def make_action_selector(self, keys: SFKeys | None = None) -> GreedyQValueModule:
+        """The :class:`GreedyQValueModule` that reads ``keys.action_value`` (and the
+        mask) and writes the action entries; exploration modules use one too."""
+        keys = self.keys if keys is None else keys
+        return GreedyQValueModule(
+            self.action_space,
+            action_value_key=keys.action_value,
+            action_mask_key=keys.action_mask,
+            out_keys=[keys.action, keys.action_value, keys.chosen_action_value],
+            spec=self.action_spec_leaf(),
         )
 
     @property
@@ -146,7 +224,7 @@ class SFValueOperator(TensorDictModuleBase):
     @property
     def action_spec(self):
         """Spec of the ``action`` entry, e.g. for ``EGreedyModule(spec=...)``."""
-        return self._spec["action"]
+        return self._spec[self.keys.action]
 
     @property
     def packed_lambda_size(self) -> int:
@@ -161,8 +239,8 @@ class SFValueOperator(TensorDictModuleBase):
             shapes = [tuple(o.shape) for o in observations]
             raise ValueError(
                 f"the encoder could not process observations of shape {shapes} read "
-                f"from in_keys={self.in_keys}: {err}. Check that the observation size "
-                "matches the encoder's input size (e.g. the env variant and the model "
+                f"from in_keys={self.observation_keys}: {err}. Check that the observation "
+                "size matches the encoder's input size (e.g. the env variant and the model "
                 "observation_dim)."
             ) from err
         if phi.shape[-1] != self.feature_dim:
@@ -172,29 +250,42 @@ class SFValueOperator(TensorDictModuleBase):
             )
         return phi
 
-    def _reshape_head(self, out: torch.Tensor, width: int, name: str, lead: torch.Size):
-        if out.shape[len(lead) :] == (self.num_actions, width):
+    def reshape_head(self, out: torch.Tensor, head: str, batch_shape: torch.Size) -> torch.Tensor:
+        """A head's raw output as ``[*batch_shape, A, width]`` (``width`` = z or z(z+1)/2).
+
+        ``head`` is ``"psi_head"`` or ``"lambda_head"``; its output may be
+        ``[*batch_shape, A * width]`` or already ``[*batch_shape, A, width]``, where
+        ``batch_shape`` is that of ``phi`` without its last dim. The loss applies it
+        to the outputs of the lagged (target) copies of the heads.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_sosf.modules import make_sf_mlp
+            >>> op = make_sf_mlp(4, num_actions=2, feature_dim=3)
+            >>> op.reshape_head(torch.zeros(5, 2 * 6), "lambda_head", torch.Size([5])).shape
+            torch.Size([5, 2, 6])
+        """
+        if head not in _HEADS:
+            raise ValueError(f"head must be one of {_HEADS}, got {head!r}")
+        width = self.feature_dim if head == "psi_head" else self.packed_lambda_size
+        if out.shape[len(batch_shape) :] == (self.num_actions, width):
             return out
         if out.shape[-1] == self.num_actions * width:
             return out.unflatten(-1, (self.num_actions, width))
         raise ValueError(
-            f"{name} must output [..., {self.num_actions} * {width}] or "
+            f"{head} must output [..., {self.num_actions} * {width}] or "
             f"[..., {self.num_actions}, {width}], got {tuple(out.shape)}"
         )
 
     def successor_features(self, phi: torch.Tensor) -> torch.Tensor:
-        """``psi`` [..., A, z]."""
-        inp = phi.detach() if self.detach_features else phi
-        return self._reshape_head(self.psi_head(inp), self.feature_dim, "psi_head", phi.shape[:-1])
+        """``psi`` [..., A, z], from ``phi.detach()``."""
+        return self.reshape_head(self.psi_head(phi.detach()), "psi_head", phi.shape[:-1])
 
     def second_moments(self, phi: torch.Tensor) -> torch.Tensor:
-        """Packed ``Lambda`` [..., A, z(z+1)/2]."""
+        """Packed ``Lambda`` [..., A, z(z+1)/2], from ``phi.detach()``."""
         if self.lambda_head is None:
             raise RuntimeError("this operator has no lambda_head (beta=0)")
-        inp = phi.detach() if self.detach_features else phi
-        return self._reshape_head(
-            self.lambda_head(inp), self.packed_lambda_size, "lambda_head", phi.shape[:-1]
-        )
+        return self.reshape_head(self.lambda_head(phi.detach()), "lambda_head", phi.shape[:-1])
 
     def action_values(
         self,
@@ -206,27 +297,15 @@ class SFValueOperator(TensorDictModuleBase):
         beta = self.beta if beta is None else beta
         return self.reward.value(psi, packed_lambda, beta)
 
-    def greedy(self, action_value: torch.Tensor):
-        """``(action, chosen_action_value)`` of the argmax, in the operator's action space."""
-        index = action_value.argmax(-1)
-        chosen = action_value.gather(-1, index.unsqueeze(-1))
-        if self.action_space == "one-hot":
-            action = nn.functional.one_hot(index, self.num_actions)
-        else:
-            action = index
-        return action, chosen
-
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        phi = self.features(*(tensordict.get(key) for key in self.in_keys))
+        k = self.keys
+        phi = self.features(*(tensordict.get(key) for key in self.observation_keys))
         psi = self.successor_features(phi)
-        packed_lambda = self.second_moments(phi) if self.beta != 0 else None
-        action_value = self.action_values(psi, packed_lambda)
-        action, chosen = self.greedy(action_value)
-        tensordict.set("phi", phi)
-        tensordict.set("psi", psi)
-        if packed_lambda is not None:
-            tensordict.set("lambda", packed_lambda)
-        tensordict.set("action_value", action_value)
-        tensordict.set("action", action)
-        tensordict.set("chosen_action_value", chosen)
-        return tensordict
+        tensordict.set(k.phi, phi)
+        tensordict.set(k.psi, psi)
+        packed_lambda = None
+        if self.beta != 0:
+            packed_lambda = self.second_moments(phi)
+            tensordict.set(k.lambda_, packed_lambda)
+        tensordict.set(k.action_value, self.action_values(psi, packed_lambda))
+        return self.qvalue(tensordict)

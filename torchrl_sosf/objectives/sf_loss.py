@@ -208,8 +208,8 @@ class SecondOrderSFLoss(LossModule):
                 ("next", self.tensor_keys.reward),
                 ("next", self.tensor_keys.done),
                 ("next", self.tensor_keys.terminated),
-                *op.in_keys,
-                *[_next_key(key) for key in op.in_keys],
+                *op.observation_keys,
+                *[_next_key(key) for key in op.observation_keys],
             ]
             self._in_keys = list(dict.fromkeys(keys))
         return self._in_keys
@@ -341,8 +341,8 @@ class SecondOrderSFLoss(LossModule):
         """Computes the losses on a batch of transitions; see the class docstring."""
         op = self.value_operator
         keys = self.tensor_keys
-        obs = [tensordict.get(key) for key in op.in_keys]
-        next_obs = [tensordict.get(_next_key(key)) for key in op.in_keys]
+        obs = [tensordict.get(key) for key in op.observation_keys]
+        next_obs = [tensordict.get(_next_key(key)) for key in op.observation_keys]
         reward = tensordict.get(("next", keys.reward))
         batch_shape = tensordict.shape
         reward = reward.reshape(batch_shape)
@@ -374,17 +374,15 @@ class SecondOrderSFLoss(LossModule):
         # Bellman targets from the lagged networks; o and A are the online ones.
         with torch.no_grad():
             phi_next_target = self._target("encoder_network")(*next_obs)
-            psi_next = op._reshape_head(
+            psi_next = op.reshape_head(
                 self._target("psi_network")(phi_next_target),
-                op.feature_dim,
                 "psi_head",
                 phi_next_target.shape[:-1],
             )
             lambda_next = None
             if self.has_lambda:
-                lambda_next = op._reshape_head(
+                lambda_next = op.reshape_head(
                     self._target("lambda_network")(phi_next_target),
-                    op.packed_lambda_size,
                     "lambda_head",
                     phi_next_target.shape[:-1],
                 )
@@ -420,7 +418,7 @@ class SecondOrderSFLoss(LossModule):
         out["loss_reward"] = self._reduce(reward_err, weights)
 
         if self.decoder is not None:
-            target_key = keys.reconstruction_target or op.in_keys[0]
+            target_key = keys.reconstruction_target or op.observation_keys[0]
             target = tensordict.get(target_key)
             recon = self.decoder(phi)
             recon_err = distance_loss(recon, target.to(recon.dtype), self.loss_function)
