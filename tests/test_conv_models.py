@@ -236,3 +236,37 @@ def test_loss_forward_backward_on_uint8_pixel_batch():
 def test_docstring_examples():
     result = doctest.testmod(conv, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_pixel_replay_transform_in_a_replay_buffer():
+    """Through TorchRL's own Compose / replay-buffer calls (the public hooks)."""
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from torchrl_sosf.modules import SFKeys
+
+    op = make_sf_conv((12, 16, 16), 3, preset="second_order", feature_dim=4)
+    data = TensorDict(
+        {
+            "pixels": torch.randint(0, 256, (5, 12, 16, 16), dtype=torch.uint8),
+            ("next", "pixels"): torch.randint(0, 256, (5, 12, 16, 16), dtype=torch.uint8),
+        },
+        [5],
+    )
+    data = op(data)
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(10), batch_size=4, transform=PixelReplayTransform()
+    )
+    buffer.extend(data)
+    stored = buffer.storage[:5]
+    assert set(SFKeys().recomputable()).isdisjoint(stored.keys())
+    assert "action" in stored.keys() and stored["pixels"].dtype == torch.uint8
+    sample = buffer.sample()
+    for key in ("pixels", ("next", "pixels")):
+        assert sample[key].dtype == torch.float32 and sample[key].max() <= 1.0
+    torch.testing.assert_close(buffer.storage[:1]["pixels"].float() / 255, buffer[:1]["pixels"])
+    # the drop list follows the policy's keys
+    op.set_keys(psi="my_psi")
+    t = PixelReplayTransform(keys=op.keys)
+    assert "my_psi" in t.drop_keys and "psi" not in t.drop_keys
+    # a missing pixel key is skipped, as before
+    assert t(TensorDict({"x": torch.zeros(2)}, [2]))["x"].shape == (2,)

@@ -447,3 +447,43 @@ def test_make_exploration_rejects_linear_model():
     model = builders.make_model(cfg, env)
     with pytest.raises(ConfigError, match="exploration.kind must be 'egreedy'"):
         builders.make_exploration(cfg, model)
+
+
+# ------------------------------------------- shared keys and action selection
+@pytest.mark.parametrize("cls", [LambdaNoiseExploration, VarianceBonusExploration])
+def test_exploration_follows_the_operator_keys_and_mask(cls):
+    op = _model()
+    op.set_keys(psi="my_psi", lambda_="my_lambda", action_mask="mask")
+    kwargs = {"gamma": 0.9} if cls is VarianceBonusExploration else {"alpha_init": 2.0}
+    explore = cls(op, **kwargs)
+    assert explore.keys == op.keys and explore.psi_key == "my_psi"
+    assert explore.in_keys == ["my_psi", "my_lambda", "mask"]
+    n = 400
+    mask = torch.zeros(n, 4, dtype=torch.bool)
+    mask[:, 2:] = True  # only actions 2 and 3 are allowed
+    td = _obs(n).set("mask", mask)
+    with set_exploration_type(ExplorationType.RANDOM):
+        out = TensorDictSequential(op, explore)(td)
+    assert set(out["action"].argmax(-1).unique().tolist()) <= {2, 3}
+    assert out["action"].sum(-1).eq(1).all()
+
+
+def test_exploration_picks_one_action_on_ties():
+    psi = torch.zeros(3, 2)  # every action has the same psi and Lambda: Q ties exactly
+    op = _hand_made(psi, torch.zeros(3, 3), o=torch.ones(2), A=torch.eye(2))
+    explore = VarianceBonusExploration(op, gamma=0.5)
+    td = TensorDict({"observation": torch.randn(5, 1)}, [5])
+    with set_exploration_type(ExplorationType.RANDOM):
+        out = TensorDictSequential(op, explore)(td)
+    assert out["action"].sum(-1).tolist() == [1] * 5
+    assert out["action"].argmax(-1).tolist() == [0] * 5
+
+
+def test_exploration_key_overrides_still_work():
+    op = _model()
+    explore = LambdaNoiseExploration(op, alpha_init=0.0, alpha_end=0.0, action_key="explored")
+    assert explore.keys.action == "explored" and op.keys.action == "action"
+    with set_exploration_type(ExplorationType.RANDOM):
+        out = TensorDictSequential(op, explore)(_obs(8))
+    # alpha = 0: the explored action is the operator's greedy one, under its own key
+    assert torch.equal(out["explored"], out["action"])

@@ -309,3 +309,92 @@ def test_categorical_actions_give_the_one_hot_losses(trailing_dim):
     out = SecondOrderSFLoss(categorical_op, gamma=0.9)(data)
     for key in ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction"):
         torch.testing.assert_close(out[key], expected[key])
+
+
+# ------------------------------------------------------------ SFRewardLoss
+def test_reward_loss_reinitialises_freezes_and_regresses_the_reward():
+    from torchrl_sosf.objectives import SFRewardLoss
+
+    op = model()
+    loss = SFRewardLoss(op, init_value=0.1)
+    assert {n for n, p in op.named_parameters() if p.requires_grad} == {
+        "reward.o",
+        "reward.L",
+        "reward.R",
+    }
+    assert all(torch.all(p == 0.1) for p in op.reward.parameters())
+    assert set(loss.parameter_groups()) == {"reward"}
+    assert {id(p) for p in loss.parameters()} == {id(p) for p in op.reward.parameters()}
+    data = batch()
+    out = loss(data)
+    assert set(out.keys()) == {"loss_reward", "reward_error"}
+    # closed form: Eq. 8 on the (frozen) features of s'
+    with torch.no_grad():
+        phi_next = op.features(data["next", "observation"])
+    pred = phi_next @ op.reward.o + ((phi_next @ op.reward.matrix()) * phi_next).sum(-1)
+    expected = (data["next", "reward"].squeeze(-1) - pred).pow(2).mean()
+    torch.testing.assert_close(out["loss_reward"], expected)
+    assert loss.in_keys == [("next", "observation"), ("next", "reward")]
+    loss.diagnostics = False
+    assert set(loss(data).keys()) == {"loss_reward"}
+
+
+def test_reward_loss_equals_the_deprecated_transfer_mode():
+    from torchrl_sosf.objectives import SFRewardLoss
+
+    data = batch()
+    op = model(seed=1)
+    torch.manual_seed(3)
+    new = SFRewardLoss(op, init_value=0.2, init_noise=0.05)(data.clone())
+    old_loss = SecondOrderSFLoss(model(seed=1), gamma=0.9)
+    torch.manual_seed(3)  # the same noise draws
+    with pytest.warns(DeprecationWarning, match="SFRewardLoss"):
+        old_loss.transfer_mode(init_value=0.2, init_noise=0.05)
+    assert old_loss.transfer
+    old = old_loss(data.clone())
+    assert set(old.keys()) == set(new.keys())
+    for key in new.keys():
+        assert torch.equal(old[key], new[key]), key
+
+
+def test_reward_loss_bad_arguments():
+    from torchrl_sosf.objectives import SFRewardLoss
+
+    with pytest.raises(ValueError, match="init_noise must be >= 0"):
+        SFRewardLoss(model(), init_noise=-0.1)
+    with pytest.raises(ValueError, match="init_value must be a finite number"):
+        SFRewardLoss(model(), init_value=float("nan"))
+    with pytest.raises(ValueError, match="loss_function must be one of"):
+        SFRewardLoss(model(), loss_function="huber")
+    with pytest.raises(TypeError, match="SFValueOperator"):
+        SFRewardLoss(nn.Linear(2, 2))
+
+
+@pytest.mark.parametrize("reduction", ["mean", "sum", "none"])
+def test_importance_weights_use_torchrl_reduction(reduction):
+    """Priority weights: TorchRL's _reduce_loss, i.e. sum(w l) / sum(w) for the mean."""
+    op = model()
+    data = batch()
+    per_sample = SecondOrderSFLoss(op, gamma=0.9, reduction="none")(data.clone())["loss_psi"]
+    w = torch.rand(16, generator=torch.Generator().manual_seed(2)) + 0.5
+    out = SecondOrderSFLoss(op, gamma=0.9, reduction=reduction)(
+        data.clone().set("priority_weight", w)
+    )["loss_psi"]
+    expected = {
+        "mean": (w * per_sample).sum() / w.sum(),
+        "sum": (w * per_sample).sum(),
+        "none": w * per_sample,
+    }[reduction]
+    torch.testing.assert_close(out, expected)
+
+
+def test_forward_reads_only_the_observation_keys_with_an_action_mask():
+    """A mask key on the operator is a policy input, not an encoder input."""
+    op = model()
+    expected = SecondOrderSFLoss(op, gamma=0.9)(batch())
+    op.set_keys(action_mask="mask")
+    loss = SecondOrderSFLoss(op, gamma=0.9)
+    assert "mask" not in loss.in_keys
+    out = loss(batch())
+    for key in ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction"):
+        torch.testing.assert_close(out[key], expected[key])

@@ -264,3 +264,84 @@ def test_make_sf_mlp_structure_and_counts():
         make_sf_mlp(4, 4, feature_dim=0)
     with pytest.raises(ValueError, match="encoder_activation"):
         make_sf_mlp(4, 4, feature_dim=8, encoder_activation="gelu")
+
+
+# ---------------------------------------------------- QValueModule composition
+def _tied_operator(**kwargs):
+    """An operator whose action values are all exactly 0 (o = 0, A = 0)."""
+    op = _operator(**kwargs)
+    with torch.no_grad():
+        for p in op.reward.parameters():
+            p.zero_()
+    return op
+
+
+@pytest.mark.parametrize("action_space", ["one-hot", "categorical"])
+def test_operator_picks_exactly_one_action_on_ties(action_space):
+    from torchrl.modules import QValueModule
+
+    op = _tied_operator(action_space=action_space)
+    td = op(TensorDict({"observation": torch.randn(6, 6)}, [6]))
+    assert torch.all(td["action_value"] == 0)  # a genuine tie between the 3 actions
+    if action_space == "one-hot":
+        # TorchRL's own one-hot is value == max: three ones, which a one-hot spec rejects
+        assert QValueModule("one-hot")(td["action_value"])[0].sum(-1).tolist() == [3] * 6
+        assert td["action"].sum(-1).tolist() == [1] * 6
+        assert td["action"].argmax(-1).tolist() == [0] * 6  # the first maximal action
+        assert op.action_spec.is_in(td["action"])
+    else:
+        assert td["action"].tolist() == [0] * 6
+    assert td["chosen_action_value"].shape == (6, 1) and torch.all(td["chosen_action_value"] == 0)
+
+
+@pytest.mark.parametrize("action_space", ["one-hot", "categorical"])
+def test_operator_action_mask(action_space):
+    op = _operator(action_space=action_space, action_mask_key="mask")
+    assert op.in_keys == ["observation", "mask"]
+    obs = torch.randn(500, 6)
+    free = op(TensorDict({"observation": obs}, [500]))
+    best = free["action_value"].argmax(-1)
+    mask = torch.ones(500, 3, dtype=torch.bool)
+    mask[torch.arange(500), best] = False  # forbid the unmasked greedy action
+    td = op(TensorDict({"observation": obs, "mask": mask}, [500]))
+    index = td["action"].argmax(-1) if action_space == "one-hot" else td["action"]
+    expected = free["action_value"].masked_fill(~mask, -torch.inf).argmax(-1)
+    assert torch.equal(index, expected) and not (index == best).any()
+    chosen = free["action_value"].gather(-1, expected.unsqueeze(-1))
+    torch.testing.assert_close(td["chosen_action_value"], chosen)
+    with pytest.raises(KeyError, match="mask"):  # a mask key with no mask is an error
+        op(TensorDict({"observation": obs}, [500]))
+
+
+def test_operator_set_keys_renames_every_output():
+    op = _operator()
+    op.set_keys(psi="my_psi", lambda_=("sf", "lambda"), action="act", action_value="q")
+    td = op(TensorDict({"observation": torch.randn(4, 6)}, [4]))
+    assert {"my_psi", ("sf", "lambda"), "act", "q", "phi", "chosen_action_value"} <= set(
+        td.keys(True, True)
+    )
+    assert "psi" not in td.keys() and "action" not in td.keys()
+    assert op.out_keys == ["phi", "my_psi", ("sf", "lambda"), "q", "act", "chosen_action_value"]
+    assert op.action_spec is op.spec["act"]
+    with pytest.raises(ValueError, match="unknown SF key"):
+        op.set_keys(lambda_key="x")
+
+
+def test_reshape_head_is_public_and_checks_the_head():
+    op = _operator()  # z = 4, 3 actions
+    flat = torch.randn(2, 5, 3 * 10)
+    assert op.reshape_head(flat, "lambda_head", torch.Size([2, 5])).shape == (2, 5, 3, 10)
+    shaped = torch.randn(2, 3, 4)
+    assert op.reshape_head(shaped, "psi_head", torch.Size([2])) is shaped
+    with pytest.raises(ValueError, match="head must be one of"):
+        op.reshape_head(flat, "psi", torch.Size([2, 5]))
+    with pytest.raises(ValueError, match="psi_head must output"):
+        op.reshape_head(flat, "psi_head", torch.Size([2, 5]))
+
+
+def test_operator_state_dict_keys_unchanged_by_the_qvalue_module():
+    """The composed QValueModule holds no state: checkpoints keep their keys."""
+    keys = set(_operator().state_dict())
+    assert keys == {
+        f"{m}.{p}" for m in ("encoder", "psi_head", "lambda_head") for p in ("weight", "bias")
+    } | {"reward.o", "reward.L", "reward.R"}

@@ -16,7 +16,7 @@ from torchrl.record.loggers import Logger, get_logger
 
 from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig
 from torchrl_sosf.modules import PixelReplayTransform, SFValueOperator, make_sf_conv, make_sf_mlp
-from torchrl_sosf.objectives import SecondOrderSFLoss
+from torchrl_sosf.objectives import SecondOrderSFLoss, SFRewardLoss
 
 __all__ = [
     "resolve_device",
@@ -219,8 +219,13 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
     )
 
 
-def make_loss(cfg: TrainConfig, model: SFValueOperator) -> SecondOrderSFLoss:
-    """:class:`SecondOrderSFLoss` of ``model`` with ``loss.gamma`` and ``loss.loss_function``.
+def make_loss(cfg: TrainConfig, model: SFValueOperator) -> SecondOrderSFLoss | SFRewardLoss:
+    """The loss of ``cfg.mode``, with ``loss.gamma`` and ``loss.loss_function``.
+
+    ``train``: :class:`SecondOrderSFLoss` (the four losses). ``transfer``:
+    :class:`SFRewardLoss`, which re-initialises ``o``, ``L``, ``R`` to
+    ``transfer.init_value`` (+ ``transfer.init_noise``) and freezes the rest of
+    ``model``, so build it after loading the trained weights.
 
     Examples:
         >>> cfg = TrainConfig()
@@ -230,7 +235,20 @@ def make_loss(cfg: TrainConfig, model: SFValueOperator) -> SecondOrderSFLoss:
         >>> out = loss(env.rollout(5, model).reshape(-1))
         >>> sorted(k for k in out.keys() if k.startswith("loss_"))
         ['loss_lambda', 'loss_psi', 'loss_reconstruction', 'loss_reward']
+        >>> cfg.mode = "transfer"
+        >>> loss = make_loss(cfg, model)
+        >>> type(loss).__name__, model.reward.o.unique().tolist()
+        ('SFRewardLoss', [0.1])
+        >>> list(loss(env.rollout(5, model).reshape(-1)).keys())
+        ['loss_reward', 'reward_error']
     """
+    if cfg.mode == "transfer":
+        return SFRewardLoss(
+            model,
+            loss_function=cfg.loss.loss_function,
+            init_value=cfg.transfer.init_value,
+            init_noise=cfg.transfer.init_noise,
+        )
     return SecondOrderSFLoss(model, gamma=cfg.loss.gamma, loss_function=cfg.loss.loss_function)
 
 
@@ -257,9 +275,7 @@ def make_target_updater(cfg: TrainConfig, loss: SecondOrderSFLoss):
     return HardUpdate(loss, value_network_update_interval=interval)
 
 
-def make_exploration(
-    cfg: TrainConfig, model: SFValueOperator, *, eps_init=None, eps_end=None, frames=None
-):
+def make_exploration(cfg: TrainConfig, model: SFValueOperator, *, frames: int | None = None):
     """``(policy, module)``: the operator followed by the ``exploration.kind`` module.
 
     ``egreedy``: TorchRL's ``EGreedyModule``; ``lambda_<noise>``:
@@ -313,8 +329,8 @@ def make_exploration(
         return TensorDictSequential(model, explore), explore
     explore = EGreedyModule(
         model.action_spec,
-        eps_init=float(e.eps_init if eps_init is None else eps_init),
-        eps_end=float(e.eps_end if eps_end is None else eps_end),
+        eps_init=float(e.eps_init),
+        eps_end=float(e.eps_end),
         annealing_num_steps=int(e.annealing_frames if frames is None else frames),
     )
     return TensorDictSequential(model, explore), explore
@@ -454,22 +470,28 @@ def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer
 
 
 def make_optimizers(
-    cfg: TrainConfig, loss: SecondOrderSFLoss, lr: float
+    cfg: TrainConfig, loss: SecondOrderSFLoss | SFRewardLoss, lr: float
 ) -> dict[str, torch.optim.Optimizer]:
     """One Adam per parameter group (alternating) or a single one (joint).
 
+    A loss with one parameter group (:class:`SFRewardLoss`, transfer) always gets
+    the single ``"all"`` Adam.
+
     Examples:
         >>> cfg = TrainConfig()
-        >>> loss = make_loss(cfg, make_model(cfg, make_env(cfg.env, num_envs=1)))
-        >>> list(make_optimizers(cfg, loss, lr=1e-3))
+        >>> model = make_model(cfg, make_env(cfg.env, num_envs=1))
+        >>> list(make_optimizers(cfg, make_loss(cfg, model), lr=1e-3))
         ['all']
         >>> cfg.optim.update_scheme = "alternating"
-        >>> list(make_optimizers(cfg, loss, lr=1e-3))
+        >>> list(make_optimizers(cfg, make_loss(cfg, model), lr=1e-3))
         ['features', 'successor']
+        >>> cfg.mode = "transfer"  # only o, L, R: one group
+        >>> list(make_optimizers(cfg, make_loss(cfg, model), lr=1e-3))
+        ['all']
     """
     groups = loss.parameter_groups()
     kwargs = {"lr": lr, "eps": cfg.optim.adam_eps, "fused": cfg.optim.fused or None}
-    if loss.transfer or cfg.optim.update_scheme == "joint":
+    if len(groups) == 1 or cfg.optim.update_scheme == "joint":
         params = [p for group in groups.values() for p in group]
         return {"all": torch.optim.Adam(params, **kwargs)}
     return {name: torch.optim.Adam(params, **kwargs) for name, params in groups.items()}

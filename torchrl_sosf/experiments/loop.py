@@ -326,12 +326,12 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         cfg.env, num_envs=cfg.eval.num_envs, seed=cfg.seed + 10_000, device=device
     )
     model = builders.make_model(cfg, env).to(device)
+    if transfer:  # the trained weights first: the transfer loss then resets o and A
+        model.load_state_dict(checkpoint["model"])
     num_parameters = count_parameters(model)
-    loss = builders.make_loss(cfg, model)
+    loss = builders.make_loss(cfg, model)  # SFRewardLoss in transfer mode
     lr = cfg.optim.lr
     if transfer:
-        model.load_state_dict(checkpoint["model"])
-        loss.transfer_mode(init_value=cfg.transfer.init_value, init_noise=cfg.transfer.init_noise)
         lr = lr * cfg.transfer.lr_factor
     target_updater = None if transfer else builders.make_target_updater(cfg, loss)
     optimizers = builders.make_optimizers(cfg, loss, lr)

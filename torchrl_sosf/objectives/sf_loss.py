@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import warnings
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
@@ -16,11 +18,38 @@ from torchrl.objectives.utils import distance_loss
 
 from torchrl_sosf.modules.packed import packed_diagonal, packed_outer
 from torchrl_sosf.modules.value_operator import SFValueOperator
+from torchrl_sosf.objectives.reward_loss import (
+    LOSS_FUNCTIONS,
+    REDUCTIONS,
+    SFRewardLoss,
+    _check_loss_options,
+    _next_key,
+    _reward_regression,
+)
 
 __all__ = ["SecondOrderSFLoss"]
 
-_LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
-_REDUCTIONS = ("mean", "sum", "none")
+# kept for compatibility (the names moved to reward_loss)
+_LOSS_FUNCTIONS, _REDUCTIONS = LOSS_FUNCTIONS, REDUCTIONS
+
+
+class _Batch(NamedTuple):
+    """What the loss reads from a batch of transitions, shaped for the maths."""
+
+    obs: list[torch.Tensor]  # observations of s, in the operator's in_keys order
+    next_obs: list[torch.Tensor]  # the same for s'
+    reward: torch.Tensor  # [*B]
+    continuing: torch.Tensor  # [*B, 1], 0 where s' is terminal
+    taken: torch.Tensor  # [*B] index of the action taken
+    weights: torch.Tensor | None  # [*B] importance weights, if any
+
+
+class _Targets(NamedTuple):
+    """Bellman targets, from the lagged networks (no gradient)."""
+
+    psi: torch.Tensor  # [*B, z]
+    lambda_: torch.Tensor | None  # [*B, z(z+1)/2]
+    q: torch.Tensor  # [*B], for the priority
 
 
 class SecondOrderSFLoss(LossModule):
@@ -53,8 +82,9 @@ class SecondOrderSFLoss(LossModule):
     the outputs can be minimised jointly, or the two disjoint groups of
     :meth:`parameter_groups` can be updated alternately as in the paper.
 
-    Transfer (Section 4.4, Appendix E): :meth:`transfer_mode` resets ``o``, ``L``,
-    ``R`` to a constant, freezes everything else and computes only ``loss_reward``.
+    Transfer (Section 4.4, Appendix E) is a separate loss,
+    :class:`~torchrl_sosf.objectives.SFRewardLoss`: it re-initialises ``o``, ``L``,
+    ``R``, freezes everything else and computes only ``loss_reward``.
 
     Args:
         value_operator (SFValueOperator): the model.
@@ -113,8 +143,9 @@ class SecondOrderSFLoss(LossModule):
                 means the operator's first ``in_key``. Defaults to ``None``.
             priority (NestedKey): where the per-sample TD error of the implied
                 Q-value is written. Defaults to ``"td_error"``.
-            priority_weight (NestedKey): importance weights, if present. Defaults
-                to ``"priority_weight"``.
+            priority_weight (NestedKey): importance weights, if present (a weighted
+                mean is ``sum(w * loss) / sum(w)``, TorchRL's ``_reduce_loss``).
+                Defaults to ``"priority_weight"``.
         """
 
         action: NestedKey = "action"
@@ -157,17 +188,7 @@ class SecondOrderSFLoss(LossModule):
         gamma = float(gamma)
         if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {gamma}")
-        beta = value_operator.beta if beta is None else float(beta)
-        if not beta >= 0:
-            raise ValueError(f"beta must be >= 0, got {beta}")
-        if beta != 0 and value_operator.lambda_head is None:
-            raise ValueError(f"beta={beta} needs a lambda_head, but the operator has none")
-        if loss_function not in _LOSS_FUNCTIONS:
-            raise ValueError(
-                f"loss_function must be one of {_LOSS_FUNCTIONS}, got {loss_function!r}"
-            )
-        if reduction not in _REDUCTIONS:
-            raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
+        beta = _check_loss_options(value_operator, beta, loss_function, reduction)
         super().__init__()
         self._in_keys: list[NestedKey] | None = None
         self.gamma = gamma
@@ -175,8 +196,8 @@ class SecondOrderSFLoss(LossModule):
         self.delay_value = delay_value
         self.loss_function = loss_function
         self.reduction = reduction
-        self.transfer = False
         self.diagnostics = diagnostics
+        self.__dict__["_transfer_loss"] = None  # set by the deprecated transfer_mode()
 
         # Kept outside the module tree: its parameters live in the functional
         # TensorDictParams below (and in the plain reward / decoder children).
@@ -226,10 +247,10 @@ class SecondOrderSFLoss(LossModule):
 
         ``"features"``: encoder, decoder and reward (``o``, ``L``, ``R``), trained by
         ``loss_reconstruction + loss_reward``; ``"successor"``: psi and Lambda heads,
-        trained by ``loss_psi + loss_lambda``. In transfer mode: ``{"reward": [o, L, R]}``.
+        trained by ``loss_psi + loss_lambda`` (:attr:`GROUP_LOSSES`).
         """
-        if self.transfer:
-            return {"reward": list(self.reward_model.parameters())}
+        if self._transfer_loss is not None:  # the deprecated transfer_mode()
+            return self._transfer_loss.parameter_groups()
         features = list(self.encoder_network_params.values(True, True))
         if self.decoder is not None:
             features += list(self.decoder.parameters())
@@ -245,31 +266,36 @@ class SecondOrderSFLoss(LossModule):
     GROUP_LOSSES = {
         "features": ("loss_reconstruction", "loss_reward"),
         "successor": ("loss_psi", "loss_lambda"),
-        "reward": ("loss_reward",),
+        **SFRewardLoss.GROUP_LOSSES,  # what the deprecated transfer_mode() returns
     }
 
-    # -- transfer -------------------------------------------------------------
+    @property
+    def transfer(self) -> bool:
+        """``True`` after the deprecated :meth:`transfer_mode`."""
+        return self._transfer_loss is not None
+
     def transfer_mode(self, init_value: float = 0.1, init_noise: float = 0.0) -> SecondOrderSFLoss:
-        """Enters transfer mode (Appendix E) in place and returns ``self``.
+        """Deprecated: use :class:`~torchrl_sosf.objectives.SFRewardLoss` instead.
 
-        ``o``, ``L`` and ``R`` are set to ``init_value`` (plus optional
-        ``N(0, init_noise^2)`` noise), every other parameter of the operator gets
-        ``requires_grad=False``, and :meth:`forward` computes only ``loss_reward``.
-
-        Note: with a constant init, ``L`` and ``R`` have identical columns and
-        gradient descent keeps them identical, so ``A = L R^T`` stays rank one;
-        ``init_noise > 0`` breaks that symmetry.
+        Builds that loss on the same operator (same ``beta``, ``loss_function`` and
+        ``reduction``; it re-initialises ``o``, ``L``, ``R`` and freezes the rest),
+        and from then on :meth:`forward` and :meth:`parameter_groups` are its.
+        Returns ``self``.
         """
-        self.reward_model.reset_constant_(init_value)
-        if init_noise:
-            with torch.no_grad():
-                for p in self.reward_model.parameters():
-                    p.add_(torch.randn_like(p) * init_noise)
-        for p in self.value_operator.parameters():
-            p.requires_grad_(False)
-        for p in self.reward_model.parameters():
-            p.requires_grad_(True)
-        self.transfer = True
+        warnings.warn(
+            "SecondOrderSFLoss.transfer_mode() is deprecated: build "
+            "SFRewardLoss(value_operator, init_value=..., init_noise=...) instead",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        self.__dict__["_transfer_loss"] = SFRewardLoss(
+            self.value_operator,
+            beta=self.beta,
+            loss_function=self.loss_function,
+            reduction=self.reduction,
+            init_value=init_value,
+            init_noise=init_noise,
+        )
         return self
 
     # -- forward --------------------------------------------------------------
@@ -327,124 +353,119 @@ class SecondOrderSFLoss(LossModule):
         gather_index = index[..., None, None].expand(*index.shape, 1, values.shape[-1])
         return values.gather(-2, gather_index).squeeze(-2)
 
-    def _reduce(self, per_sample: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
-        if weights is not None:
-            per_sample = per_sample * weights.reshape(per_sample.shape)
-        if self.reduction == "mean":
-            return per_sample.mean()
-        if self.reduction == "sum":
-            return per_sample.sum()
-        return per_sample
+    def _reduce(self, per_sample: torch.Tensor, tensordict, batch: _Batch) -> torch.Tensor:
+        """TorchRL's reduction (``reduction``, importance weights, loss masks)."""
+        return self._reduce_loss(per_sample, tensordict, weights=batch.weights)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Computes the losses on a batch of transitions; see the class docstring."""
-        op = self.value_operator
-        keys = self.tensor_keys
-        obs = [tensordict.get(key) for key in op.observation_keys]
-        next_obs = [tensordict.get(_next_key(key)) for key in op.observation_keys]
-        reward = tensordict.get(("next", keys.reward))
-        batch_shape = tensordict.shape
-        reward = reward.reshape(batch_shape)
-        weights = tensordict.get(keys.priority_weight, None)
-        out: dict[str, torch.Tensor] = {}
-        beta = self.beta
-
-        if self.transfer:
-            # frozen features of s'; only o and A learn
-            with torch.no_grad(), self._online("encoder_network"):
-                phi_next = op.features(*next_obs)
-            reward_pred = self.reward_model(phi_next, beta)
-            err = distance_loss(reward_pred, reward, self.loss_function)
-            out["loss_reward"] = self._reduce(err, weights)
-            out["reward_error"] = (reward_pred - reward).detach().abs().mean()
-            return TensorDict(out, [])
-
-        action = tensordict.get(keys.action)
-        terminated = tensordict.get(("next", keys.terminated)).reshape(*batch_shape, 1)
-        continuing = (~terminated.bool()).to(reward.dtype)
-
-        # Online features of s and s' in one encoder call.
-        with self._online("encoder_network"):
-            phi_both = op.features(
-                *(_cat_batch(o, no, len(batch_shape)) for o, no in zip(obs, next_obs))
-            )
-        phi, phi_next = _split_batch(phi_both, batch_shape)
-
-        # Bellman targets from the lagged networks; o and A are the online ones.
-        with torch.no_grad():
-            phi_next_target = self._target("encoder_network")(*next_obs)
-            psi_next = op.reshape_head(
-                self._target("psi_network")(phi_next_target),
-                "psi_head",
-                phi_next_target.shape[:-1],
-            )
-            lambda_next = None
-            if self.has_lambda:
-                lambda_next = op.reshape_head(
-                    self._target("lambda_network")(phi_next_target),
-                    "lambda_head",
-                    phi_next_target.shape[:-1],
-                )
-            q_next = self.reward_model.value(psi_next, lambda_next, beta)
-            best = q_next.argmax(-1)
-            discount = self.gamma * continuing
-            psi_target = phi_next_target + discount * self._pick(psi_next, best)
-            if self.has_lambda:
-                lambda_target = packed_outer(phi_next_target) + discount * self._pick(
-                    lambda_next, best
-                )
-            q_target = reward + self.gamma * continuing.squeeze(-1) * q_next.gather(
-                -1, best.unsqueeze(-1)
-            ).squeeze(-1)
-
-        # psi / Lambda TD losses on detached features: they never reach the encoder.
-        phi_detached = phi.detach()
-        taken = self._action_index(action, batch_shape)
-        with self._online("psi_network"):
-            psi = self._pick(op.successor_features(phi_detached), taken)
-        psi_err = distance_loss(psi, psi_target, self.loss_function).mean(-1)
-        out["loss_psi"] = self._reduce(psi_err, weights)
+        if self._transfer_loss is not None:  # the deprecated transfer_mode()
+            return self._transfer_loss(tensordict)
+        batch = self._read(tensordict)
+        phi, phi_next = self._online_features(batch)
+        targets = self._targets(batch)
+        detached = phi.detach()  # the psi / Lambda TD losses never reach the encoder
+        psi, out = self._psi_loss(detached, batch, targets, tensordict)
         lam = None
         if self.has_lambda:
-            with self._online("lambda_network"):
-                lam = self._pick(op.second_moments(phi_detached), taken)
-            lambda_err = distance_loss(lam, lambda_target, self.loss_function).mean(-1)
-            out["loss_lambda"] = self._reduce(lambda_err, weights)
-
-        # Reward regression on the features of s' (trains encoder, o and A).
-        reward_pred = self.reward_model(phi_next, beta)
-        reward_err = distance_loss(reward_pred, reward, self.loss_function)
-        out["loss_reward"] = self._reduce(reward_err, weights)
-
+            lam, out["loss_lambda"] = self._lambda_loss(detached, batch, targets, tensordict)
+        reward_pred, out["loss_reward"] = self._reward_loss(phi_next, batch, tensordict)
         if self.decoder is not None:
-            target_key = keys.reconstruction_target or op.observation_keys[0]
-            target = tensordict.get(target_key)
-            recon = self.decoder(phi)
-            recon_err = distance_loss(recon, target.to(recon.dtype), self.loss_function)
-            out["loss_reconstruction"] = self._reduce(
-                recon_err.reshape(*batch_shape, -1).mean(-1), weights
-            )
-
+            out["loss_reconstruction"] = self._reconstruction_loss(phi, tensordict, batch)
         with torch.no_grad():
-            # per-sample priority: squared TD error of the implied Q-value
-            q = self.reward_model.value(psi, lam, beta)
-            td_error = (q - q_target).pow(2)
-            tensordict.set(keys.priority, td_error.unsqueeze(-1), inplace=True)
-            if not self.diagnostics:
-                return TensorDict(out, [])
-            out["td_error"] = td_error.mean()
-            out["td_error_psi"] = (psi - psi_target).abs().mean()
-            if lam is not None:
-                out["td_error_lambda"] = (lam - lambda_target).abs().mean()
-                out["lambda_trace"] = packed_diagonal(lam).sum(-1).mean()
-            out["reward_error"] = (reward_pred - reward).abs().mean()
-            out["psi_norm"] = psi.norm(dim=-1).mean()
+            self._priority_and_diagnostics(tensordict, out, psi, lam, reward_pred, batch, targets)
         return TensorDict(out, [])
 
+    # -- the pieces of forward, in its order ----------------------------------------
+    def _read(self, tensordict: TensorDictBase) -> _Batch:
+        op, keys, shape = self.value_operator, self.tensor_keys, tensordict.shape
+        reward = tensordict.get(("next", keys.reward)).reshape(shape)
+        terminated = tensordict.get(("next", keys.terminated)).reshape(*shape, 1)
+        weights = self._maybe_get_priority_weight(tensordict)
+        return _Batch(
+            obs=[tensordict.get(key) for key in op.observation_keys],
+            next_obs=[tensordict.get(_next_key(key)) for key in op.observation_keys],
+            reward=reward,
+            continuing=(~terminated.bool()).to(reward.dtype),
+            taken=self._action_index(tensordict.get(keys.action), shape),
+            weights=None if weights is None else weights.reshape(shape),
+        )
 
-def _next_key(key: NestedKey) -> NestedKey:
-    return ("next", key) if isinstance(key, str) else ("next", *key)
+    def _online_features(self, batch: _Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Online ``phi(s)`` and ``phi(s')``, in one encoder call."""
+        shape = batch.reward.shape
+        with self._online("encoder_network"):
+            both = self.value_operator.features(
+                *(_cat_batch(o, no, len(shape)) for o, no in zip(batch.obs, batch.next_obs))
+            )
+        return _split_batch(both, shape)
+
+    @torch.no_grad()
+    def _targets(self, batch: _Batch) -> _Targets:
+        """Bellman targets from the lagged networks; ``o`` and ``A`` are the online ones."""
+        op = self.value_operator
+        phi_next = self._target("encoder_network")(*batch.next_obs)
+        lead = phi_next.shape[:-1]
+        psi_next = op.reshape_head(self._target("psi_network")(phi_next), "psi_head", lead)
+        lambda_next = None
+        if self.has_lambda:
+            raw = self._target("lambda_network")(phi_next)
+            lambda_next = op.reshape_head(raw, "lambda_head", lead)
+        q_next = self.reward_model.value(psi_next, lambda_next, self.beta)
+        best = q_next.argmax(-1)  # a* of s'
+        discount = self.gamma * batch.continuing
+        psi_target = phi_next + discount * self._pick(psi_next, best)
+        lambda_target = None
+        if self.has_lambda:
+            lambda_target = packed_outer(phi_next) + discount * self._pick(lambda_next, best)
+        q_best = q_next.gather(-1, best.unsqueeze(-1)).squeeze(-1)
+        q_target = batch.reward + self.gamma * batch.continuing.squeeze(-1) * q_best
+        return _Targets(psi=psi_target, lambda_=lambda_target, q=q_target)
+
+    def _psi_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
+        """``psi(s, a)`` and ``{"loss_psi": ...}`` (the output dict starts here)."""
+        with self._online("psi_network"):
+            psi = self._pick(self.value_operator.successor_features(phi), batch.taken)
+        err = distance_loss(psi, targets.psi, self.loss_function).mean(-1)
+        return psi, {"loss_psi": self._reduce(err, tensordict, batch)}
+
+    def _lambda_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
+        """Packed ``Lambda(s, a)`` and ``loss_lambda``."""
+        with self._online("lambda_network"):
+            lam = self._pick(self.value_operator.second_moments(phi), batch.taken)
+        err = distance_loss(lam, targets.lambda_, self.loss_function).mean(-1)
+        return lam, self._reduce(err, tensordict, batch)
+
+    def _reward_loss(self, phi_next, batch: _Batch, tensordict):
+        """Reward regression on the features of ``s'`` (trains encoder, ``o``, ``A``)."""
+        pred, err = _reward_regression(
+            self.reward_model, phi_next, batch.reward, self.beta, self.loss_function
+        )
+        return pred, self._reduce(err, tensordict, batch)
+
+    def _reconstruction_loss(self, phi, tensordict, batch: _Batch) -> torch.Tensor:
+        """``|| s - g(phi(s)) ||^2`` (trains encoder and decoder)."""
+        key = self.tensor_keys.reconstruction_target or self.value_operator.observation_keys[0]
+        recon = self.decoder(phi)
+        err = distance_loss(recon, tensordict.get(key).to(recon.dtype), self.loss_function)
+        return self._reduce(err.reshape(*batch.reward.shape, -1).mean(-1), tensordict, batch)
+
+    def _priority_and_diagnostics(self, tensordict, out, psi, lam, reward_pred, batch, targets):
+        """Writes the priority (squared TD error of the implied Q) and, with
+        ``diagnostics``, the detached monitoring values into ``out``."""
+        q = self.reward_model.value(psi, lam, self.beta)
+        td_error = (q - targets.q).pow(2)
+        tensordict.set(self.tensor_keys.priority, td_error.unsqueeze(-1), inplace=True)
+        if not self.diagnostics:
+            return
+        out["td_error"] = td_error.mean()
+        out["td_error_psi"] = (psi - targets.psi).abs().mean()
+        if lam is not None:
+            out["td_error_lambda"] = (lam - targets.lambda_).abs().mean()
+            out["lambda_trace"] = packed_diagonal(lam).sum(-1).mean()
+        out["reward_error"] = (reward_pred - batch.reward).abs().mean()
+        out["psi_norm"] = psi.norm(dim=-1).mean()
 
 
 def _cat_batch(first: torch.Tensor, second: torch.Tensor, batch_ndim: int) -> torch.Tensor:
