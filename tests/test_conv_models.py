@@ -244,11 +244,11 @@ def test_pixel_replay_transform_in_a_replay_buffer():
 
     from torchrl_sosf.modules import SFKeys
 
-    op = make_sf_conv((12, 16, 16), 3, preset="second_order", feature_dim=4)
+    op = make_sf_conv((12, 36, 36), 3, preset="second_order", feature_dim=4)
     data = TensorDict(
         {
-            "pixels": torch.randint(0, 256, (5, 12, 16, 16), dtype=torch.uint8),
-            ("next", "pixels"): torch.randint(0, 256, (5, 12, 16, 16), dtype=torch.uint8),
+            "pixels": torch.randint(0, 256, (5, 12, 36, 36), dtype=torch.uint8),
+            ("next", "pixels"): torch.randint(0, 256, (5, 12, 36, 36), dtype=torch.uint8),
         },
         [5],
     )

@@ -288,7 +288,7 @@ def test_operator_picks_exactly_one_action_on_ties(action_space):
         assert QValueModule("one-hot")(td["action_value"])[0].sum(-1).tolist() == [3] * 6
         assert td["action"].sum(-1).tolist() == [1] * 6
         assert td["action"].argmax(-1).tolist() == [0] * 6  # the first maximal action
-        assert op.action_spec.is_in(td["action"])
+        assert op.action_spec.is_in(td["action"].bool())  # the spec is bool, the action long
     else:
         assert td["action"].tolist() == [0] * 6
     assert td["chosen_action_value"].shape == (6, 1) and torch.all(td["chosen_action_value"] == 0)
@@ -296,10 +296,13 @@ def test_operator_picks_exactly_one_action_on_ties(action_space):
 
 @pytest.mark.parametrize("action_space", ["one-hot", "categorical"])
 def test_operator_action_mask(action_space):
-    op = _operator(action_space=action_space, action_mask_key="mask")
-    assert op.in_keys == ["observation", "mask"]
+    op = _operator(action_space=action_space)
     obs = torch.randn(500, 6)
     free = op(TensorDict({"observation": obs}, [500]))
+    masked = _operator(action_space=action_space, action_mask_key="mask")
+    masked.load_state_dict(op.state_dict())
+    op = masked
+    assert op.in_keys == ["observation", "mask"]
     best = free["action_value"].argmax(-1)
     mask = torch.ones(500, 3, dtype=torch.bool)
     mask[torch.arange(500), best] = False  # forbid the unmasked greedy action

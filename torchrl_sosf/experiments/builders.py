@@ -237,8 +237,8 @@ def make_loss(cfg: TrainConfig, model: SFValueOperator) -> SecondOrderSFLoss | S
         ['loss_lambda', 'loss_psi', 'loss_reconstruction', 'loss_reward']
         >>> cfg.mode = "transfer"
         >>> loss = make_loss(cfg, model)
-        >>> type(loss).__name__, model.reward.o.unique().tolist()
-        ('SFRewardLoss', [0.1])
+        >>> type(loss).__name__, bool((model.reward.o == 0.1).all())
+        ('SFRewardLoss', True)
         >>> list(loss(env.rollout(5, model).reshape(-1)).keys())
         ['loss_reward', 'reward_error']
     """

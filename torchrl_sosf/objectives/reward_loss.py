@@ -101,8 +101,8 @@ class SFRewardLoss(LossModule):
         >>> loss = SFRewardLoss(op, init_value=0.1)
         >>> sorted(n for n, p in op.named_parameters() if p.requires_grad)
         ['reward.L', 'reward.R', 'reward.o']
-        >>> op.reward.o.unique().tolist()
-        [0.1]
+        >>> bool((op.reward.o == 0.1).all())
+        True
         >>> data = TensorDict({
         ...     ("next", "observation"): torch.randn(8, 4),
         ...     ("next", "reward"): torch.randn(8, 1),
