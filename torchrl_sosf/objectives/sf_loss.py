@@ -19,8 +19,6 @@ from torchrl.objectives.utils import distance_loss
 from torchrl_sosf.modules.packed import packed_diagonal, packed_outer
 from torchrl_sosf.modules.value_operator import SFValueOperator
 from torchrl_sosf.objectives.reward_loss import (
-    LOSS_FUNCTIONS,
-    REDUCTIONS,
     SFRewardLoss,
     _check_loss_options,
     _next_key,
@@ -28,9 +26,6 @@ from torchrl_sosf.objectives.reward_loss import (
 )
 
 __all__ = ["SecondOrderSFLoss"]
-
-# kept for compatibility (the names moved to reward_loss)
-_LOSS_FUNCTIONS, _REDUCTIONS = LOSS_FUNCTIONS, REDUCTIONS
 
 
 class _Batch(NamedTuple):
@@ -366,7 +361,8 @@ class SecondOrderSFLoss(LossModule):
         phi, phi_next = self._online_features(batch)
         targets = self._targets(batch)
         detached = phi.detach()  # the psi / Lambda TD losses never reach the encoder
-        psi, out = self._psi_loss(detached, batch, targets, tensordict)
+        psi, loss_psi = self._psi_loss(detached, batch, targets, tensordict)
+        out = {"loss_psi": loss_psi}
         lam = None
         if self.has_lambda:
             lam, out["loss_lambda"] = self._lambda_loss(detached, batch, targets, tensordict)
@@ -424,11 +420,11 @@ class SecondOrderSFLoss(LossModule):
         return _Targets(psi=psi_target, lambda_=lambda_target, q=q_target)
 
     def _psi_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
-        """``psi(s, a)`` and ``{"loss_psi": ...}`` (the output dict starts here)."""
+        """``psi(s, a)`` of the action taken and ``loss_psi``."""
         with self._online("psi_network"):
             psi = self._pick(self.value_operator.successor_features(phi), batch.taken)
         err = distance_loss(psi, targets.psi, self.loss_function).mean(-1)
-        return psi, {"loss_psi": self._reduce(err, tensordict, batch)}
+        return psi, self._reduce(err, tensordict, batch)
 
     def _lambda_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
         """Packed ``Lambda(s, a)`` and ``loss_lambda``."""
