@@ -72,3 +72,43 @@ def test_state_dict_round_trip_continues_the_running_sums():
 def test_rejects_a_non_positive_window():
     with pytest.raises(ValueError, match="window must be a positive integer"):
         EpisodeReturns(window=0)
+
+
+def test_goal_rate_matches_a_brute_force_count_across_batch_boundaries():
+    # short episodes on the easy variant: some reach the goal (terminated), others time out
+    num_envs, steps = 64, 50
+    env = AxesEnv(batch_size=(num_envs,), variant="easy", max_steps=6, seed=2)
+    torch.manual_seed(2)
+    rollout = env.rollout(steps, break_when_any_done=False)
+    done = rollout["next", "done"].squeeze(-1)
+    terminated = rollout["next", "terminated"].squeeze(-1)
+    ends = [(i, t) for i in range(done.shape[0]) for t in range(done.shape[1]) if done[i, t]]
+    goals = [bool(terminated[i, t]) for i, t in ends]
+    assert 0 < sum(goals) < len(goals)  # both endings occur: the rate is not trivially 0 or 1
+    tracker = EpisodeReturns(window=10**9)
+    for chunk in rollout.split(7, dim=1):
+        tracker.update(chunk)
+    assert tracker.goal_rate() == sum(goals) / len(goals)
+    # the window: only the episodes that ended in the last 10 steps of each env
+    recent = EpisodeReturns(window=10 * num_envs)
+    for chunk in rollout.split(7, dim=1):
+        recent.update(chunk)
+    late = [g for (i, t), g in zip(ends, goals) if t >= steps - 10]
+    assert len(late) < len(goals)
+    assert recent.goal_rate() == sum(late) / len(late)
+
+
+def test_goal_rate_state_dict_round_trip_and_old_checkpoints():
+    env = AxesEnv(batch_size=(64,), variant="easy", max_steps=6, seed=3)
+    torch.manual_seed(3)
+    rollout = env.rollout(30, break_when_any_done=False)
+    whole = EpisodeReturns(window=10**9)
+    whole.update(rollout)
+    resumed = EpisodeReturns(window=10**9)
+    resumed.load_state_dict(whole.state_dict())
+    assert resumed.goal_rate() == whole.goal_rate() and not math.isnan(whole.goal_rate())
+    old = whole.state_dict()
+    old["ended"] = [(f, r) for f, r, _ in old["ended"]]  # written before the goal flag
+    legacy = EpisodeReturns(window=10**9)
+    legacy.load_state_dict(old)
+    assert legacy.returns() == whole.returns() and math.isnan(legacy.goal_rate())

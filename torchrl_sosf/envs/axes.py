@@ -12,9 +12,11 @@ import numbers
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
+
+from torchrl_sosf._compat import new_tensordict
 
 __all__ = ["AxesEnv"]
 
@@ -424,7 +426,7 @@ class AxesEnv(EnvBase):
         position = cells.to(torch.float32).mul_(self.step_size)
         obs, _ = self._observation(position, goal_id)
         false = torch.zeros((*bs, 1), dtype=torch.bool, device=dev)
-        return TensorDict._new_unsafe(
+        return new_tensordict(
             {
                 "observation": obs,
                 "position": position,
@@ -460,7 +462,7 @@ class AxesEnv(EnvBase):
         elapsed = tensordict.get("elapsed_steps") + 1
         terminated = dist < self._half_step
         truncated = (elapsed >= self.max_steps) & ~terminated
-        return TensorDict._new_unsafe(
+        return new_tensordict(
             {
                 "observation": obs,
                 "position": position,

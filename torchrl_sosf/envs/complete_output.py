@@ -7,18 +7,21 @@ their final shapes and dtypes makes that work a no-op, and can skip it by listin
 :class:`CompleteOutputMixin` before its EnvBase base class. ``ReacherEnv`` and
 ``DoomStackEnv`` do (their ``test_*proc_data_is_noop`` tests check that EnvBase's own
 processing leaves their outputs unchanged). With ``run_type_checks`` on, or for an
-output the env did not produce, EnvBase's processing runs as usual.
+output the env did not produce, EnvBase's processing runs as usual. (The overrides of
+EnvBase's private hooks live in :class:`torchrl_sosf._compat.EnvOutputHooks`.)
 """
 
 from __future__ import annotations
 
 import torch
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase  # noqa: F401 - the docstring example's base
+
+from torchrl_sosf._compat import EnvOutputHooks
 
 __all__ = ["CompleteOutputMixin"]
 
 
-class CompleteOutputMixin:
+class CompleteOutputMixin(EnvOutputHooks):
     """Returns the env's own complete outputs without EnvBase's post-processing.
 
     Examples:
@@ -46,19 +49,8 @@ class CompleteOutputMixin:
     """
 
     _DONE_KEYS = ("done", "terminated", "truncated")
-    # provided by EnvBase (annotations only: nothing is shadowed)
+    # provided by EnvBase (annotation only: nothing is shadowed)
     batch_size: torch.Size
-    run_type_checks: bool
-
-    def _step_proc_data(self, next_tensordict_out):
-        if self.run_type_checks or not self._owns_output(next_tensordict_out):
-            return super()._step_proc_data(next_tensordict_out)
-        return next_tensordict_out
-
-    def _complete_done(self, done_spec, data):  # noqa: D102 - instance-level override
-        if self._owns_output(data):
-            return data
-        return EnvBase._complete_done(done_spec, data)
 
     def _owns_output(self, data) -> bool:
         try:

@@ -40,10 +40,11 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_sosf._compat import new_tensordict
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
 
 _EXTRA_MSG = "ReacherEnv needs the `reacher` extra: pip install 'torchrl-sosf[reacher]'"
@@ -507,7 +508,7 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         }
         if with_reward:
             src["reward"] = from_numpy((-dist).astype(np.float32).reshape(*bs, 1))
-        td = TensorDict._new_unsafe(src, batch_size=self.batch_size)
+        td = new_tensordict(src, batch_size=self.batch_size)
         if not self._out_cpu:
             td = td.to(self.device, non_blocking=True)
         return td

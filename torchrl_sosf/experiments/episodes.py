@@ -4,6 +4,9 @@ The paper reports Reacher (and Doom) scores as returns: the sum of the rewards o
 episode, averaged over the episodes that ended in the last 1000 steps. A TorchRL
 collector hands out ``[num_envs, T]`` batches whose episodes straddle batch
 boundaries, so :class:`EpisodeReturns` keeps one running sum per env across batches.
+It also records how each episode ended: by ``terminated`` (in Axes, Reacher and Doom the
+goal was reached) or by truncation (time limit), for the goal-reached rate.
+(docs/concepts.md says why this is not TorchRL's ``RewardSum``.)
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ __all__ = ["EpisodeReturns"]
 
 
 class EpisodeReturns:
-    """Running per-env sums of reward; the returns of the episodes that ended recently.
+    """Running per-env sums of reward; the returns of the episodes that ended recently,
+    and the fraction of them that ended by ``terminated`` (goal reached).
 
     Args:
         window: a return counts for :meth:`mean` if its episode ended within the last
@@ -37,6 +41,14 @@ class EpisodeReturns:
         >>> tracker.update(batch)  # env 0: 1 + 1 + 1 (carried over), then 1 + 1 + 1 ...
         >>> tracker.returns()
         [2.0, 3.0]
+        >>> math.isnan(tracker.goal_rate())  # the batch has no ("next", "terminated")
+        True
+        >>> terminated = torch.tensor([[False, True, False], [False, False, False]]).unsqueeze(-1)
+        >>> batch["next", "terminated"] = terminated  # env 0 reached its goal ...
+        >>> tracker.update(batch)
+        >>> tracker.update(batch.set(("next", "terminated"), torch.zeros_like(terminated)))
+        >>> tracker.goal_rate()  # ... then was truncated: one of the two episodes known
+        0.5
     """
 
     def __init__(self, window: int = 1000) -> None:
@@ -45,19 +57,30 @@ class EpisodeReturns:
         self.window = window
         self._running: torch.Tensor | None = None
         self._frames = 0
-        # (frame count when the episode ended, its return), oldest first
-        self._ended: collections.deque[tuple[int, float]] = collections.deque()
+        # (frame count when the episode ended, its return, ended by `terminated`: True,
+        # False, or None when the batch had no terminated key), oldest first
+        self._ended: collections.deque[tuple[int, float, bool | None]] = collections.deque()
 
     def update(self, batch: TensorDictBase) -> None:
         """Adds a collector batch of shape ``[num_envs, T]`` (or ``[T]`` for one env)."""
         reward = batch.get(("next", "reward"))
         done = batch.get(("next", "done"))
+        terminated = batch.get(("next", "terminated"), None)
+        if terminated is None:
+            terminated = torch.zeros_like(done)
+            known = None
+        else:
+            known = True
         if reward.shape[-1] == 1:
-            reward, done = reward.squeeze(-1), done.squeeze(-1)
+            reward, done, terminated = reward.squeeze(-1), done.squeeze(-1), terminated.squeeze(-1)
         if reward.dim() == 1:
-            reward, done = reward.unsqueeze(0), done.unsqueeze(0)
+            reward, done, terminated = (
+                reward.unsqueeze(0),
+                done.unsqueeze(0),
+                terminated.unsqueeze(0),
+            )
         reward = reward.detach().to("cpu", torch.float64)
-        done = done.to("cpu")
+        done, terminated = done.to("cpu"), terminated.to("cpu")
         num_envs, steps = reward.shape
         if self._running is None or self._running.shape[0] != num_envs:
             self._running = torch.zeros(num_envs, dtype=torch.float64)
@@ -66,7 +89,8 @@ class EpisodeReturns:
             ended = done[:, t].nonzero().flatten()
             frame = self._frames + (t + 1) * num_envs
             for i in ended.tolist():
-                self._ended.append((frame, float(self._running[i])))
+                goal = None if known is None else bool(terminated[i, t])
+                self._ended.append((frame, float(self._running[i]), goal))
             self._running[ended] = 0.0
         self._frames += num_envs * steps
         while self._ended and self._ended[0][0] <= self._frames - self.window:
@@ -74,12 +98,18 @@ class EpisodeReturns:
 
     def returns(self) -> list[float]:
         """Returns of the episodes that ended within the last ``window`` frames."""
-        return [r for _, r in self._ended]
+        return [r for _, r, _ in self._ended]
 
     def mean(self) -> float:
         """Their mean; ``nan`` while no episode ended in the window."""
         values = self.returns()
         return sum(values) / len(values) if values else math.nan
+
+    def goal_rate(self) -> float:
+        """The fraction of those episodes that ended by ``terminated`` (goal reached)
+        rather than truncation; ``nan`` while none ended (or none had the key)."""
+        goals = [g for _, _, g in self._ended if g is not None]
+        return sum(goals) / len(goals) if goals else math.nan
 
     def state_dict(self) -> dict:
         """What a checkpoint needs to continue the running sums exactly."""
@@ -90,6 +120,11 @@ class EpisodeReturns:
         }
 
     def load_state_dict(self, state: dict) -> None:
+        """Restores :meth:`state_dict`'s output."""
         self._running = None if state["running"] is None else state["running"].clone()
         self._frames = int(state["frames"])
-        self._ended = collections.deque((int(f), float(r)) for f, r in state["ended"])
+        # (frame, return) pairs from checkpoints written before the goal flag existed
+        self._ended = collections.deque(
+            (int(e[0]), float(e[1]), None if len(e) < 3 or e[2] is None else bool(e[2]))
+            for e in state["ended"]
+        )

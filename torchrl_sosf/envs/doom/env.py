@@ -14,6 +14,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_sosf._compat import new_tensordict
 from torchrl_sosf.envs.doom.scenario import (
     GOAL_CLASS,
     FourRoomsLayout,
@@ -68,10 +69,7 @@ _EMPTY = torch.Size([])
 
 def _make_td(source: dict, device) -> TensorDict:
     """An unbatched TensorDict of ready tensors, skipping the constructor's checks."""
-    try:
-        return TensorDict._new_unsafe(source, batch_size=_EMPTY, device=device)
-    except (AttributeError, TypeError):  # pragma: no cover - other tensordict versions
-        return TensorDict(source, batch_size=_EMPTY, device=device)
+    return new_tensordict(source, batch_size=_EMPTY, device=device)
 
 
 class DoomEnv(EnvBase):

@@ -1,0 +1,193 @@
+"""Every private TorchRL / tensordict internal the package relies on, in one place.
+
+TorchRL is pinned below 0.15, yet the pieces below are not public API: each may change in
+any release. Keeping them here, each behind a small shim with a test in
+``tests/test_compat.py`` that fails when the upstream behaviour changes, turns a silent
+breakage into one failing test that names the internal:
+
+* :func:`new_tensordict` - ``TensorDict._new_unsafe`` (a TensorDict of ready tensors,
+  without the constructor's checks; the envs' hot path);
+* :class:`EnvOutputHooks` - overrides of ``EnvBase._step_proc_data`` /
+  ``EnvBase._complete_done`` (envs whose outputs are already complete skip them);
+* :func:`collector_trajectory_state` / :func:`load_collector_trajectory_state` - the single
+  collector's ``_carrier`` and ``_traj_pool`` (a resumed run continues its episodes);
+* :func:`anneal` - ``EGreedyModule.step``'s per-frame loop, done exactly in one pass;
+* :func:`target_update` - ``SoftUpdate``'s ``_sources`` / ``_targets``, lerped in one pass.
+
+(``conv.py`` and the loss's head reshaping have their own shims.)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.modules import EGreedyModule
+from torchrl.objectives import SoftUpdate
+
+__all__ = [
+    "new_tensordict",
+    "EnvOutputHooks",
+    "collector_trajectory_state",
+    "load_collector_trajectory_state",
+    "anneal",
+    "target_update",
+]
+
+
+def new_tensordict(source: dict, batch_size, device=None) -> TensorDict:
+    """A TensorDict of ``source``'s tensors, without the constructor's shape/device checks.
+
+    ``TensorDict._new_unsafe``: the caller guarantees that every tensor has the batch
+    dims and lives on ``device``. The tensors are used as they are (no copy).
+
+    Examples:
+        >>> x = torch.zeros(3, 2)
+        >>> done = torch.zeros(3, 1, dtype=torch.bool)
+        >>> td = new_tensordict({"x": x, "done": done}, batch_size=torch.Size([3]))
+        >>> td.batch_size, td["x"] is x
+        (torch.Size([3]), True)
+    """
+    new = getattr(TensorDict, "_new_unsafe", None)
+    if new is None:  # pragma: no cover - a tensordict without it: the checked constructor
+        return TensorDict(source, batch_size=batch_size, device=device)
+    return new(source, batch_size=batch_size, device=device)
+
+
+class EnvOutputHooks:
+    """Overrides of EnvBase's private output post-processing, for complete outputs.
+
+    A subclass defines ``_owns_output(data) -> bool``; for the outputs it owns (and with
+    ``run_type_checks`` off) ``EnvBase._step_proc_data`` and ``EnvBase._complete_done``
+    are skipped, for the others they run as usual. Used through
+    :class:`~torchrl_sosf.envs.complete_output.CompleteOutputMixin`, whose example shows it.
+
+    Examples:
+        >>> hasattr(EnvBase, "_step_proc_data") and hasattr(EnvBase, "_complete_done")
+        True
+    """
+
+    run_type_checks: bool  # provided by EnvBase
+
+    def _owns_output(self, data) -> bool:  # pragma: no cover - defined by the subclass
+        raise NotImplementedError
+
+    def _step_proc_data(self, next_tensordict_out):
+        if self.run_type_checks or not self._owns_output(next_tensordict_out):
+            return super()._step_proc_data(next_tensordict_out)  # type: ignore[misc]
+        return next_tensordict_out
+
+    def _complete_done(self, done_spec, data):  # noqa: D102 - instance-level override
+        if self._owns_output(data):
+            return data
+        return EnvBase._complete_done(done_spec, data)
+
+
+def collector_trajectory_state(collector) -> dict[str, Any] | None:
+    """The single collector's mid-episode state: ``{"carrier", "traj_pool"}`` (``None``
+    for a collector without one, e.g. multi-process ones).
+
+    The carrier is the tensordict the next step starts from; TorchRL's own
+    ``Collector.state_dict`` does not hold it (its ``load_state_dict`` starts fresh
+    trajectories). Together with the env's state it continues the episodes exactly.
+
+    Examples:
+        >>> from torchrl.collectors import Collector
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> collector = Collector(AxesEnv(batch_size=(2,), seed=0), None,
+        ...                       frames_per_batch=4, total_frames=8)
+        >>> state = collector_trajectory_state(collector)
+        >>> sorted(state), state["carrier"].batch_size
+        (['carrier', 'traj_pool'], torch.Size([2]))
+        >>> load_collector_trajectory_state(collector, state)
+        >>> collector.shutdown()
+    """
+    carrier = getattr(collector, "_carrier", None)
+    if carrier is None:
+        return None
+    return {"carrier": carrier.clone(), "traj_pool": collector._traj_pool.state_dict()}
+
+
+def load_collector_trajectory_state(collector, state: dict[str, Any]) -> None:
+    """Restores what :func:`collector_trajectory_state` returned (example there)."""
+    collector._carrier = state["carrier"].to(collector._carrier.device)
+    collector._traj_pool.load_state_dict(state["traj_pool"])
+
+
+def anneal(module, frames: int) -> None:
+    """``module.step(frames)``, with ``EGreedyModule``'s per-frame loop done in one pass.
+
+    TorchRL's ``EGreedyModule.step(n)`` runs ``n`` rounds of four tensor ops
+    (``eps = max(eps_end, eps - (eps_init - eps_end) / N)``, in float32): a few
+    milliseconds per collected batch. The same float32 recurrence on scalars gives the
+    same epsilon bit for bit, and stops once ``eps_end`` is reached. Other modules (and
+    subclasses that override ``step``) are stepped as usual.
+
+    Examples:
+        >>> from torchrl.data import OneHot
+        >>> a = EGreedyModule(OneHot(4), eps_init=1.0, eps_end=0.1, annealing_num_steps=1000)
+        >>> b = EGreedyModule(OneHot(4), eps_init=1.0, eps_end=0.1, annealing_num_steps=1000)
+        >>> a.step(700); anneal(b, 700)
+        >>> torch.equal(a.eps, b.eps), round(b.eps.item(), 4)
+        (True, 0.37)
+    """
+    if type(module).step is not EGreedyModule.step or frames <= 0:
+        module.step(frames)
+        return
+    # the stock expression, once: the decrement is the same float32 value every round
+    delta = (module.eps_init - module.eps_end) / module.annealing_num_steps
+    d = np.float32(delta.item())
+    if not d > 0:  # eps_init <= eps_end (or nan): not a decay, keep the stock loop
+        module.step(frames)
+        return
+    end = np.float32(module.eps_end.item())
+    eps = np.float32(module.eps.item())
+    for _ in range(frames):
+        if eps <= end:  # max(end, end - d) == end from here on
+            eps = end
+            break
+        eps = max(end, np.float32(eps - d))
+    module.eps.data.fill_(float(eps))
+
+
+def target_update(updater) -> None:
+    """``updater.step()``, with ``SoftUpdate``'s per-network TensorDict work done in one pass.
+
+    ``SoftUpdate.step`` lerps each target network towards its source through
+    ``TensorDict.data`` views (which cost more than the lerp for small networks); the
+    same ``lerp_`` on the leaf tensors gives the same targets bit for bit. Other
+    updaters (``HardUpdate``, subclasses) are stepped as usual.
+
+    Examples:
+        >>> from torchrl.modules import MLP, QValueActor
+        >>> from torchrl.objectives import DQNLoss
+        >>> from torchrl.data import OneHot
+        >>> loss = DQNLoss(QValueActor(MLP(3, 2, num_cells=[4]), in_keys=["obs"],
+        ...                            spec=OneHot(2)), action_space="one_hot")
+        >>> updater = SoftUpdate(loss, tau=0.5)
+        >>> target_update(updater)  # the target moves half-way to the (equal) source
+        >>> all(torch.equal(a, b) for a, b in zip(
+        ...     loss.value_network_params.values(True, True),
+        ...     loss.target_value_network_params.values(True, True)))
+        True
+    """
+    if type(updater) is not SoftUpdate or not updater.initialized:
+        updater.step()
+        return
+    for name in updater._target_names:  # as the stock step: touch the target properties
+        getattr(updater.loss_module, name)
+    weight = 1 - updater.eps
+    with torch.no_grad():
+        for key, source in updater._sources.items():
+            target = updater._targets.get(f"target_{key}")
+            if target.requires_grad:
+                raise RuntimeError("the target parameter is part of a graph.")
+            if isinstance(source, TensorDictBase):
+                pairs = zip(target.values(True, True), source.values(True, True))
+            else:
+                pairs = [(target, source)]
+            for t, s in pairs:
+                t.data.lerp_(s.data, weight)
