@@ -34,11 +34,11 @@ def compose(preset: str, overrides: list[str]):
     sys.path.insert(0, str(ROOT / "examples"))
     import train_doom  # noqa: F401 - registers the presets with Hydra's ConfigStore
 
-    from torchrl_sosf.experiments.loop import _to_config
+    from torchrl_sosf.experiments.loop import to_config
 
     with initialize_config_dir(str(ROOT / "examples" / "configs"), version_base="1.3"):
         cfg = hydra_compose("train_doom", overrides=[f"preset={preset}", *overrides])
-    return _to_config(cfg)
+    return to_config(cfg)
 
 
 def bench(preset: str, args) -> dict:

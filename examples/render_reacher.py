@@ -29,10 +29,10 @@ def load_policy(path: str):
 
     from torchrl_sosf.envs.reacher import ReacherEnv
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.loop import _to_config, load_checkpoint
+    from torchrl_sosf.experiments.loop import load_checkpoint, to_config
 
     state = load_checkpoint(path)
-    cfg = _to_config(state["config"])
+    cfg = to_config(state["config"])
     if cfg.env.name != "reacher":
         raise SystemExit(f"--checkpoint must be a Reacher run, got env.name={cfg.env.name!r}")
     model = builders.make_model(cfg, ReacherEnv((), cfg.env.variant, seed=0))

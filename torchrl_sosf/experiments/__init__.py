@@ -1,7 +1,14 @@
 """Experiment plumbing: structured configs, builders of stock TorchRL pieces, the run loop."""
 
 from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
-from torchrl_sosf.experiments.loop import RunResult, evaluate, load_checkpoint, run, save_checkpoint
+from torchrl_sosf.experiments.loop import (
+    RunResult,
+    evaluate_policy,
+    load_checkpoint,
+    run,
+    save_checkpoint,
+    to_config,
+)
 
 __all__ = [
     "ConfigError",
@@ -9,7 +16,8 @@ __all__ = [
     "validate",
     "RunResult",
     "run",
-    "evaluate",
+    "evaluate_policy",
+    "to_config",
     "save_checkpoint",
     "load_checkpoint",
 ]

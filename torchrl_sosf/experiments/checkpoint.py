@@ -11,6 +11,10 @@ goes with and is the commit point:
 
 A ``SIGKILL`` at any instant therefore leaves either the previous pair or the new pair
 complete on disk, never a state file pointing at a half-written buffer.
+
+:class:`RunCheckpoint` names every part of a run once (model, loss, optimisers,
+exploration, target updater, run state, collector, RNG, buffer): what it saves and what
+it restores follow from that one call.
 """
 
 from __future__ import annotations
@@ -18,12 +22,19 @@ from __future__ import annotations
 import os
 import shutil
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 
-__all__ = ["save_checkpoint", "load_checkpoint", "save_run_checkpoint", "load_run_checkpoint"]
+__all__ = [
+    "RunCheckpoint",
+    "save_checkpoint",
+    "load_checkpoint",
+    "save_run_checkpoint",
+    "load_run_checkpoint",
+]
 
 CHECKPOINT = "checkpoint.pt"
 _BUFFER_PREFIX = "replay_buffer-"
@@ -154,3 +165,77 @@ def load_run_checkpoint(output_dir: Path, buffer=None) -> dict[str, Any] | None:
     if buffer is not None and name is not None:
         buffer.loads(Path(output_dir) / name)
     return state
+
+
+def _is_stateful(obj) -> bool:
+    return hasattr(obj, "state_dict") and hasattr(obj, "load_state_dict")
+
+
+class RunCheckpoint:
+    """A run's checkpoint, built from its named components: one keyword per part.
+
+    Each keyword names a component and is its key in ``checkpoint.pt``:
+
+    * an object with ``state_dict``/``load_state_dict`` (model, loss, exploration, ...)
+      is saved and restored;
+    * a mapping of such objects (the optimisers) is saved and restored entry by entry;
+    * a callable or a plain value (the config, the frame counter for readers) is saved
+      for readers but not restored; ``None`` is saved as ``None``.
+
+    Components are restored in the order they are named: name the RNG last.
+    ``buffer`` is dumped next to the state file (:func:`save_run_checkpoint`).
+
+    Examples:
+        >>> import tempfile
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> from tensordict import TensorDict
+        >>> net, rb = torch.nn.Linear(2, 1), TensorDictReplayBuffer(storage=LazyTensorStorage(8))
+        >>> _ = rb.extend(TensorDict({"x": torch.arange(3.0)}, [3]))
+        >>> optim = torch.optim.Adam(net.parameters())
+        >>> d = Path(tempfile.mkdtemp())
+        >>> _ = RunCheckpoint(d, rb, model=net, optimizers={"all": optim}, frames=lambda: 3).save()
+        >>> net2, rb2 = torch.nn.Linear(2, 1), TensorDictReplayBuffer(storage=LazyTensorStorage(8))
+        >>> restore = RunCheckpoint(d, rb2, model=net2, optimizers={"all": torch.optim.Adam(
+        ...     net2.parameters())}, frames=lambda: 0)
+        >>> restore.load(load_run_checkpoint(d))
+        >>> torch.equal(net.weight, net2.weight), len(rb2), load_run_checkpoint(d)["frames"]
+        (True, 3, 3)
+    """
+
+    def __init__(self, output_dir: Path, buffer=None, **components: Any) -> None:
+        self.output_dir = Path(output_dir)
+        self.buffer = buffer
+        self.components = components
+
+    def state_dict(self) -> dict[str, Any]:
+        """``{name: state}`` of every component (callables are called)."""
+        state: dict[str, Any] = {}
+        for name, part in self.components.items():
+            if _is_stateful(part):
+                state[name] = part.state_dict()
+            elif isinstance(part, Mapping) and part and all(map(_is_stateful, part.values())):
+                state[name] = {k: v.state_dict() for k, v in part.items()}
+            elif isinstance(part, Callable):  # type: ignore[arg-type]
+                state[name] = part()
+            else:
+                state[name] = part
+        return state
+
+    def save(self) -> Path:
+        """Writes ``checkpoint.pt`` and the buffer atomically; returns its path."""
+        return save_run_checkpoint(self.output_dir, self.state_dict(), self.buffer)
+
+    def load(self, state: dict[str, Any]) -> None:
+        """Restores the buffer from the dump ``state`` names, then every stateful component
+        from ``state`` (a :func:`load_run_checkpoint` result), in order."""
+        name = state.get("replay_buffer_dir")
+        if self.buffer is not None and name is not None:
+            self.buffer.loads(self.output_dir / name)
+        for name, part in self.components.items():
+            if state.get(name) is None:
+                continue
+            if _is_stateful(part):
+                part.load_state_dict(state[name])
+            elif isinstance(part, Mapping) and part and all(map(_is_stateful, part.values())):
+                for k, v in part.items():
+                    v.load_state_dict(state[name][k])

@@ -5,19 +5,24 @@
 frame, periodic greedy evaluation, a TorchRL logger, a tqdm bar, a metrics CSV and
 atomic checkpoints. ``examples/train.py`` and ``examples/transfer.py`` call
 :func:`run`; so does the reproduction command.
+
+:func:`run` reads like TorchRL's sota scripts: build the parts, restore, then the loop
+collect -> extend -> ``update(batch)`` -> log. The parts live beside it:
+:class:`~torchrl_sosf.experiments.update.Updater` (one gradient update),
+:class:`~torchrl_sosf.experiments.run_state.RunState` (counters and score trackers),
+:class:`~torchrl_sosf.experiments.metrics.MetricsWriter` (CSV, logger, progress bar) and
+:class:`~torchrl_sosf.experiments.checkpoint.RunCheckpoint` (what a checkpoint holds).
 """
 
 from __future__ import annotations
 
 import collections
-import csv
 import json
 import math
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from omegaconf import OmegaConf
@@ -25,49 +30,41 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm.auto import tqdm
 
+from torchrl_sosf._compat import anneal
 from torchrl_sosf.envs.restart import RESTART_KEY
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.checkpoint import (
+    RunCheckpoint,
     load_checkpoint,
     load_run_checkpoint,
     save_checkpoint,
-    save_run_checkpoint,
 )
 from torchrl_sosf.experiments.config import ConfigError, ModelConfig, TrainConfig, as_dict, validate
 from torchrl_sosf.experiments.episodes import EpisodeReturns
+from torchrl_sosf.experiments.metrics import MetricsWriter
+from torchrl_sosf.experiments.run_state import CollectorState, RNGState, RunState
+from torchrl_sosf.experiments.update import NonFiniteUpdate, Updater
 from torchrl_sosf.modules import count_parameters
 
 __all__ = [
     "RunResult",
     "NonFiniteError",
+    "Evaluation",
     "run",
+    "to_config",
     "save_checkpoint",
     "load_checkpoint",
-    "evaluate",
+    "evaluate_policy",
     "evaluate_episodes",
 ]
-
-# columns of metrics.csv besides the per-batch ones (absent before learning starts)
-_LOGGED_LOSS_KEYS = (
-    "loss_psi",
-    "loss_lambda",
-    "loss_reward",
-    "loss_reconstruction",
-    "td_error",
-    "td_error_psi",
-    "td_error_lambda",
-    "lambda_trace",
-    "reward_error",
-    "psi_norm",
-)
 
 
 @dataclass
 class RunResult:
     """What a run produced: its score and where it wrote its files.
 
-    :func:`run` returns one (its example shows a real run); the episode returns stay
-    ``nan`` when no episode ended in the window.
+    :func:`run` returns one (its example shows a real run); the episode returns and goal
+    rates stay ``nan`` when no episode ended in the window.
 
     Examples:
         >>> out = Path("runs/demo")
@@ -90,12 +87,24 @@ class RunResult:
     # and of the greedy evaluation's finished episodes (nan if none finished)
     episode_return: float = math.nan
     eval_episode_return: float = math.nan
+    # the fraction of those episodes that ended by reaching the goal (``terminated``)
+    # rather than by the time limit (nan if none finished)
+    goal_reached: float = math.nan
+    eval_goal_reached: float = math.nan
+
+
+class Evaluation(NamedTuple):
+    """A greedy evaluation: reward per step, mean episode return, goal-reached rate."""
+
+    reward_per_step: float
+    episode_return: float
+    goal_reached: float
 
 
 @torch.no_grad()
-def evaluate_episodes(model, env, steps: int) -> tuple[float, float]:
-    """Greedy rollout of ``steps`` steps of each env: (mean reward per step, mean return
-    of the episodes that finished in it; nan if none did).
+def evaluate_policy(model, env, steps: int) -> Evaluation:
+    """Greedy rollout of ``steps`` steps of each env: the mean reward per step, and the
+    mean return and goal-reached rate of the episodes that finished in it (nan if none).
 
     Examples:
         >>> import math
@@ -103,21 +112,25 @@ def evaluate_episodes(model, env, steps: int) -> tuple[float, float]:
         >>> from torchrl_sosf.modules import make_sf_mlp
         >>> env = AxesEnv(batch_size=(4,), variant="hard", seed=0)
         >>> model = make_sf_mlp(4, 4, feature_dim=8, beta=1.0)
-        >>> per_step, episode_return = evaluate_episodes(model, env, steps=60)
-        >>> per_step < 0 and (math.isnan(episode_return) or episode_return < 0)
+        >>> result = evaluate_policy(model, env, steps=60)
+        >>> result.reward_per_step < 0 and (math.isnan(result.episode_return)
+        ...                                 or result.episode_return < 0)
+        True
+        >>> math.isnan(result.goal_reached) or 0 <= result.goal_reached <= 1
         True
     """
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(steps, policy=model, break_when_any_done=False)
-    returns = EpisodeReturns(window=rollout.numel())
-    returns.update(rollout if rollout.dim() > 1 else rollout.unsqueeze(0))
-    return rollout["next", "reward"].mean().item(), returns.mean()
+    episodes = EpisodeReturns(window=rollout.numel())
+    episodes.update(rollout if rollout.dim() > 1 else rollout.unsqueeze(0))
+    return Evaluation(
+        rollout["next", "reward"].mean().item(), episodes.mean(), episodes.goal_rate()
+    )
 
 
-def evaluate(model, env, steps: int) -> float:
-    """Mean reward per step of the greedy policy over ``steps`` steps of each env.
-
-    The first value of :func:`evaluate_episodes`.
+def evaluate_episodes(model, env, steps: int) -> tuple[float, float]:
+    """The first two values of :func:`evaluate_policy`: (mean reward per step, mean
+    return of the episodes that finished; nan if none did).
 
     Examples:
         >>> from torchrl_sosf.envs import AxesEnv
@@ -125,13 +138,12 @@ def evaluate(model, env, steps: int) -> float:
         >>> model = make_sf_mlp(4, 4, feature_dim=8, beta=1.0)
         >>> def make_env():
         ...     return AxesEnv(batch_size=(4,), variant="hard", seed=0)
-        >>> score = evaluate(model, make_env(), steps=30)
-        >>> score == evaluate_episodes(model, make_env(), steps=30)[0]
-        True
-        >>> score < 0  # the reward is minus the distance to the goal
+        >>> per_step, _ = evaluate_episodes(model, make_env(), steps=30)
+        >>> per_step == evaluate_policy(model, make_env(), steps=30).reward_per_step
         True
     """
-    return evaluate_episodes(model, env, steps)[0]
+    result = evaluate_policy(model, env, steps)
+    return result.reward_per_step, result.episode_return
 
 
 def _default_output_dir(cfg: TrainConfig) -> Path:
@@ -146,7 +158,17 @@ def _default_output_dir(cfg: TrainConfig) -> Path:
         )
 
 
-def _to_config(cfg: Any) -> TrainConfig:
+def to_config(cfg: Any) -> TrainConfig:
+    """A :class:`TrainConfig` from a ``TrainConfig``, an OmegaConf config or a plain dict
+    (e.g. a checkpoint's ``"config"``), merged over the defaults.
+
+    Examples:
+        >>> cfg = to_config({"seed": 3, "env": {"variant": "easy"}})
+        >>> type(cfg).__name__, cfg.seed, cfg.env.variant, cfg.env.name
+        ('TrainConfig', 3, 'easy', 'axes')
+        >>> to_config(cfg) is cfg
+        True
+    """
     if isinstance(cfg, TrainConfig):
         return cfg
     return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg))
@@ -209,48 +231,6 @@ def _check_resumable(saved: dict, cfg: TrainConfig, where: Path) -> None:
             )
 
 
-def _nonfinite_losses(out: TensorDictBase) -> list[str]:
-    return [
-        f"{k} ({out[k].item()})"
-        for k in out.keys()
-        if k.startswith("loss_") and not torch.isfinite(out[k]).all()
-    ]
-
-
-def _env_generator(env) -> torch.Generator | None:
-    """The torch.Generator of a pure-torch env (Axes), whose state a checkpoint can hold."""
-    # the env's own attribute only: batched envs forward getattr to their (maybe closed) workers
-    rng = vars(env).get("rng") if env is not None else None
-    return rng if isinstance(rng, torch.Generator) else None
-
-
-def _time_major(x: torch.Tensor, batch_dims: int) -> torch.Tensor:
-    # collector batches are [envs, time]: the window must hold the most recent steps last
-    return x.transpose(0, 1) if batch_dims == 2 else x
-
-
-def _restore_metrics(path: Path, num_rows: int) -> list[str] | None:
-    """Cuts ``metrics.csv`` back to the checkpoint's first ``num_rows`` rows; returns its columns.
-
-    (Counting rows, not reading their frames: a kill can leave a half-written last line.)
-    """
-    if not path.is_file():
-        return None
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        fields = reader.fieldnames
-        rows = [r for _, r in zip(range(num_rows), reader)]
-    if not fields:
-        return None
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
-    return list(fields)
-
-
 def run(cfg: TrainConfig | Any) -> RunResult:
     """Trains (``cfg.mode == "train"``) or transfers (``"transfer"``) one model.
 
@@ -292,35 +272,17 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         >>> summary["updates"]  # 4 per batch from frame 512 on: 7 batches
         28
     """
-    cfg = _to_config(cfg)
+    cfg = to_config(cfg)
     validate(cfg)
-    transfer = cfg.mode == "transfer"
     output_dir = Path(cfg.output_dir) if cfg.output_dir else _default_output_dir(cfg)
-    checkpoint = None
-    if transfer:
-        checkpoint = load_checkpoint(cfg.transfer.checkpoint)
-        # architecture and observation come from the trained model, whatever the CLI says
-        trained = checkpoint["config"]
-        cfg.model = ModelConfig(**trained["model"])
-        cfg.env.name, cfg.env.variant = trained["env"]["name"], trained["env"]["variant"]
-    resumed = None
-    if cfg.resume:
-        resumed = load_run_checkpoint(output_dir)  # state only; the buffer comes later
-        if resumed is not None and "resume" not in resumed:
-            raise ConfigError(
-                f"resume: {output_dir / 'checkpoint.pt'} holds no resume state (written by an "
-                "older version?); use another output_dir"
-            )
-        if resumed is None:
-            tqdm.write(f"[torchrl-sosf] resume: no checkpoint in {output_dir}, starting a new run")
-        else:
-            _check_resumable(resumed["config"], cfg, output_dir)
+    trained = _transfer_source(cfg)  # transfer: the trained model; it sets model and env
+    saved = _saved_run(cfg, output_dir)  # resume: the checkpoint to continue (None: new run)
     torch.manual_seed(cfg.seed)
     device = builders.resolve_device(cfg.device)
     output_dir.mkdir(parents=True, exist_ok=True)
     (output_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(cfg)))
 
-    # -- environment, model, loss -------------------------------------------------
+    # -- the parts ------------------------------------------------------------------
     env = builders.make_env(cfg.env, seed=cfg.seed, device=device)
     eval_env = builders.make_env(
         cfg.env, num_envs=cfg.eval.num_envs, seed=cfg.seed + 10_000, device=device
@@ -329,339 +291,278 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     num_parameters = count_parameters(model)
     loss = builders.make_loss(cfg, model)
     lr = cfg.optim.lr
-    if transfer:
-        model.load_state_dict(checkpoint["model"])
+    if trained is not None:
+        model.load_state_dict(trained["model"])
         loss.transfer_mode(init_value=cfg.transfer.init_value, init_noise=cfg.transfer.init_noise)
         lr = lr * cfg.transfer.lr_factor
-    target_updater = None if transfer else builders.make_target_updater(cfg, loss)
+    target_updater = None if trained is not None else builders.make_target_updater(cfg, loss)
     optimizers = builders.make_optimizers(cfg, loss, lr)
-    group_losses = {name: loss.GROUP_LOSSES.get(name) for name in optimizers}
-    groups = loss.parameter_groups()
-    clip_groups = {
-        name: list(groups.values()) if name == "all" else [groups[name]] for name in optimizers
-    }
-    named_params = {id(p): n for n, p in loss.named_parameters()}
-    named_params.update({id(p): n for n, p in model.named_parameters()})  # readable names first
-    optim_params = {
-        name: [p for g in o.param_groups for p in g["params"]] for name, o in optimizers.items()
-    }
+    param_names = {id(p): n for n, p in loss.named_parameters()}
+    param_names.update({id(p): n for n, p in model.named_parameters()})  # readable names first
+    update = Updater(
+        loss,
+        optimizers,
+        max_grad_norm=cfg.optim.max_grad_norm,
+        target_updater=target_updater,
+        param_names=param_names,
+    )
     policy, explore = builders.make_exploration(cfg, model)
-    frames = updates = skipped = restarted = rows_written = 0
-    if resumed is not None:
-        model.load_state_dict(resumed["model"])
-        loss.load_state_dict(resumed["loss"])
-        for name, optim in optimizers.items():
-            optim.load_state_dict(resumed["optimizers"][name])
-        explore.load_state_dict(resumed["exploration"])
-        if target_updater is not None:
-            target_updater.load_state_dict(resumed["target_updater"])
-        frames, updates = resumed["frames"], resumed["updates"]
     if cfg.collector.backend != "single":
         env.close(
             raise_if_closed=False
         )  # it only gave the model its specs: workers build their own
         env = None
     # a resumed run collects only what is left (rounded up to whole batches)
-    remaining = cfg.collector.total_frames - frames
-    collector = (
-        None
-        if remaining <= 0
-        else builders.make_collector(
-            cfg,
-            env,
-            policy,
-            total_frames=remaining,
-            device=device,
-            seed=cfg.seed,
+    remaining = cfg.collector.total_frames - (saved["frames"] if saved is not None else 0)
+    collector = None
+    if remaining > 0:
+        collector = builders.make_collector(
+            cfg, env, policy, total_frames=remaining, device=device, seed=cfg.seed
         )
-    )
     buffer = builders.make_replay_buffer(cfg, device=device)
     run_name = f"{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}_seed{cfg.seed}"
     logger = builders.make_logger(cfg, output_dir, run_name)
+    state = RunState(
+        metric_window=cfg.metric_window,
+        num_envs=cfg.env.num_envs,
+        eval_interval=cfg.eval.interval_frames,
+        checkpoint_interval=cfg.checkpoint_interval_frames,
+    )
+    checkpoint = RunCheckpoint(
+        output_dir,
+        buffer,
+        model=model,
+        loss=loss,
+        optimizers=optimizers,
+        exploration=explore,
+        target_updater=target_updater,
+        frames=lambda: state.frames,
+        updates=lambda: state.updates,
+        config=as_dict(cfg),
+        resume=state,
+        collector=CollectorState(collector, env),
+        rng=RNGState(env=env, eval_env=eval_env),  # last: restoring it must be the last draw
+    )
     tqdm.write(
         f"[torchrl-sosf] {cfg.mode} {cfg.model.name} (beta={cfg.model.beta}, "
         f"z={cfg.model.feature_dim}) on {cfg.env.name}-{cfg.env.variant}/{cfg.env.goals}: "
         f"{num_parameters:,} parameters; output in {output_dir}"
     )
-
-    # -- loop ---------------------------------------------------------------------
-    metrics_path = output_dir / "metrics.csv"
-    window: collections.deque[float] = collections.deque(maxlen=cfg.metric_window)
-    next_eval = cfg.eval.interval_frames if cfg.eval.interval_frames else math.inf
-    next_ckpt = cfg.checkpoint_interval_frames
-    eval_score = eval_return = float("nan")
-    # episodes that ended in the last `metric_window` steps of each env: a window of
-    # `metric_window` frames would often hold none when the envs truncate in lockstep
-    episodes = EpisodeReturns(cfg.metric_window * cfg.env.num_envs)
-    fields = None
-    if resumed is not None:
-        r = resumed["resume"]
-        load_run_checkpoint(output_dir, buffer)
-        window.extend(r["window"])
-        next_eval, next_ckpt, eval_score = r["next_eval"], r["next_ckpt"], r["eval_score"]
-        eval_return = r.get("eval_return", float("nan"))
-        if r.get("episodes") is not None:
-            episodes.load_state_dict(r["episodes"])
-        skipped, restarted = r["nonfinite_skipped"], r["restarted_transitions"]
-        for e, key in ((env, "env_rng"), (eval_env, "eval_env_rng")):
-            rng = _env_generator(e)
-            if rng is not None and r.get(key) is not None:
-                rng.set_state(r[key])
-        if collector is not None and env is not None and r.get("carrier") is not None:
-            # mid-episode state of the single collector (private fields: TorchRL's own
-            # load_state_dict starts fresh trajectories, which breaks the equivalence)
-            collector._carrier = r["carrier"].to(collector._carrier.device)
-            collector._traj_pool.load_state_dict(r["traj_pool"])
-        rows_written = r["metrics_rows"]
-        fields = _restore_metrics(metrics_path, rows_written)
+    if saved is not None:
+        checkpoint.load(saved)
+        if collector is not None and cfg.collector.backend != "single":
+            collector.update_policy_weights_()  # the workers got the weights before the load
         tqdm.write(
-            f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {frames:,}"
+            f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {state.frames:,}"
         )
-        torch.set_rng_state(r["torch_rng"])  # last: nothing may draw from it after this
-    start_frames, saved_frames = frames, frames if resumed is not None else -1
-    start = time.perf_counter()
-    pbar = tqdm(
+
+    # -- the loop: collect -> extend -> update -> log ---------------------------------
+    saved_frames = state.frames if saved is not None else -1  # the checkpoint on disk
+    start_frames, start = state.frames, time.perf_counter()
+    progress = dict(
         total=cfg.collector.total_frames,
-        initial=frames,
-        unit="frame",
+        initial=state.frames,
         disable=not cfg.progress,
         desc=f"{cfg.mode} {cfg.env.variant} {cfg.model.name} s{cfg.seed}",
-        dynamic_ncols=True,
         position=cfg.progress_position,
         leave=cfg.progress_position == 0,
     )
-
-    def state() -> dict[str, Any]:
-        # the collector's mid-episode tensordict is the whole env state only for pure-torch
-        # envs (Axes: state keys in the tensordict, a torch.Generator); simulators restart
-        # their episodes on resume
-        exact = env is not None and _env_generator(env) is not None
-        carrier = getattr(collector, "_carrier", None) if exact else None
-        if carrier is None and resumed is not None:  # finished run resumed: keep what it had
-            carrier = resumed["resume"].get("carrier")
-        return {
-            "model": model.state_dict(),
-            "loss": loss.state_dict(),
-            "optimizers": {k: o.state_dict() for k, o in optimizers.items()},
-            "exploration": explore.state_dict(),
-            "target_updater": None if target_updater is None else target_updater.state_dict(),
-            "frames": frames,
-            "updates": updates,
-            "config": as_dict(cfg),
-            "resume": {
-                "window": list(window),
-                "next_eval": next_eval,
-                "next_ckpt": next_ckpt,
-                "eval_score": eval_score,
-                "eval_return": eval_return,
-                "episodes": episodes.state_dict(),
-                "nonfinite_skipped": skipped,
-                "restarted_transitions": restarted,
-                "metrics_rows": rows_written,
-                "torch_rng": torch.get_rng_state(),
-                "env_rng": None if _env_generator(env) is None else _env_generator(env).get_state(),
-                "eval_env_rng": None
-                if _env_generator(eval_env) is None
-                else _env_generator(eval_env).get_state(),
-                "carrier": None if carrier is None else carrier.clone(),
-                "traj_pool": None
-                if carrier is None
-                else (
-                    collector._traj_pool.state_dict()
-                    if collector is not None
-                    else resumed["resume"]["traj_pool"]
-                ),
-            },
-        }
-
-    def nonfinite(what: str, stop: bool = False) -> bool:
-        """Stops the run (``on_nonfinite=stop``) or tells the caller to skip the batch."""
-        msg = f"{what} at update {updates} (frame {frames:,})"
-        if stop or cfg.on_nonfinite == "stop":
-            kept = (
-                f"its last good checkpoint ({saved_frames:,} frames, "
-                f"{output_dir / 'checkpoint.pt'}) is intact"
-                if saved_frames >= 0
-                else "no checkpoint had been written yet"
-            )
-            raise NonFiniteError(
-                f"{msg}; the run stopped, {kept}. Try a lower optim.lr or "
-                "optim.max_grad_norm, or on_nonfinite=skip."
-            )
-        tqdm.write(f"[torchrl-sosf] {msg}: batch skipped (on_nonfinite=skip)")
-        return True
-
-    try:
-        with open(metrics_path, "a" if fields else "w", newline="") as metrics_file:
-            writer = None
-            if fields:
-                writer = csv.DictWriter(metrics_file, fieldnames=fields, extrasaction="ignore")
+    rows = state.metrics_rows if saved is not None else None
+    with MetricsWriter(output_dir / "metrics.csv", logger, rows=rows, progress=progress) as metrics:
+        try:
             for data in collector if collector is not None else ():
                 if data.batch_dims > 2:  # ray: [workers, envs, time]
                     data = data.reshape(-1, data.shape[-1])
                 n = data.numel()
-                frames += n
-                explore.step(n)
-                rewards = _time_major(data["next", "reward"], data.batch_dims)
-                flags = data.get(("next", RESTART_KEY), None)
-                if flags is not None and flags.any():
-                    # transitions cut by a simulator restart: their next state is the new
-                    # episode's first one, so they stay out of the buffer and the score
-                    keep = ~flags.squeeze(-1)
-                    restarted += int(flags.sum())
-                    tqdm.write(
-                        f"[torchrl-sosf] {int(flags.sum())} transition(s) interrupted by an env "
-                        f"restart dropped at frame {frames:,} ({restarted} so far)"
-                    )
-                    window.extend(rewards[_time_major(keep, data.batch_dims)].reshape(-1).tolist())
-                    buffer.extend(data[keep].reshape(-1))
-                else:
-                    window.extend(rewards.reshape(-1).tolist())
-                    buffer.extend(data.reshape(-1))
-                episodes.update(data)
-
-                sums: dict[str, float] = collections.defaultdict(float)
-                last: dict[str, float] = {}
-                done_steps = 0
-                if frames >= cfg.collector.init_random_frames:
-                    for step in range(cfg.optim.updates_per_batch):
-                        batch = buffer.sample().to(device)
-                        # monitoring values only for the update whose values are logged
-                        loss.diagnostics = step == cfg.optim.updates_per_batch - 1
-                        out = loss(batch)
-                        bad = _nonfinite_losses(out)
-                        if bad and nonfinite(f"non-finite loss: {', '.join(bad)}"):
-                            skipped += 1
-                            continue
-                        name = list(optimizers)[updates % len(optimizers)]
-                        keys = group_losses[name] or [
-                            k for k in out.keys() if k.startswith("loss_")
-                        ]
-                        total = sum(out[k] for k in keys if k in out.keys())
-                        optim = optimizers[name]
-                        optim.zero_grad(set_to_none=True)
-                        total.backward()
-                        # clip each loss group on its own: with one global norm the
-                        # large TD gradients would shrink the reward-model's steps
-                        norms = [
-                            torch.nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
-                            if cfg.optim.max_grad_norm is not None
-                            else torch.nn.utils.get_total_norm(
-                                [p.grad for p in params if p.grad is not None]
-                            )
-                            for params in clip_groups[name]
-                        ]
-                        norm = torch.stack(norms).sum()
-                        if not torch.isfinite(norm) and nonfinite(
-                            f"non-finite gradient (norm {norm.item()}) of {' + '.join(keys)}"
-                        ):
-                            optim.zero_grad(set_to_none=True)
-                            skipped += 1
-                            continue
-                        optim.step()
-                        params = optim_params[name]
-                        if not torch.isfinite(torch.stack(torch._foreach_norm(params)).sum()):
-                            names = [
-                                named_params.get(id(p), "?")
-                                for p in params
-                                if not torch.isfinite(p).all()
-                            ]
-                            # the parameters are already bad: skipping cannot undo it
-                            nonfinite(
-                                f"parameters {names} became non-finite after the step on "
-                                f"{' + '.join(keys)}",
-                                stop=True,
-                            )
-                        if target_updater is not None:
-                            target_updater.step()
-                        updates += 1
-                        done_steps += 1
-                        for k, v in out.items():
-                            if k.startswith("loss_"):
-                                sums[k] += v.item()
-                            else:  # diagnostics: from the last update of the batch
-                                last[k] = v.item()
+                state.frames += n
+                anneal(explore, n)
+                _extend(buffer, data, state)
+                logged: dict[str, float] = {}
+                if state.frames >= cfg.collector.init_random_frames:
+                    logged = _learn(update, buffer, state, cfg, device, saved_frames, output_dir)
                 collector.update_policy_weights_()
 
+                annealed = builders.annealed_values(explore)
                 row: dict[str, Any] = {
-                    "frames": frames,
-                    "updates": updates,
-                    "train/reward_per_step": sum(window) / len(window),
+                    "frames": state.frames,
+                    "updates": state.updates,
+                    "train/reward_per_step": state.score(),
                     "train/batch_reward_per_step": data["next", "reward"].mean().item(),
-                    "train/episode_return": episodes.mean(),
-                    **{f"train/{k}": v for k, v in builders.annealed_values(explore).items()},
-                    "train/fps": (frames - start_frames) / (time.perf_counter() - start),
-                    "train/nonfinite_skipped": skipped,
-                    "train/env_restarted_transitions": restarted,
+                    "train/episode_return": state.episodes.mean(),
+                    "train/goal_reached": state.episodes.goal_rate(),
+                    **{f"train/{k}": v for k, v in annealed.items()},
+                    "train/fps": (state.frames - start_frames) / (time.perf_counter() - start),
+                    "train/nonfinite_skipped": state.skipped,
+                    "train/env_restarted_transitions": state.restarted,
+                    **logged,
                 }
-                for k, v in sums.items():
-                    row[f"train/{k}"] = v / done_steps
-                for k, v in last.items():
-                    row[f"train/{k}"] = v
-                if frames >= next_eval or frames >= cfg.collector.total_frames:
-                    eval_score, eval_return = evaluate_episodes(model, eval_env, cfg.eval.steps)
-                    next_eval += cfg.eval.interval_frames
-                row["eval/reward_per_step"] = eval_score
-                row["eval/episode_return"] = eval_return
-                if (
-                    writer is None
-                ):  # columns fixed by the first row (+ losses absent before learning)
-                    fields = sorted(
-                        set(row) | {f"train/{k}" for k in _LOGGED_LOSS_KEYS},
-                        key=lambda k: (k != "frames", k != "updates", k),
+                if state.frames >= state.next_eval or state.frames >= cfg.collector.total_frames:
+                    state.eval_score, state.eval_return, state.eval_goal = evaluate_policy(
+                        model, eval_env, cfg.eval.steps
                     )
-                    writer = csv.DictWriter(metrics_file, fieldnames=fields, extrasaction="ignore")
-                    writer.writeheader()
-                writer.writerow(row)
-                rows_written += 1
-                metrics_file.flush()
-                if logger is not None:
-                    for k, v in row.items():
-                        if k != "frames" and isinstance(v, float) and math.isfinite(v):
-                            logger.log_scalar(k, v, step=frames)
-                if frames >= next_ckpt:
-                    while next_ckpt <= frames:
-                        next_ckpt += cfg.checkpoint_interval_frames
-                    os.fsync(metrics_file.fileno())  # the CSV rows the checkpoint covers
-                    save_run_checkpoint(output_dir, state(), buffer)
-                    saved_frames = frames
-                pbar.update(n)
-                pbar.set_postfix(
-                    r_step=f"{row['train/reward_per_step']:.3f}",
-                    **{k: f"{v:.2f}" for k, v in builders.annealed_values(explore).items()},
-                    eval=f"{eval_score:.3f}",
-                )
-    finally:
-        pbar.close()
-        if collector is not None:
-            collector.shutdown()
-    if saved_frames != frames:
-        save_run_checkpoint(output_dir, state(), buffer)
-    ckpt_path = output_dir / "checkpoint.pt"
-    score = sum(window) / len(window) if window else float("nan")
+                    state.next_eval += cfg.eval.interval_frames
+                row["eval/reward_per_step"] = state.eval_score
+                row["eval/episode_return"] = state.eval_return
+                row["eval/goal_reached"] = state.eval_goal
+                postfix = {
+                    "r_step": f"{row['train/reward_per_step']:.3f}",
+                    **{k: f"{v:.2f}" for k, v in annealed.items()},
+                    "eval": f"{state.eval_score:.3f}",
+                }
+                metrics.write(row, n, postfix)
+                state.metrics_rows += 1
+                if state.frames >= state.next_ckpt:
+                    while state.next_ckpt <= state.frames:
+                        state.next_ckpt += cfg.checkpoint_interval_frames
+                    metrics.sync()  # the CSV rows the checkpoint covers
+                    checkpoint.save()
+                    saved_frames = state.frames
+        finally:
+            if collector is not None:
+                collector.shutdown()
+    if saved_frames != state.frames:
+        checkpoint.save()
+    return _finish(cfg, output_dir, state, num_parameters, wall_time=time.perf_counter() - start)
+
+
+def _transfer_source(cfg: TrainConfig) -> dict[str, Any] | None:
+    """The trained checkpoint of a transfer run (``None`` for training); its architecture
+    and observation replace the config's, whatever the CLI says."""
+    if cfg.mode != "transfer":
+        return None
+    trained = load_checkpoint(cfg.transfer.checkpoint)
+    config = trained["config"]
+    cfg.model = ModelConfig(**config["model"])
+    cfg.env.name, cfg.env.variant = config["env"]["name"], config["env"]["variant"]
+    return trained
+
+
+def _saved_run(cfg: TrainConfig, output_dir: Path) -> dict[str, Any] | None:
+    """The checkpoint a ``resume`` run continues from (``None``: start a new run), checked
+    against the config and upgraded to the current layout."""
+    if not cfg.resume:
+        return None
+    saved = load_run_checkpoint(output_dir)  # state only; the buffer is restored later
+    if saved is None:
+        tqdm.write(f"[torchrl-sosf] resume: no checkpoint in {output_dir}, starting a new run")
+        return None
+    if "resume" not in saved:
+        raise ConfigError(
+            f"resume: {output_dir / 'checkpoint.pt'} holds no resume state (written by an "
+            "older version?); use another output_dir"
+        )
+    _check_resumable(saved["config"], cfg, output_dir)
+    # checkpoints written before RunCheckpoint kept the counters at the top level and the
+    # RNG and collector states inside "resume"
+    r = saved["resume"]
+    r.setdefault("frames", saved["frames"])
+    r.setdefault("updates", saved["updates"])
+    saved.setdefault("rng", {k: r.get(k) for k in ("torch_rng", "env_rng", "eval_env_rng")})
+    saved.setdefault("collector", {"carrier": r.get("carrier"), "traj_pool": r.get("traj_pool")})
+    return saved
+
+
+def _time_major(x: torch.Tensor, batch_dims: int) -> torch.Tensor:
+    # collector batches are [envs, time]: the window must hold the most recent steps last
+    return x.transpose(0, 1) if batch_dims == 2 else x
+
+
+def _extend(buffer, data: TensorDictBase, state: RunState) -> None:
+    """Adds a collected batch to the buffer, the score window and the episode trackers."""
+    rewards = _time_major(data["next", "reward"], data.batch_dims)
+    flags = data.get(("next", RESTART_KEY), None)
+    if flags is not None and flags.any():
+        # transitions cut by a simulator restart: their next state is the new episode's
+        # first one, so they stay out of the buffer and the score
+        keep = ~flags.squeeze(-1)
+        state.restarted += int(flags.sum())
+        tqdm.write(
+            f"[torchrl-sosf] {int(flags.sum())} transition(s) interrupted by an env restart "
+            f"dropped at frame {state.frames:,} ({state.restarted} so far)"
+        )
+        state.window.extend(rewards[_time_major(keep, data.batch_dims)].reshape(-1).tolist())
+        buffer.extend(data[keep].reshape(-1))
+    else:
+        state.window.extend(rewards.reshape(-1).tolist())
+        buffer.extend(data.reshape(-1))
+    state.episodes.update(data)
+
+
+def _learn(update, buffer, state: RunState, cfg, device, saved_frames, output_dir) -> dict:
+    """``optim.updates_per_batch`` updates; the logged losses (mean over the applied
+    updates) and diagnostics (from the last one)."""
+    sums: dict[str, float] = collections.defaultdict(float)
+    last: dict[str, float] = {}
+    applied = 0
+    n = cfg.optim.updates_per_batch
+    for step in range(n):
+        batch = buffer.sample().to(device)
+        try:
+            # monitoring values only for the update whose values are logged
+            out = update(batch, step=state.updates, diagnostics=step == n - 1)
+        except NonFiniteUpdate as err:
+            _stop_or_skip(err, cfg, state, saved_frames, output_dir)
+            state.skipped += 1
+            continue
+        state.updates += 1
+        applied += 1
+        for k, v in out.items():
+            if k.startswith("loss_"):
+                sums[k] += v.item()
+            else:  # diagnostics: from the last update of the batch
+                last[k] = v.item()
+    logged = {f"train/{k}": v / applied for k, v in sums.items()}
+    logged.update({f"train/{k}": v for k, v in last.items()})
+    return logged
+
+
+def _stop_or_skip(err: NonFiniteUpdate, cfg, state: RunState, saved_frames: int, output_dir):
+    """Raises :class:`NonFiniteError` (``on_nonfinite=stop``, or parameters already bad),
+    or says that the batch is skipped."""
+    msg = f"{err.what} at update {state.updates} (frame {state.frames:,})"
+    if err.fatal or cfg.on_nonfinite == "stop":
+        kept = (
+            f"its last good checkpoint ({saved_frames:,} frames, "
+            f"{output_dir / 'checkpoint.pt'}) is intact"
+            if saved_frames >= 0
+            else "no checkpoint had been written yet"
+        )
+        raise NonFiniteError(
+            f"{msg}; the run stopped, {kept}. Try a lower optim.lr or "
+            "optim.max_grad_norm, or on_nonfinite=skip."
+        ) from None
+    tqdm.write(f"[torchrl-sosf] {msg}: batch skipped (on_nonfinite=skip)")
+
+
+def _finish(cfg, output_dir: Path, state: RunState, num_parameters: int, wall_time: float):
+    """Writes ``summary.json``; the :class:`RunResult`."""
     result = RunResult(
         output_dir=output_dir,
-        score=score,
-        eval_score=eval_score,
-        frames=frames,
+        score=state.score(),
+        eval_score=state.eval_score,
+        frames=state.frames,
         num_parameters=num_parameters,
-        checkpoint=ckpt_path,
-        metrics=metrics_path,
-        episode_return=episodes.mean(),
-        eval_episode_return=eval_return,
+        checkpoint=output_dir / "checkpoint.pt",
+        metrics=output_dir / "metrics.csv",
+        episode_return=state.episodes.mean(),
+        eval_episode_return=state.eval_return,
+        goal_reached=state.episodes.goal_rate(),
+        eval_goal_reached=state.eval_goal,
     )
     summary = {
-        "score_reward_per_step_last_window": score,
+        "score_reward_per_step_last_window": result.score,
         "metric_window": cfg.metric_window,
-        "eval_reward_per_step": eval_score,
-        "episode_return_last_window": episodes.mean(),
-        "eval_episode_return": eval_return,
-        "frames": frames,
-        "updates": updates,
-        "nonfinite_skipped": skipped,
-        "env_restarted_transitions": restarted,
+        "eval_reward_per_step": result.eval_score,
+        "episode_return_last_window": result.episode_return,
+        "eval_episode_return": result.eval_episode_return,
+        "goal_reached_last_window": result.goal_reached,
+        "eval_goal_reached": result.eval_goal_reached,
+        "frames": state.frames,
+        "updates": state.updates,
+        "nonfinite_skipped": state.skipped,
+        "env_restarted_transitions": state.restarted,
         "num_parameters": num_parameters,
-        "wall_time_s": time.perf_counter() - start,
+        "wall_time_s": wall_time,
         "seed": cfg.seed,
         "mode": cfg.mode,
         "env": as_dict(cfg.env),
