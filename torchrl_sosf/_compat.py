@@ -102,7 +102,6 @@ def collector_trajectory_state(collector) -> dict[str, Any] | None:
         >>> state = collector_trajectory_state(collector)
         >>> sorted(state), state["carrier"].batch_size
         (['carrier', 'traj_pool'], torch.Size([2]))
-        >>> load_collector_trajectory_state(collector, state)
         >>> collector.shutdown()
     """
     carrier = getattr(collector, "_carrier", None)
@@ -112,7 +111,20 @@ def collector_trajectory_state(collector) -> dict[str, Any] | None:
 
 
 def load_collector_trajectory_state(collector, state: dict[str, Any]) -> None:
-    """Restores what :func:`collector_trajectory_state` returned (example there)."""
+    """Restores what :func:`collector_trajectory_state` returned.
+
+    Examples:
+        >>> from torchrl.collectors import Collector
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> collector = Collector(AxesEnv(batch_size=(2,), seed=0), None,
+        ...                       frames_per_batch=4, total_frames=8)
+        >>> state = collector_trajectory_state(collector)
+        >>> collector._carrier["position"] += 1.0  # the episodes move on ...
+        >>> load_collector_trajectory_state(collector, state)  # ... and are put back
+        >>> torch.equal(collector._carrier["position"], state["carrier"]["position"])
+        True
+        >>> collector.shutdown()
+    """
     collector._carrier = state["carrier"].to(collector._carrier.device)
     collector._traj_pool.load_state_dict(state["traj_pool"])
 

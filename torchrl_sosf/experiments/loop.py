@@ -94,7 +94,15 @@ class RunResult:
 
 
 class Evaluation(NamedTuple):
-    """A greedy evaluation: reward per step, mean episode return, goal-reached rate."""
+    """A greedy evaluation: reward per step, mean episode return, goal-reached rate.
+
+    :func:`evaluate_policy` returns one; it unpacks like a tuple.
+
+    Examples:
+        >>> score, episode_return, goal_reached = Evaluation(-0.4, -6.0, 0.25)
+        >>> Evaluation(-0.4, -6.0, 0.25).goal_reached == goal_reached
+        True
+    """
 
     reward_per_step: float
     episode_return: float

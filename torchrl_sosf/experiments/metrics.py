@@ -70,8 +70,8 @@ class MetricsWriter:
         ...     metrics.write({"frames": 16, "updates": 2, "train/reward_per_step": -0.5}, 8)
         >>> with MetricsWriter(path, rows=1, progress={"disable": True}) as metrics:
         ...     metrics.write({"frames": 16, "updates": 2, "train/reward_per_step": -0.2}, 8)
-        >>> [line.split(",")[:3] for line in path.read_text().splitlines()][1:]
-        [['8', '0', '-1.0'], ['16', '2', '-0.2']]
+        >>> [(r["frames"], r["train/reward_per_step"]) for r in csv.DictReader(open(path))]
+        [('8', '-1.0'), ('16', '-0.2')]
     """
 
     def __init__(

@@ -56,9 +56,11 @@ class Updater:
         >>> from torchrl_sosf.experiments.config import TrainConfig
         >>> cfg = TrainConfig()
         >>> env = builders.make_env(cfg.env, num_envs=4, seed=0)
-        >>> loss = builders.make_loss(cfg, builders.make_model(cfg, env))
+        >>> model = builders.make_model(cfg, env)
+        >>> loss = builders.make_loss(cfg, model)
         >>> update = Updater(loss, builders.make_optimizers(cfg, loss, 1e-3), max_grad_norm=10.0)
-        >>> out = update(env.rollout(8, break_when_any_done=False).reshape(-1), step=0)
+        >>> batch = env.rollout(8, model, break_when_any_done=False).reshape(-1)
+        >>> out = update(batch, step=0)
         >>> sorted(k for k in out.keys() if k.startswith("loss_"))
         ['loss_lambda', 'loss_psi', 'loss_reconstruction', 'loss_reward']
     """
