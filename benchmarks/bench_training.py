@@ -1,16 +1,21 @@
 """Training-loop throughput: SecondOrderSFLoss vs TorchRL's DQNLoss, side by side.
 
 The same loop (Collector on a batched AxesEnv -> TensorDictReplayBuffer ->
-loss -> Adam -> target update, with the default config's optimiser and target
-updater) runs with
+loss -> Adam -> target update, with the default config's optimiser, gradient clipping
+and target updater) runs with
 
 * ``DQNLoss`` + ``QValueActor`` over an MLP of the SF model's width
-  (obs -> z -> z_factor*z -> z_factor*z -> actions),
-* ``SecondOrderSFLoss`` (z=8, beta=1) with joint updates,
+  (obs -> z -> z_factor*z -> z_factor*z -> actions), in the stock TorchRL loop
+  (``EGreedyModule.step``, ``SoftUpdate.step``, the whole batch stored): the reference;
+* the same DQN with this package's loop plumbing (exact one-pass ``anneal`` and
+  ``target_update`` from ``torchrl_sosf._compat``, policy outputs left out of the buffer);
+* ``SecondOrderSFLoss`` (z=8, beta=1) with joint updates, through the training loop's own
+  :class:`~torchrl_sosf.experiments.update.Updater` (clipping and non-finite guards
+  included) and plumbing;
 * ``SecondOrderSFLoss`` with the paper's alternating updates,
 * ``SecondOrderSFLoss`` with beta=0 (linear SF, z=24),
 
-and prints frames/s and the ratio to DQN (target: second-order >= 0.75x).
+and prints frames/s and the ratio to the stock DQN loop (target: second-order >= 0.9x).
 
     python benchmarks/bench_training.py [--frames 60000] [--repeats 2] [--threads 1]
 """
@@ -21,51 +26,76 @@ import argparse
 import time
 
 import torch
-from torchrl.modules import MLP, QValueActor
+from tensordict.nn import TensorDictSequential
+from torchrl.modules import MLP, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss
 
+from torchrl_sosf._compat import anneal, target_update
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import TrainConfig
+from torchrl_sosf.experiments.update import Updater
+
+
+def _dqn(cfg: TrainConfig, env):
+    z, width = cfg.model.feature_dim, cfg.model.feature_dim * cfg.model.z_factor
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    n_act = env.full_action_spec["action"].shape[-1]
+    mlp = MLP(in_features=obs_dim, out_features=n_act, num_cells=[z, width, width])
+    model = QValueActor(mlp, in_keys=["observation"], spec=env.full_action_spec["action"])
+    loss = DQNLoss(model, action_space=env.full_action_spec["action"])
+    loss.make_value_estimator(gamma=cfg.loss.gamma)
+    optim = torch.optim.Adam(
+        loss.parameters(), lr=cfg.optim.lr, eps=cfg.optim.adam_eps, fused=cfg.optim.fused or None
+    )
+    return model, loss, optim, env.full_action_spec["action"]
 
 
 def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
+    """Frames per second of ``frames`` frames of training (the first batch not timed).
+
+    ``kind``: ``"dqn"`` (stock TorchRL loop), ``"dqn_plumbing"`` (DQN in this package's
+    loop plumbing), ``"sf"`` (the SF training loop's Updater and plumbing) or
+    ``"sf_stock"`` (the same Updater in the stock plumbing: the loop before the shims).
+    """
     torch.manual_seed(0)
     env = builders.make_env(cfg.env, seed=0)
-    if kind == "dqn":
-        z, width = cfg.model.feature_dim, cfg.model.feature_dim * cfg.model.z_factor
-        obs_dim = env.observation_spec["observation"].shape[-1]
-        n_act = env.full_action_spec["action"].shape[-1]
-        mlp = MLP(in_features=obs_dim, out_features=n_act, num_cells=[z, width, width])
-        model = QValueActor(mlp, in_keys=["observation"], spec=env.full_action_spec["action"])
-        loss = DQNLoss(model, action_space=env.full_action_spec["action"])
-        loss.make_value_estimator(gamma=cfg.loss.gamma)
-        # same target updater and optimiser settings as the SF loop
+    stock = kind in ("dqn", "sf_stock")
+    if kind.startswith("dqn"):
+        model, loss, optim, action_spec = _dqn(cfg, env)
+        params = list(loss.parameters())
         updater = builders.make_target_updater(cfg, loss)
-        optimizers = {
-            "all": torch.optim.Adam(
-                loss.parameters(),
-                lr=cfg.optim.lr,
-                eps=cfg.optim.adam_eps,
-                fused=cfg.optim.fused or None,
-            )
-        }
-        group_keys = {"all": None}
-        action_spec = env.full_action_spec["action"]
+
+        def update(batch, step):
+            out = loss(batch)
+            optim.zero_grad(set_to_none=True)
+            out["loss"].backward()
+            torch.nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
+            optim.step()
+            updater.step() if stock else target_update(updater)
+
     else:
         model = builders.make_model(cfg, env)
         loss = builders.make_loss(cfg, model)
-        updater = builders.make_target_updater(cfg, loss)
-        optimizers = builders.make_optimizers(cfg, loss, cfg.optim.lr)
-        group_keys = {name: loss.GROUP_LOSSES.get(name) for name in optimizers}
+        target_updater = builders.make_target_updater(cfg, loss)
+        sf_update = Updater(
+            loss,
+            builders.make_optimizers(cfg, loss, cfg.optim.lr),
+            max_grad_norm=cfg.optim.max_grad_norm,
+            target_updater=None if stock else target_updater,
+        )
         action_spec = model.action_spec
-    from tensordict.nn import TensorDictSequential
-    from torchrl.modules import EGreedyModule
+        n = cfg.optim.updates_per_batch
+
+        def update(batch, step):  # as in the training loop: diagnostics for the logged update
+            sf_update(batch, step=step, diagnostics=step % n == n - 1)
+            if stock:
+                target_updater.step()
 
     explore = EGreedyModule(action_spec, eps_init=1.0, eps_end=0.1, annealing_num_steps=frames)
     policy = TensorDictSequential(model, explore)
     collector = builders.make_collector(cfg, env, policy, total_frames=frames)
     buffer = builders.make_replay_buffer(cfg)
-    names = list(optimizers)
+    recomputed = [] if stock else [k for k in model.out_keys if k != "action"]
     updates = 0
     start = None
     counted = 0
@@ -73,19 +103,10 @@ def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
         if i == 1:  # skip the first batch (allocation, warm-up)
             start, counted = time.perf_counter(), 0
         counted += data.numel()
-        explore.step(data.numel())
-        buffer.extend(data.reshape(-1))
-        for step in range(cfg.optim.updates_per_batch):
-            if kind != "dqn":  # as in the training loop: diagnostics for the logged update only
-                loss.diagnostics = step == cfg.optim.updates_per_batch - 1
-            out = loss(buffer.sample())
-            name = names[updates % len(names)]
-            keys = group_keys[name] or [k for k in out.keys() if k.startswith("loss")]
-            total = sum(out[k] for k in keys if k in out.keys())
-            optimizers[name].zero_grad(set_to_none=True)
-            total.backward()
-            optimizers[name].step()
-            updater.step()
+        explore.step(data.numel()) if stock else anneal(explore, data.numel())
+        buffer.extend(data.exclude(*recomputed).reshape(-1))
+        for _ in range(cfg.optim.updates_per_batch):
+            update(buffer.sample(), updates)
             updates += 1
         collector.update_policy_weights_()
     collector.shutdown()
@@ -111,10 +132,14 @@ def main() -> None:
     variants = {}
     base = TrainConfig()
     variants["DQNLoss (MLP, same width)"] = (base, "dqn")
+    variants["DQNLoss, this loop's plumbing"] = (base, "dqn_plumbing")
+    variants["SecondOrderSFLoss z=8 joint, stock plumbing"] = (base, "sf_stock")
     joint = TrainConfig()
     joint.optim.update_scheme = "joint"
     variants["SecondOrderSFLoss z=8 joint"] = (joint, "sf")
-    variants["SecondOrderSFLoss z=8 alternating"] = (TrainConfig(), "sf")
+    alternating = TrainConfig()
+    alternating.optim.update_scheme = "alternating"
+    variants["SecondOrderSFLoss z=8 alternating"] = (alternating, "sf")
     lin = TrainConfig()
     lin.model.beta, lin.model.feature_dim, lin.model.name = 0.0, 24, "linear"
     variants["SecondOrderSFLoss beta=0 z=24 (linear)"] = (lin, "sf")

@@ -315,6 +315,9 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         param_names=param_names,
     )
     policy, explore = builders.make_exploration(cfg, model)
+    # what the buffer leaves out: the policy's outputs, which the loss recomputes
+    # (the packed Lambda alone is 4 z(z+1)/2 floats per frame)
+    recomputed = [k for k in model.out_keys if k != "action"]
     if cfg.collector.backend != "single":
         env.close(
             raise_if_closed=False
@@ -384,7 +387,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                 n = data.numel()
                 state.frames += n
                 anneal(explore, n)
-                _extend(buffer, data, state)
+                _extend(buffer, data.exclude(*recomputed), state)
                 logged: dict[str, float] = {}
                 if state.frames >= cfg.collector.init_random_frames:
                     logged = _learn(update, buffer, state, cfg, device, saved_frames, output_dir)
