@@ -393,33 +393,13 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                     logged = _learn(update, buffer, state, cfg, device, saved_frames, output_dir)
                 collector.update_policy_weights_()
 
-                annealed = builders.annealed_values(explore)
-                row: dict[str, Any] = {
-                    "frames": state.frames,
-                    "updates": state.updates,
-                    "train/reward_per_step": state.score(),
-                    "train/batch_reward_per_step": data["next", "reward"].mean().item(),
-                    "train/episode_return": state.episodes.mean(),
-                    "train/goal_reached": state.episodes.goal_rate(),
-                    **{f"train/{k}": v for k, v in annealed.items()},
-                    "train/fps": (state.frames - start_frames) / (time.perf_counter() - start),
-                    "train/nonfinite_skipped": state.skipped,
-                    "train/env_restarted_transitions": state.restarted,
-                    **logged,
-                }
+                fps = (state.frames - start_frames) / (time.perf_counter() - start)
                 if state.frames >= state.next_eval or state.frames >= cfg.collector.total_frames:
                     state.eval_score, state.eval_return, state.eval_goal = evaluate_policy(
                         model, eval_env, cfg.eval.steps
                     )
                     state.next_eval += cfg.eval.interval_frames
-                row["eval/reward_per_step"] = state.eval_score
-                row["eval/episode_return"] = state.eval_return
-                row["eval/goal_reached"] = state.eval_goal
-                postfix = {
-                    "r_step": f"{row['train/reward_per_step']:.3f}",
-                    **{k: f"{v:.2f}" for k, v in annealed.items()},
-                    "eval": f"{state.eval_score:.3f}",
-                }
+                row, postfix = _row(state, data, builders.annealed_values(explore), logged, fps)
                 metrics.write(row, n, postfix)
                 state.metrics_rows += 1
                 if state.frames >= state.next_ckpt:
@@ -434,6 +414,32 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     if saved_frames != state.frames:
         checkpoint.save()
     return _finish(cfg, output_dir, state, num_parameters, wall_time=time.perf_counter() - start)
+
+
+def _row(state: RunState, data, annealed: dict, logged: dict, fps: float) -> tuple[dict, dict]:
+    """The ``metrics.csv`` row of a batch, and the progress bar's postfix."""
+    row: dict[str, Any] = {
+        "frames": state.frames,
+        "updates": state.updates,
+        "train/reward_per_step": state.score(),
+        "train/batch_reward_per_step": data["next", "reward"].mean().item(),
+        "train/episode_return": state.episodes.mean(),
+        "train/goal_reached": state.episodes.goal_rate(),
+        **{f"train/{k}": v for k, v in annealed.items()},
+        "train/fps": fps,
+        "train/nonfinite_skipped": state.skipped,
+        "train/env_restarted_transitions": state.restarted,
+        **logged,
+        "eval/reward_per_step": state.eval_score,
+        "eval/episode_return": state.eval_return,
+        "eval/goal_reached": state.eval_goal,
+    }
+    postfix = {
+        "r_step": f"{row['train/reward_per_step']:.3f}",
+        **{k: f"{v:.2f}" for k, v in annealed.items()},
+        "eval": f"{state.eval_score:.3f}",
+    }
+    return row, postfix
 
 
 def _transfer_source(cfg: TrainConfig) -> dict[str, Any] | None:
