@@ -1,0 +1,139 @@
+"""The training loop's parts on their own: Updater, RunCheckpoint (and its old layout)."""
+
+from __future__ import annotations
+
+import csv
+import logging
+
+import pytest
+import torch
+
+from torchrl_sosf.experiments import builders
+from torchrl_sosf.experiments.checkpoint import load_run_checkpoint, save_run_checkpoint
+from torchrl_sosf.experiments.config import TrainConfig
+from torchrl_sosf.experiments.loop import run
+from torchrl_sosf.experiments.update import NonFiniteUpdate, Updater
+
+logging.getLogger("torchrl").setLevel(logging.WARNING)
+
+
+def _parts(scheme: str):
+    cfg = TrainConfig()
+    cfg.optim.update_scheme = scheme
+    torch.manual_seed(0)
+    env = builders.make_env(cfg.env, num_envs=8, seed=0)
+    model = builders.make_model(cfg, env)
+    loss = builders.make_loss(cfg, model)
+    optimizers = builders.make_optimizers(cfg, loss, 1e-2)
+    batch = env.rollout(16, model, break_when_any_done=False).reshape(-1)
+    return loss, optimizers, batch
+
+
+def _snapshot(loss):
+    return {n: p.detach().clone() for n, p in loss.named_parameters()}
+
+
+def test_alternating_updates_take_turns_and_step_only_their_group():
+    loss, optimizers, batch = _parts("alternating")
+    groups = loss.parameter_groups()
+    update = Updater(loss, optimizers, max_grad_norm=1.0)
+    names = {id(p): n for n, p in loss.named_parameters()}
+    for step, group in enumerate(["features", "successor", "features"]):
+        before = _snapshot(loss)
+        out = update(batch, step=step)
+        changed = {n for n, p in loss.named_parameters() if not torch.equal(p, before[n])}
+        assert changed == {names[id(p)] for p in groups[group]}, (step, group)
+        assert set(loss.GROUP_LOSSES[group]) <= set(out.keys())
+
+
+def test_nonfinite_loss_changes_nothing_and_a_bad_gradient_is_cleared(monkeypatch):
+    loss, optimizers, batch = _parts("joint")
+    update = Updater(loss, optimizers, max_grad_norm=None)
+    before = _snapshot(loss)
+    bad = batch.clone()
+    bad["next", "reward"][0] = float("nan")
+    with pytest.raises(NonFiniteUpdate, match="non-finite loss: loss_") as err:
+        update(bad, step=0)
+    assert not err.value.fatal
+    assert all(torch.equal(p, before[n]) for n, p in loss.named_parameters())
+
+    def nan_backward(self, *args, **kwargs):  # a gradient that overflows
+        orig(self, *args, **kwargs)
+        next(p for p in loss.parameters() if p.grad is not None).grad.fill_(float("inf"))
+
+    orig = torch.Tensor.backward
+    monkeypatch.setattr(torch.Tensor, "backward", nan_backward)
+    with pytest.raises(NonFiniteUpdate, match=r"non-finite gradient \(norm inf\)"):
+        update(batch, step=0)
+    assert all(p.grad is None for p in loss.parameters())
+    assert all(torch.equal(p, before[n]) for n, p in loss.named_parameters())
+
+
+def _small(out, total, **extra):
+    cfg = TrainConfig()
+    cfg.output_dir, cfg.progress, cfg.logger.backend, cfg.seed = str(out), False, "none", 4
+    cfg.env.num_envs, cfg.collector.frames_per_batch = 16, 128
+    cfg.collector.total_frames, cfg.collector.init_random_frames = total, 256
+    cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
+    cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 128, 4, 5  # every batch
+    cfg.checkpoint_interval_frames = 256
+    for k, v in extra.items():
+        setattr(cfg, k, v)
+    return cfg
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for r in rows:
+        r.pop("train/fps")
+    return rows
+
+
+def test_a_checkpoint_of_the_old_layout_resumes_like_the_new_one(tmp_path, monkeypatch):
+    ref = run(_small(tmp_path / "ref", 768))
+    make_buffer = builders.make_replay_buffer
+
+    def dying_buffer(*args, **kwargs):  # the run dies after collecting batch 4 (frame 512)
+        rb = make_buffer(*args, **kwargs)
+        calls, extend = [0], rb.extend
+
+        def extend_or_die(data):
+            calls[0] += 1
+            if calls[0] == 4:
+                raise KeyboardInterrupt
+            return extend(data)
+
+        rb.extend = extend_or_die
+        return rb
+
+    monkeypatch.setattr(builders, "make_replay_buffer", dying_buffer)
+    with pytest.raises(KeyboardInterrupt):
+        run(_small(tmp_path / "old", 768))
+    monkeypatch.undo()
+    state = load_run_checkpoint(tmp_path / "old")
+    assert state["frames"] == 256
+    assert {"model", "loss", "optimizers", "resume", "rng", "collector"} <= set(state)
+    # the layout before RunCheckpoint: RNG and collector states inside "resume", counters
+    # only at the top level, episodes without the goal flag
+    r = state["resume"]
+    r.update(state.pop("rng"))
+    r.update(state.pop("collector"))
+    del r["frames"], r["updates"], r["eval_goal_reached"]
+    r["episodes"]["ended"] = [e[:2] for e in r["episodes"]["ended"]]
+    buffer = builders.make_replay_buffer(_small(tmp_path, 768))
+    load_run_checkpoint(tmp_path / "old", buffer)
+    save_run_checkpoint(tmp_path / "old", state, buffer)
+    got = run(_small(tmp_path / "old", 768, resume=True))
+    # identical training; only the goal rate of the episodes that ended before the
+    # checkpoint is unknown to the old layout
+    skip = {"train/goal_reached", "eval/goal_reached"}
+    rows, expected = _rows(got.metrics), _rows(ref.metrics)
+    assert len(rows) == len(expected) == 6
+    assert [{k: v for k, v in a.items() if k not in skip} for a in rows] == [
+        {k: v for k, v in b.items() if k not in skip} for b in expected
+    ]
+    assert got.score == ref.score
+    a = torch.load(ref.checkpoint, weights_only=False)
+    b = torch.load(got.checkpoint, weights_only=False)
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
