@@ -319,9 +319,8 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     # (the packed Lambda alone is 4 z(z+1)/2 floats per frame)
     recomputed = [k for k in model.out_keys if k != "action"]
     if cfg.collector.backend != "single":
-        env.close(
-            raise_if_closed=False
-        )  # it only gave the model its specs: workers build their own
+        # the env only gave the model its specs: the workers build their own
+        env.close(raise_if_closed=False)
         env = None
     # a resumed run collects only what is left (rounded up to whole batches)
     remaining = cfg.collector.total_frames - (saved["frames"] if saved is not None else 0)
