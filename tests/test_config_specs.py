@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Optional
+from typing import Any
 
 import pytest
 from omegaconf import OmegaConf
@@ -110,7 +110,7 @@ def test_a_field_without_setting_is_refused():
     @dataclasses.dataclass
     class Good:
         steps: int = setting(3, "steps", low=1)
-        scale: Optional[float] = setting(None, "a scale", low=0, low_open=True)
+        scale: float | None = setting(None, "a scale", low=0, low_open=True)
 
     spec = settings(Good)
     assert (spec["steps"].type, spec["steps"].nullable) == (int, False)
