@@ -124,10 +124,26 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
 
     from torchrl_sosf.envs.doom import make_doom_env
 
+    regions = cfg.spawn_regions
+    scenario = dict(  # the scenario options (docs/envs/doom.md, "Bring your own map")
+        map_name=cfg.map_name,
+        goal=cfg.goal,
+        goal_reward=cfg.goal_reward,
+        agent_spawn=cfg.agent_spawn,
+        goal_spawn=cfg.goal_spawn,
+        spawn_regions=None if regions is None else [tuple(map(float, r)) for r in regions],
+        goal_item=cfg.goal_item,
+        goal_item_radius=float(cfg.goal_item_radius),
+        min_goal_distance=float(cfg.min_goal_distance),
+        remove_map_pickups=cfg.remove_map_pickups,
+    )
+
     def factory(i: int, env_device):
         kwargs = {} if env_device is None else {"device": env_device}
         game = functools.partial(
             make_doom_env,
+            cfg.scenario,
+            **scenario,
             max_steps=cfg.max_steps,
             pixels_dtype=torch.uint8,
             fast=True,  # DoomStackEnv: the transform stack's observations, 1.6-2x faster

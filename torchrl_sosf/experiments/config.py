@@ -73,6 +73,18 @@ class EnvConfig:
     # fault tolerance (torchrl_sosf.envs.RestartingEnv): rebuild a crashed / hung simulator
     max_restarts: int = 100  # give up (re-raise) after this many restarts; 0: no wrapper
     step_timeout: Optional[float] = None  # seconds before a step/reset counts as hung (None: never)
+    # Doom only (DoomEnv's arguments, docs/envs/doom.md "Bring your own map")
+    scenario: str = "four_rooms"  # four_rooms | path to a .wad
+    map_name: str = "MAP01"
+    goal: str = "exit"  # exit | item | variable:NAME (e.g. variable:AMMO2)
+    goal_reward: str = "fixed"  # fixed (+50) | delta (the goal variable's change)
+    agent_spawn: Optional[str] = None  # random | map | null (random if spawn regions are known)
+    goal_spawn: Optional[str] = None  # random | map | null (random for four_rooms, else map)
+    spawn_regions: Optional[list[Any]] = None  # [[x0, y0, x1, y1], ...] (map units)
+    goal_item: str = "SOSFGoal"  # actor class summoned by goal_spawn=random
+    goal_item_radius: float = 20.0  # its Radius
+    min_goal_distance: float = 128.0
+    remove_map_pickups: bool = False  # goal_spawn=random: drop the map's own pickups
 
 
 @dataclass
@@ -366,6 +378,9 @@ _CHOICES: dict[str, tuple[Any, ...]] = {
     "logger.wandb_mode": ("offline", "online", "disabled"),
     "mode": ("train", "transfer"),
     "env.random_region": (None, "x>0"),
+    "env.goal_reward": ("fixed", "delta"),
+    "env.agent_spawn": (None, "random", "map"),
+    "env.goal_spawn": (None, "random", "map"),
     "exploration.kind": (
         "egreedy",
         "lambda_uniform",
@@ -404,7 +419,11 @@ _RUN_CHOICES: dict[str, tuple[Any, ...]] = {
     "collector.backend": ("single", "multi_sync", "multi_async", "ray"),
     "on_nonfinite": ("stop", "skip"),
 }
-_BOOLS = ("resume", "env.parallel")
+_BOOLS = ("resume", "env.parallel", "env.remove_map_pickups")
+# Doom-only env fields: any other env.name must leave them at their defaults
+_DOOM_ONLY = ("scenario", "map_name", "goal", "goal_reward", "agent_spawn", "goal_spawn")
+_DOOM_ONLY += ("spawn_regions", "goal_item", "goal_item_radius", "min_goal_distance")
+_DOOM_ONLY += ("remove_map_pickups",)
 
 
 def _get(cfg: Any, path: str) -> Any:
@@ -486,6 +505,20 @@ def validate(cfg: Any) -> None:
             fail(f"exploration.{name}_end", f"<= exploration.{name}_init (it only decays)")
     if _get(cfg, "env.random_region") is not None and _get(cfg, "env.name") != "axes":
         fail("env.random_region", "null unless env.name is 'axes' (half-random Axes)")
+    goal = _get(cfg, "env.goal")
+    if goal not in ("exit", "item") and not (
+        isinstance(goal, str) and goal.startswith("variable:")
+    ):
+        fail("env.goal", "one of 'exit', 'item', 'variable:NAME' (e.g. 'variable:AMMO2')")
+    regions = _get(cfg, "env.spawn_regions")
+    if regions is not None and not (
+        len(regions) > 0 and all(len(r) == 4 and all(_is_number(v) for v in r) for r in regions)
+    ):
+        fail("env.spawn_regions", "null or a non-empty list of [x0, y0, x1, y1] rectangles")
+    for name in _DOOM_ONLY:
+        default = getattr(EnvConfig, name, None)
+        if _get(cfg, "env.name") != "doom" and _get(cfg, f"env.{name}") != default:
+            fail(f"env.{name}", f"{default!r} unless env.name is 'doom' (a Doom scenario option)")
     if _get(cfg, "collector.frames_per_batch") % _get(cfg, "env.num_envs"):
         fail(
             "collector.frames_per_batch",

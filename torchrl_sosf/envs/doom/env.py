@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
+import threading
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -14,15 +17,19 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_sosf.envs.doom.engine import EngineLeash
 from torchrl_sosf.envs.doom.scenario import (
     GOAL_CLASS,
     FourRoomsLayout,
     Rect,
+    default_cache_dir,
     four_rooms_layout,
     generate_four_rooms_wad,
 )
+from torchrl_sosf.envs.doom.wad import engine_classes, pickup_types, read_wad, strip_pickups
+from torchrl_sosf.envs.restart import EnvHangError
 
-__all__ = ["DoomEnv", "ACTIONS", "SCENARIOS", "GOALS", "SUMMON_PLAYER_RADIUS"]
+__all__ = ["DoomEnv", "ACTIONS", "SCENARIOS", "GOALS", "GOAL_REWARDS", "SUMMON_PLAYER_RADIUS"]
 
 _IMPORT_MSG = "DoomEnv needs the `doom` extra: pip install 'torchrl-sosf[doom]'"
 
@@ -32,8 +39,17 @@ ACTIONS = ("forward", "turn_left", "turn_right", "use")
 SCENARIOS = ("four_rooms",)
 """Built-in scenarios; any path to a ``.wad`` file is accepted too."""
 
-GOALS = ("exit", "item_count", "('game_variable', NAME)")
-"""Allowed goal rules (see :class:`DoomEnv`)."""
+GOALS = ("exit", "item", "variable:NAME", "item_count", "('game_variable', NAME)")
+"""Allowed goal rules (see :class:`DoomEnv`); ``"item"`` = ``"item_count"``,
+``"variable:NAME"`` = ``("game_variable", NAME)``."""
+
+GOAL_REWARDS = ("fixed", "delta")
+"""Named goal rewards: ``"fixed"`` (= 50, or any number) or ``"delta"`` (the variable's change)."""
+
+_DEFAULT_GOAL_REWARD = 50.0
+# Games whose engine call hung: kept referenced so that their destructor never runs
+# (it would wait on the killed engine).
+_ABANDONED: list = []
 
 SUMMON_PLAYER_RADIUS = 16.0
 """ZDoom's ``summon`` puts the item ``2 * item_radius + player_radius`` in front of the player."""
@@ -93,22 +109,36 @@ class DoomEnv(EnvBase):
     truncates: add a :class:`~torchrl.envs.transforms.StepCounter` (as
     :func:`~torchrl_sosf.envs.doom.make_doom_env` does).
 
+    A ``.wad`` scenario (and the ``iwad``) is read before ViZDoom sees it (see
+    :func:`~torchrl_sosf.envs.doom.wad.read_wad`): a file that is not a WAD, a broken
+    lump directory or a ``map_name`` the WAD does not have raises a ``ValueError``
+    naming the file (and listing its maps). A goal that cannot be reached warns
+    (``goal="exit"`` on a map with nothing that exits it) or raises (a random
+    ``goal_item`` class that neither the engine nor the WAD defines). The engine runs
+    in its own process group, is killed with the env (``close``, garbage collection,
+    the parent's death) and keeps its files in a scratch directory (see
+    :class:`~torchrl_sosf.envs.doom.engine.EngineLeash`).
+
     Args:
         scenario: ``"four_rooms"`` or a path to a ``.wad`` file (e.g.
             ``vizdoom.scenarios_path + "/my_way_home.wad"``).
         map_name: map to play; default ``"MAP01"``.
         goal: when the goal is reached. ``"exit"``: the map is exited (the episode
-            ends in the engine without the player dying); ``"item_count"``: the
-            ``ITEMCOUNT`` game variable increases; ``("game_variable", NAME)``: the
-            game variable ``NAME`` (e.g. ``"AMMO2"``) rises above its value at the
-            start of the episode. Default ``"exit"``.
+            ends in the engine without the player dying); ``"item"`` (or
+            ``"item_count"``): the ``ITEMCOUNT`` game variable increases;
+            ``"variable:NAME"`` (or ``("game_variable", NAME)``): the game variable
+            ``NAME`` (e.g. ``"AMMO2"``) rises above its value at the start of the
+            episode. Default ``"exit"``.
 
     Keyword Args:
         frame_skip (int): tics per agent step (action repeat). Default 5.
         screen_resolution: ``(width, height)``, ``"160x120"`` or a ViZDoom name
             ``"RES_160X120"``. Default ``(160, 120)``.
         step_reward (float): reward of every agent step. Default ``-0.01``.
-        goal_reward (float): extra reward on reaching the goal. Default ``50``.
+        goal_reward (float or str): extra reward on reaching the goal: a number,
+            ``"fixed"`` (= 50) or ``"delta"`` (``"item"`` / ``"variable:NAME"``
+            goals only: the change of the variable on that step, e.g. the ammo
+            picked up). Default ``50``.
         agent_spawn (str): ``"random"`` (warp to a random point of a random spawn
             region, random angle) or ``"map"`` (the map's own player start).
             Default ``"random"`` when spawn regions are known, else ``"map"``.
@@ -125,6 +155,10 @@ class DoomEnv(EnvBase):
             puts it ``2 * radius + 16`` units in front of the player. Default 20.
         min_goal_distance (float): least distance between the agent's and the goal's
             spawn points. Default 128.
+        remove_map_pickups (bool): with ``goal_spawn="random"``, play a copy of the
+            map without its own pickups (every ``Inventory`` thing: ammo, health,
+            armour, keys, weapons), so that only the summoned item can be the goal.
+            Default ``False``.
         layout (FourRoomsLayout): geometry of the generated map (``"four_rooms"`` only).
         cache_dir: where the generated WAD goes (see
             :func:`~torchrl_sosf.envs.doom.default_cache_dir`).
@@ -134,6 +168,11 @@ class DoomEnv(EnvBase):
         categorical_action_encoding (bool): ``Categorical(4)`` actions instead of
             ``OneHot(4)``. Default ``False``.
         objects_info (bool): enable ViZDoom's objects info (debugging). Default False.
+        engine_timeout (float, optional): seconds ``game.init()`` and each
+            ``new_episode()`` may take; past it the engine is killed and
+            :class:`~torchrl_sosf.envs.restart.EnvHangError` raised (a
+            :class:`~torchrl_sosf.envs.RestartingEnv` then rebuilds the env).
+            ``None``: no limit. Default 60.
         seed (int, optional): seed of the spawn RNG. Default: drawn from torch's RNG.
         device: device of the output tensors. Default ``"cpu"``.
 
@@ -164,6 +203,7 @@ class DoomEnv(EnvBase):
         goal_item: str = GOAL_CLASS,
         goal_item_radius: float = 20.0,
         min_goal_distance: float = 128.0,
+        remove_map_pickups: bool = False,
         layout: FourRoomsLayout | None = None,
         cache_dir: str | os.PathLike | None = None,
         iwad: str | os.PathLike | None = None,
@@ -171,12 +211,14 @@ class DoomEnv(EnvBase):
         return_position: bool = True,
         categorical_action_encoding: bool = False,
         objects_info: bool = False,
+        engine_timeout: float | None = 60.0,
         seed: int | None = None,
         device: torch.device | str = "cpu",
     ):
         vzd = _import_vizdoom()
         self._vzd = vzd
         self.game = None  # so that close() works if validation fails
+        self._leash = None
 
         # ---- validation -----------------------------------------------------
         if isinstance(scenario, os.PathLike) or (
@@ -207,15 +249,27 @@ class DoomEnv(EnvBase):
             raise ValueError(f"frame_skip must be an int >= 1; got {frame_skip!r}")
         self.frame_skip = frame_skip
         self._resolution_name, self.width, self.height = self._parse_resolution(screen_resolution)
+        if goal_reward == "fixed":
+            goal_reward = _DEFAULT_GOAL_REWARD
         for name, value in (("step_reward", step_reward), ("goal_reward", goal_reward)):
+            if value == "delta" and name == "goal_reward":
+                continue
             if (
                 isinstance(value, bool)
                 or not isinstance(value, (int, float))
                 or not math.isfinite(value)
             ):
-                raise ValueError(f"{name} must be a finite number; got {value!r}")
+                allowed = "a finite number" + (
+                    f" or one of {GOAL_REWARDS}" if name == "goal_reward" else ""
+                )
+                raise ValueError(f"{name} must be {allowed}; got {value!r}")
+        if goal_reward == "delta" and self._goal_var is None:
+            raise ValueError(
+                f"goal_reward='delta' pays the change of the goal's variable: it needs "
+                f"goal='item' or 'variable:NAME'; got goal={goal!r}"
+            )
         self.step_reward = float(step_reward)
-        self.goal_reward = float(goal_reward)
+        self.goal_reward = goal_reward if goal_reward == "delta" else float(goal_reward)
         if isinstance(doom_skill, bool) or doom_skill not in (1, 2, 3, 4, 5):
             raise ValueError(f"doom_skill must be one of 1, 2, 3, 4, 5; got {doom_skill!r}")
         if layout is not None and not builtin:
@@ -262,11 +316,35 @@ class DoomEnv(EnvBase):
         self.return_position = bool(return_position)
         self.categorical_action_encoding = bool(categorical_action_encoding)
 
+        if not isinstance(remove_map_pickups, bool):
+            raise ValueError(
+                f"remove_map_pickups must be True or False; got {remove_map_pickups!r}"
+            )
+        if remove_map_pickups and goal_spawn != "random":
+            raise ValueError(
+                "remove_map_pickups=True removes the map's pickups in favour of a summoned "
+                f"goal item: it needs goal_spawn='random'; got goal_spawn={goal_spawn!r}"
+            )
+        self.remove_map_pickups = remove_map_pickups
+        if engine_timeout is not None and (
+            isinstance(engine_timeout, bool)
+            or not isinstance(engine_timeout, (int, float))
+            or not engine_timeout > 0
+        ):
+            raise ValueError(
+                f"engine_timeout must be a number of seconds > 0 or None; got {engine_timeout!r}"
+            )
+        self.engine_timeout = None if engine_timeout is None else float(engine_timeout)
+
         if iwad is None:
             iwad = os.path.join(os.path.dirname(vzd.__file__), "freedoom2.wad")
-        if not os.path.isfile(iwad):
-            raise ValueError(f"iwad must be an existing file; got {str(iwad)!r}")
-        self.iwad = str(iwad)
+        iwad_info = read_wad(iwad, role="iwad")
+        if iwad_info.kind != "IWAD":
+            raise ValueError(
+                f"{iwad_info.path}: iwad must be an IWAD (a game's main WAD, e.g. freedoom2.wad); "
+                f"this file is a PWAD: pass it as scenario instead"
+            )
+        self.iwad = iwad_info.path
         if builtin:
             self.wad_path = str(
                 generate_four_rooms_wad(
@@ -274,7 +352,13 @@ class DoomEnv(EnvBase):
                 )
             )
         else:
-            self.wad_path = self.scenario
+            self.wad_path = str(Path(self.scenario).resolve())
+        info = read_wad(self.wad_path)
+        info.require_map(self.map_name)
+        self._check_goal(info, vzd)
+        if self.remove_map_pickups and pickup_types(info, self.map_name, self._pk3(vzd)):
+            cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
+            self.wad_path = str(strip_pickups(info, self.map_name, self._pk3(vzd), cache))
 
         super().__init__(device=device, batch_size=torch.Size([]))
 
@@ -321,7 +405,15 @@ class DoomEnv(EnvBase):
         # ViZDoom ignores input during the first ~7 tics of an episode.
         game.set_episode_start_time(10)
         game.set_mode(vzd.Mode.PLAYER)
-        game.init()
+        leash = EngineLeash(root=None if cache_dir is None else Path(cache_dir) / "run")
+        self._leash = leash
+        game.set_vizdoom_path(leash.launcher)
+        game.set_doom_config_path(leash.config_path)
+        try:
+            self._timed(game, game.init, "game.init()")
+        except BaseException:
+            leash.close()
+            raise
         self.game = game
 
         self._actions = [[1.0 if i == a else 0.0 for i in range(5)] for a in range(4)]
@@ -330,6 +422,7 @@ class DoomEnv(EnvBase):
         self._ep: dict = {
             "last_frame": np.zeros((self.height, self.width, 3), dtype=np.uint8),
             "goal_start": 0.0,
+            "goal_prev": 0.0,
             "over": True,  # no episode yet
         }
         self.goal_position: tuple[float, float] | None = None
@@ -341,9 +434,12 @@ class DoomEnv(EnvBase):
 
     # ---- argument parsing ----------------------------------------------------
     def _parse_goal(self, goal):
-        if goal in ("exit", "item_count"):
+        if goal in ("exit", "item_count", "item"):
+            goal = "item_count" if goal == "item" else goal
             return goal, ("ITEMCOUNT" if goal == "item_count" else None)
         names = sorted(n for n in dir(self._vzd.GameVariable) if n.isupper())
+        if isinstance(goal, str) and goal.startswith("variable:"):
+            goal = ("game_variable", goal[len("variable:") :])
         if (
             isinstance(goal, (tuple, list))
             and len(goal) == 2
@@ -352,12 +448,68 @@ class DoomEnv(EnvBase):
         ):
             name = goal[1].upper()
             if name not in names:
+                close = difflib.get_close_matches(name, names, n=3)
+                hint = f"did you mean {', '.join(close)}?" if close else "e.g. 'AMMO2', 'HEALTH'"
                 raise ValueError(
-                    f"goal=('game_variable', NAME): NAME must be a ViZDoom GameVariable, "
-                    f"e.g. 'AMMO2', 'ITEMCOUNT', 'HEALTH'; got {goal[1]!r}"
+                    f"goal='variable:NAME': NAME must be a ViZDoom GameVariable ({hint}); "
+                    f"got {goal[1]!r}"
                 )
             return ("game_variable", name), name
         raise ValueError(f"goal must be one of {GOALS}; got {goal!r}")
+
+    @staticmethod
+    def _pk3(vzd) -> str:
+        return os.path.join(os.path.dirname(vzd.__file__), "vizdoom.pk3")
+
+    def _check_goal(self, info, vzd) -> None:
+        """Raise (unknown goal item) or warn (a map nothing exits) when the goal is out of reach."""
+        if self.goal_spawn == "random":
+            classes = {**engine_classes(self._pk3(vzd))[0], **info.classes()}
+            if self.goal_item.lower() not in classes:
+                names = sorted(k for k in info.classes()) or sorted(classes)
+                close = difflib.get_close_matches(self.goal_item.lower(), names, n=3)
+                hint = f"did you mean {', '.join(close)}?" if close else "e.g. 'Clip', 'Medikit'"
+                raise ValueError(
+                    f"goal_item {self.goal_item!r} is not an actor class of the engine or of "
+                    f"{info.path} ({hint}): summon would place nothing"
+                )
+        if self.goal == "exit" and not info.can_exit(self.map_name):
+            warnings.warn(
+                f"{info.path}: goal='exit' but nothing in {self.map_name} exits the map (no exit "
+                f"line special, no Exit_Normal in its ACS or DECORATE): the goal may never pay; "
+                f"use goal='item' or 'variable:NAME'",
+                UserWarning,
+                stacklevel=3,
+            )
+
+    def _timed(self, game, fn, what: str):
+        """``fn()``, or EnvHangError (the engine killed) after ``engine_timeout`` seconds."""
+        if self.engine_timeout is None:
+            return fn()
+        result: dict = {}
+
+        def run():
+            try:
+                result["value"] = fn()
+            except BaseException as err:  # re-raised in the caller's thread
+                result["error"] = err
+
+        thread = threading.Thread(target=run, name="doom-engine-call", daemon=True)
+        thread.start()
+        thread.join(self.engine_timeout)
+        if thread.is_alive():
+            _ABANDONED.append(game)  # never closed: its destructor would wait on the engine
+            self.game = None
+            if self._leash is not None:  # stopped, and killed when this process ends
+                self._leash.abandon()
+                self._leash = None
+            raise EnvHangError(
+                f"{self.wad_path} (map {self.map_name}): {what} took more than "
+                f"engine_timeout={self.engine_timeout} s; the engine was stopped"
+            )
+        if "error" in result:
+            raise result["error"]
+        return result.get("value")
 
     def _parse_resolution(self, res):
         if isinstance(res, str):
@@ -539,7 +691,7 @@ class DoomEnv(EnvBase):
         game = self.game
         game.set_seed(int(self._rng.integers(2**31 - 1)))
         agent, goal = self._draw_spawns()
-        game.new_episode()
+        self._timed(game, game.new_episode, "new_episode()")
         self._ep["over"] = False
         anchor = None
         if goal is not None:
@@ -550,7 +702,7 @@ class DoomEnv(EnvBase):
         frame, variables = self._read()
         self.agent_start = (float(variables[0]), float(variables[1]), float(variables[2]))
         if self._goal_var is not None:
-            self._ep["goal_start"] = float(variables[3])
+            self._ep["goal_start"] = self._ep["goal_prev"] = float(variables[3])
         return frame, variables
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -585,11 +737,18 @@ class DoomEnv(EnvBase):
         frame, variables = self._read()
         if self.goal == "exit":
             reached = finished and not game.is_player_dead()
+            bonus = self.goal_reward
         else:
-            reached = float(variables[3]) > self._ep["goal_start"]
+            value = float(variables[3])
+            reached = value > self._ep["goal_start"]
+            # "delta": the variable's change on this step (e.g. the ammo picked up)
+            bonus = (
+                value - self._ep["goal_prev"] if self.goal_reward == "delta" else self.goal_reward
+            )
+            self._ep["goal_prev"] = value
         terminated = bool(finished or reached)
         self._ep["over"] = terminated
-        reward = self.step_reward + (self.goal_reward if reached else 0.0)
+        reward = self.step_reward + (bonus if reached else 0.0)
         return frame, variables, reward, terminated
 
     # ---- misc ---------------------------------------------------------------------
@@ -600,6 +759,9 @@ class DoomEnv(EnvBase):
                 game.close()
             finally:
                 self.game = None
+        leash = self.__dict__.get("_leash")
+        if leash is not None:  # kills what game.close() left running, removes the scratch dir
+            leash.close()
         super().close(raise_if_closed=raise_if_closed)
 
     def __repr__(self) -> str:
