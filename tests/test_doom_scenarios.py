@@ -192,11 +192,15 @@ def test_goal_spellings():
         DoomEnv(goal_reward="double")
 
 
-@pytest.mark.parametrize("goal_reward, bonus", [("delta", 10.0), ("fixed", 50.0), (7.5, 7.5)])
-def test_variable_goal_reward(tmp_path, goal_reward, bonus):
-    """The clip in front of the agent gives 10 bullets: 'delta' pays +10, the step -0.01."""
+@pytest.mark.parametrize(
+    "goal_reward, skill, bonus",
+    [("delta", 3, 10.0), ("delta", 1, 20.0), ("fixed", 3, 50.0), (7.5, 3, 7.5)],
+)
+def test_variable_goal_reward(tmp_path, goal_reward, skill, bonus):
+    """The clip in front of the agent gives 10 bullets (20 at doom_skill 1, Doom's double
+    ammo): 'delta' pays that, a number or 'fixed' (50) pays itself; the step stays -0.01."""
     wad = custom_wad(tmp_path / "c.wad", clips=((400.0, 256.0),))
-    env = DoomEnv(wad, goal="variable:AMMO2", goal_reward=goal_reward, seed=0)
+    env = DoomEnv(wad, goal="variable:AMMO2", goal_reward=goal_reward, doom_skill=skill, seed=0)
     try:
         td = env.reset()
         env.place_agent(256.0, 256.0, angle=0.0)  # 144 units west of the clip, facing it

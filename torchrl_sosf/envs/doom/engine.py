@@ -22,17 +22,23 @@ directories left by killed processes are removed by the next leash.
 from __future__ import annotations
 
 import os
+import shlex
 import shutil
 import signal
 import sys
 import tempfile
+import time
 import weakref
 from pathlib import Path
 
 __all__ = ["EngineLeash"]
 
-_LAUNCHER = """#!{python} -S
+# /bin/sh, then python -S -c: no shebang length or space limits on the interpreter's path
+_SHELL = """#!/bin/sh
 # torchrl_sosf: start the ViZDoom engine in its own process group, killed with its parent.
+exec {python} -S -c {code} "$@"
+"""
+_LAUNCHER = """
 import ctypes, os, signal, sys
 os.setpgid(0, 0)
 try:
@@ -49,12 +55,23 @@ os.execv({engine!r}, [{engine!r}] + sys.argv[1:])
 """
 
 
-def _alive(pid: int) -> bool:
+def _state(pid: int) -> str | None:
+    """The ``/proc`` state letter of ``pid`` (``None``: no such process or no procfs)."""
     try:
         with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+            return f.read().rsplit(")", 1)[1].split()[0]
     except (OSError, IndexError):
-        return False
+        return None
+
+
+def _alive(pid: int) -> bool:
+    if not os.path.isdir("/proc"):  # no procfs (macOS): zombies count as alive
+        try:
+            os.kill(pid, 0)
+        except (ProcessLookupError, PermissionError):
+            return False
+        return True
+    return _state(pid) not in ("Z", None)
 
 
 def _kill_group(pgid: int | None) -> None:
@@ -115,15 +132,13 @@ class EngineLeash:
         self.scratch = tempfile.mkdtemp(prefix=f"{os.getpid()}-", dir=root)
         self.launcher = os.path.join(self.scratch, "vizdoom")
         with open(self.launcher, "w") as f:
-            f.write(
-                _LAUNCHER.format(
-                    python=sys.executable,
-                    parent=os.getpid(),
-                    pidfile=os.path.join(self.scratch, "pid"),
-                    scratch=self.scratch,
-                    engine=self.engine,
-                )
+            code = _LAUNCHER.format(
+                parent=os.getpid(),
+                pidfile=os.path.join(self.scratch, "pid"),
+                scratch=self.scratch,
+                engine=self.engine,
             )
+            f.write(_SHELL.format(python=shlex.quote(sys.executable), code=shlex.quote(code)))
         os.chmod(self.launcher, 0o700)
         self.config_path = os.path.join(self.scratch, "_vizdoom.ini")
         self._finalizer = weakref.finalize(self, _release, self.scratch)
@@ -158,6 +173,10 @@ class EngineLeash:
                 os.killpg(pid, signal.SIGSTOP)
             except (ProcessLookupError, PermissionError):
                 pass
+            for _ in range(100):  # the signal is delivered asynchronously: wait for the stop
+                if _state(pid) in ("T", None):
+                    break
+                time.sleep(0.01)
         self._finalizer.detach()
 
 
