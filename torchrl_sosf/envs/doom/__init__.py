@@ -8,6 +8,10 @@
   transforms, 1.6-2x the steps/s; ``make_doom_env(fast=True)``).
 * :func:`generate_four_rooms_wad`, :func:`four_rooms_layout`: the scenario generator.
 * :class:`TorchResize`: a torchvision-free resize transform.
+* :mod:`~torchrl_sosf.envs.doom.wad`: WAD checks before ViZDoom sees a file (header,
+  lump directory, maps, exits, actor classes, pickup removal).
+* :mod:`~torchrl_sosf.envs.doom.engine`: the engine process on a leash (own process
+  group, dies with its parent, scratch files out of the working directory).
 """
 
 from torchrl_sosf.envs.doom.env import ACTIONS, DoomEnv
