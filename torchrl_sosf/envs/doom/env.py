@@ -48,7 +48,7 @@ GOAL_REWARDS = ("fixed", "delta")
 
 _DEFAULT_GOAL_REWARD = 50.0
 # Games whose engine call hung: kept referenced so that their destructor never runs
-# (it would wait on the killed engine).
+# (it would wait on the stopped engine, see EngineLeash.abandon).
 _ABANDONED: list = []
 
 SUMMON_PLAYER_RADIUS = 16.0
