@@ -98,7 +98,8 @@ def test_every_field_is_declared_once_with_a_setting():
     assert sorted(SPECS) == sorted(_leaves(as_dict(TrainConfig())))
     assert len(SPECS) >= 60
     for path, spec in SPECS.items():
-        assert spec.type in (int, float, str, bool), path
+        # a list-valued field (env.spawn_regions) is checked by its own `accept`
+        assert spec.type in (int, float, str, bool) or spec.accept is not None, path
         assert spec.doc and spec.describe(), path
         default = as_dict(TrainConfig())
         for part in path.split("."):

@@ -114,8 +114,10 @@ class Setting:
     resumable: bool = False  # a resumed run may change it (run control, not the experiment)
     allowed: Optional[str] = None  # the message's "must be ..." text, when `accept` decides
     accept: Optional[Callable[[Any], bool]] = None  # a custom test of the value
+    only_env: Optional[str] = None  # an option of this env.name only: others keep the default
     type: Any = None
     nullable: bool = False
+    default: Any = None
 
     def allows(self, value: Any) -> bool:
         """Whether ``value`` is a valid value of the field."""
@@ -184,6 +186,7 @@ def setting(
     resumable: bool = False,
     allowed: Optional[str] = None,
     accept: Optional[Callable[[Any], bool]] = None,
+    only_env: Optional[str] = None,
 ) -> Any:
     """A dataclass field with its default and its :class:`Setting` (in ``field.metadata``).
 
@@ -209,8 +212,20 @@ def setting(
         resumable=resumable,
         allowed=allowed,
         accept=accept,
+        only_env=only_env,
     )
     return field(default=default, metadata={"setting": spec})
+
+
+def _is_doom_goal(value: Any) -> bool:
+    return value in ("exit", "item") or (isinstance(value, str) and value.startswith("variable:"))
+
+
+def _is_spawn_regions(value: Any) -> bool:
+    try:
+        return len(value) > 0 and all(len(r) == 4 and all(is_number(v) for v in r) for r in value)
+    except TypeError:
+        return False
 
 
 def _is_device(value: Any) -> bool:
@@ -265,6 +280,55 @@ class EnvConfig:
         low_open=True,
         unit="seconds",
         resumable=True,
+    )
+    # Doom only (DoomEnv's arguments, docs/envs/doom.md "Bring your own map")
+    scenario: str = setting(
+        "four_rooms", "Doom scenario: four_rooms or a path to a .wad", only_env="doom"
+    )
+    map_name: str = setting("MAP01", "Doom map (lump name) inside the scenario", only_env="doom")
+    goal: str = setting(
+        "exit",
+        "Doom goal: exit, item, or variable:NAME (e.g. variable:AMMO2)",
+        allowed="one of 'exit', 'item', 'variable:NAME' (e.g. 'variable:AMMO2')",
+        accept=_is_doom_goal,
+        only_env="doom",
+    )
+    goal_reward: str = setting(
+        "fixed",
+        "Doom goal reward: fixed (+50) or delta (the goal variable's change)",
+        choices=("fixed", "delta"),
+        only_env="doom",
+    )
+    agent_spawn: Optional[str] = setting(
+        None,
+        "Doom agent spawn: random | map | null (random if spawn regions are known)",
+        choices=(None, "random", "map"),
+        only_env="doom",
+    )
+    goal_spawn: Optional[str] = setting(
+        None,
+        "Doom goal spawn: random | map | null (random for four_rooms, else map)",
+        choices=(None, "random", "map"),
+        only_env="doom",
+    )
+    spawn_regions: Optional[list[Any]] = setting(
+        None,
+        "Doom spawn rectangles [[x0, y0, x1, y1], ...] in map units",
+        allowed="null or a non-empty list of [x0, y0, x1, y1] rectangles",
+        accept=_is_spawn_regions,
+        only_env="doom",
+    )
+    goal_item: str = setting(
+        "SOSFGoal", "Doom actor class summoned by goal_spawn=random", only_env="doom"
+    )
+    goal_item_radius: float = setting(
+        20.0, "Doom goal item radius (map units)", low=0, low_open=True, only_env="doom"
+    )
+    min_goal_distance: float = setting(
+        128.0, "Doom: least agent-goal distance at spawn (map units)", low=0, only_env="doom"
+    )
+    remove_map_pickups: bool = setting(
+        False, "Doom, goal_spawn=random: drop the map's own pickups", only_env="doom"
     )
 
 
@@ -660,7 +724,7 @@ def _settings(cls: type) -> dict[str, Setting]:
         args = typing.get_args(hint)
         nullable = type(None) in args
         base = next(a for a in args if a is not type(None)) if nullable else hint
-        out[f.name] = dataclasses.replace(spec, type=base, nullable=nullable)
+        out[f.name] = dataclasses.replace(spec, type=base, nullable=nullable, default=f.default)
     return out
 
 
@@ -705,6 +769,10 @@ def validate(cfg: Any) -> None:
             fail(f"exploration.{name}_end", f"<= exploration.{name}_init (it only decays)")
     if _get(cfg, "env.random_region") is not None and _get(cfg, "env.name") != "axes":
         fail("env.random_region", "null unless env.name is 'axes' (half-random Axes)")
+    env_name = _get(cfg, "env.name")
+    for path, spec in _settings(TrainConfig).items():
+        if spec.only_env not in (None, env_name) and _get(cfg, path) != spec.default:
+            fail(path, f"{spec.default!r} unless env.name is {spec.only_env!r}")
     if _get(cfg, "collector.frames_per_batch") % _get(cfg, "env.num_envs"):
         fail(
             "collector.frames_per_batch",
