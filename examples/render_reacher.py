@@ -24,8 +24,19 @@ import sys
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+def env_kwargs(env_cfg) -> dict:
+    """ReacherEnv keyword arguments of a run's ``env`` config (variant and learnability options)."""
+    return {
+        "variant": env_cfg.variant,
+        "action_repeat": env_cfg.action_repeat,
+        "action_scale": env_cfg.action_scale,
+        "observation_norm": env_cfg.observation_norm,
+        "observe_mocap": env_cfg.observe_mocap,
+    }
+
+
 def load_policy(path: str):
-    """(greedy SF operator, variant) of a trained Reacher run's ``checkpoint.pt``."""
+    """(greedy SF operator, ReacherEnv keyword arguments) of a trained Reacher run's checkpoint."""
 
     from torchrl_sosf.envs.reacher import ReacherEnv
     from torchrl_sosf.experiments import builders
@@ -35,9 +46,10 @@ def load_policy(path: str):
     cfg = _to_config(state["config"])
     if cfg.env.name != "reacher":
         raise SystemExit(f"--checkpoint must be a Reacher run, got env.name={cfg.env.name!r}")
-    model = builders.make_model(cfg, ReacherEnv((), cfg.env.variant, seed=0))
+    kwargs = env_kwargs(cfg.env)
+    model = builders.make_model(cfg, ReacherEnv((), seed=0, **kwargs))
     model.load_state_dict(state["model"])
-    return model.eval(), cfg.env.variant
+    return model.eval(), kwargs
 
 
 def main(argv=None) -> int:
@@ -74,10 +86,10 @@ def main(argv=None) -> int:
     from torchrl_sosf.envs.reacher import ReacherEnv
 
     torch.set_num_threads(1)
-    policy, variant = None, "hard"
+    policy, kwargs = None, {"variant": "hard"}
     if args.checkpoint:
-        policy, variant = load_policy(args.checkpoint)
-    env = ReacherEnv((), variant, seed=0)
+        policy, kwargs = load_policy(args.checkpoint)
+    env = ReacherEnv((), seed=0, **kwargs)
 
     if args.out:
         td = env.reset(goal_id=args.goal)

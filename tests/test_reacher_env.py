@@ -446,3 +446,195 @@ def test_render_shows_train_and_test_goals():
     assert named.shape == (120, 160, 3)
     with pytest.raises(ValueError, match="camera"):
         env.render(camera="nope")
+
+
+# ----------------------------------------------------------------------------- learnability options
+
+
+def _run(env, actions, goal_id=1):
+    td = env.reset(goal_id=goal_id)
+    pos, obs = [], []
+    for a in actions:
+        td, nxt = step(env, td, onehot(int(a), env.batch_size))
+        pos.append(nxt["position"].numpy().astype(np.float64))
+        obs.append(nxt["observation"].numpy().astype(np.float64))
+        td = nxt
+    return np.array(pos), np.array(obs), nxt
+
+
+@pytest.mark.parametrize("lean_step", [True, False])
+def test_action_repeat_is_repeated_steps(lean_step):
+    """One step of action_repeat=3 is three steps of the paper-literal env, observed once."""
+    actions = np.random.default_rng(1).integers(0, 9, size=12)
+    ref, _, _ = _run(ReacherEnv((), "hard", lean_step=lean_step, seed=0), np.repeat(actions, 3))
+    env = ReacherEnv((), "hard", action_repeat=3, lean_step=lean_step, seed=0)
+    got, _, nxt = _run(env, actions)
+    np.testing.assert_allclose(got, ref[2::3], atol=1e-6)
+    assert np.linalg.norm(got[-1] - got[0]) > 0.02
+    assert int(env.step_counts) == 12  # max_steps counts env steps, not Metaworld steps
+    # reward is -distance at the state after the last repeat
+    goal = GOAL_POSITIONS[1]
+    assert float(nxt["reward"]) == pytest.approx(-np.linalg.norm(got[-1] - goal), abs=1e-6)
+
+
+def test_action_repeat_truncates_after_max_steps_env_steps():
+    env = ReacherEnv((), "hard", action_repeat=2, max_steps=5, seed=0)
+    td = env.reset()
+    for t in range(5):
+        td, nxt = step(env, td, onehot(NOOP))
+        assert bool(nxt["truncated"]) == (t == 4)
+        td = nxt
+
+
+@pytest.mark.parametrize("lean_step", [True, False])
+def test_action_scale_moves_the_mocap_target(lean_step):
+    for scale in (0.01, 0.025):
+        env = ReacherEnv((), "hard", action_scale=scale, lean_step=lean_step, seed=0)
+        env.reset()
+        m0 = env._datas[0].mocap_pos[env._mocap_id].copy()
+        _run(env, [0] * 4)  # +x four times (run resets first: same start mocap)
+        m1 = env._datas[0].mocap_pos[env._mocap_id]
+        np.testing.assert_allclose(m1 - m0, [4 * scale, 0.0, 0.0], atol=1e-12)
+    # a larger step moves the hand further in the same number of steps
+    p1, _, _ = _run(ReacherEnv((), "hard", seed=0), [0] * 10)
+    p3, _, _ = _run(ReacherEnv((), "hard", action_scale=0.03, seed=0), [0] * 10)
+    assert p3[-1, 0] - p1[-1, 0] > 0.1
+
+
+@pytest.mark.parametrize("variant", ["easy", "hard"])
+def test_observation_norm_centred_is_an_affine_map_of_metres(variant):
+    actions = np.random.default_rng(2).integers(0, 9, size=20)
+    _, raw, raw_nxt = _run(ReacherEnv((), variant, seed=0), actions)
+    _, cen, cen_nxt = _run(ReacherEnv((), variant, observation_norm="centred", seed=0), actions)
+    if variant == "hard":
+        centre = np.array([0.0, 0.6, 0.2] * 2)
+        np.testing.assert_allclose(cen, (raw - centre) / 0.2, atol=1e-5)
+        assert np.abs(cen).max() < 3.0  # order one, where metres are order 0.1
+    else:
+        np.testing.assert_allclose(cen[:, :9], raw[:, :9] / 0.2, atol=1e-5)
+        np.testing.assert_array_equal(cen[:, 9:], raw[:, 9:])  # the one-hot is untouched
+    # reward and position stay in metres
+    assert float(cen_nxt["reward"]) == float(raw_nxt["reward"])
+    assert torch.equal(cen_nxt["position"], raw_nxt["position"])
+
+
+@pytest.mark.parametrize("variant", ["easy", "hard"])
+def test_observe_mocap_appends_the_hidden_target_offset(variant):
+    env = ReacherEnv((2,), variant, observe_mocap=True, seed=0)
+    base = 13 if variant == "easy" else 6
+    assert env.observation_spec["observation"].shape == (2, base + 3)
+    check_env_specs(env, seed=0)
+    plain = ReacherEnv((2,), variant, seed=0)
+    _, obs, _ = _run(env, [0] * 20)
+    _, obs_plain, _ = _run(plain, [0] * 20)
+    np.testing.assert_array_equal(obs[..., :base], obs_plain)
+    offset = obs[-1, :, base:]
+    mocap = np.stack([d.mocap_pos[env._mocap_id] for d in env._datas])
+    np.testing.assert_allclose(offset, mocap - env._pos, atol=1e-6)
+    # the hand trails its target along +x by centimetres: the hidden state is not negligible
+    assert (offset[:, 0] > 0.02).all() and (np.abs(offset[:, 1:]) < 0.01).all()
+    cen = ReacherEnv((2,), variant, observe_mocap=True, observation_norm="centred", seed=0)
+    _, obs_c, _ = _run(cen, [0] * 20)
+    np.testing.assert_allclose(obs_c[-1, :, base:], offset / 0.05, atol=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"action_repeat": 0}, r"action_repeat must be a positive integer .*got 0"),
+        ({"action_repeat": -2}, r"action_repeat must be a positive integer"),
+        ({"action_repeat": 1.5}, r"action_repeat must be a positive integer"),
+        ({"action_repeat": True}, r"action_repeat must be a positive integer"),
+        ({"action_scale": 0.0}, r"action_scale must be a positive number of metres .*got 0.0"),
+        ({"action_scale": -0.01}, r"action_scale must be a positive number"),
+        ({"action_scale": float("nan")}, r"action_scale must be a positive number"),
+        ({"action_scale": "1cm"}, r"action_scale must be a positive number"),
+        (
+            {"observation_norm": "zscore"},
+            r"observation_norm must be one of \('none', 'centred'\), got 'zscore'",
+        ),
+        ({"observation_norm": None}, r"observation_norm must be one of"),
+        ({"observe_mocap": "yes"}, r"observe_mocap must be one of \(True, False\), got 'yes'"),
+    ],
+)
+def test_bad_learnability_options_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ReacherEnv((), "hard", **kwargs)
+
+
+def test_tied_one_hot_takes_the_first_action():
+    """QValueActor's one-hot is q == q.max(): an exact tie gives several ones; take the first."""
+    env = ReacherEnv((2,), "hard", seed=0)
+    ref = ReacherEnv((2,), "hard", seed=0)
+    td, td_ref = env.reset(goal_id=0), ref.reset(goal_id=0)
+    tie = torch.zeros(2, N_ACT, dtype=torch.int64)
+    tie[0, [2, 5]] = 1  # +y and -z: +y first
+    tie[1, [0, 1, 8]] = 1  # +x, -x, noop: +x first
+    first = torch.stack([onehot(2), onehot(0)])
+    for _ in range(5):
+        td, nxt = step(env, td, tie)
+        td_ref, nxt_ref = step(ref, td_ref, first)
+        td, td_ref = nxt, nxt_ref
+    assert torch.equal(nxt["position"], nxt_ref["position"])
+    assert nxt["position"][1, 0] > ReacherEnv((), "hard", seed=0).reset()["position"][0] + 0.005
+    # a QValueActor with equal action values (a zero network) steps without error
+    from torchrl.modules import QValueActor
+
+    net = torch.nn.Linear(6, N_ACT)
+    torch.nn.init.zeros_(net.weight)
+    torch.nn.init.zeros_(net.bias)
+    actor = QValueActor(net, spec=env.action_spec)
+    out = env.rollout(3, actor)
+    assert (out["action"].sum(-1) == N_ACT).all()  # all nine tie; the env took +x (the first)
+    for bad in ([0] * N_ACT, [2] + [0] * 8, [1, -1] + [0] * 7):
+        td = env.reset()
+        td["action"] = torch.tensor([bad, [1] + [0] * 8])
+        with pytest.raises(ValueError, match=r"action must be one-hot .*batch element 0"):
+            env.step(td)
+
+
+@pytest.mark.parametrize("lean_step", [True, False])
+def test_puck_stays_parked(lean_step):
+    """body_gravcomp does nothing on this compiled model (ngravcomp == 0): the puck is held by a force."""
+    env = ReacherEnv((), "hard", lean_step=lean_step, seed=0)
+    model = env._model
+    assert model.ngravcomp == 0  # why body_gravcomp cannot be used
+    obj = model.body("obj").id
+    for _ in range(2):  # two episodes: the reset keeps the holding force
+        env.reset()
+        d = env._datas[0]
+        start = d.xpos[obj].copy()
+        _run(env, np.random.default_rng(0).integers(0, 9, size=150))
+        np.testing.assert_allclose(d.xpos[obj], start, atol=1e-6)
+    np.testing.assert_allclose(start, [0.0, 0.95, 0.02], atol=0.02)
+
+
+def test_config_fields_reach_the_env_and_are_validated():
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig, validate
+
+    cfg = EnvConfig(
+        name="reacher", num_envs=2, action_repeat=3, observation_norm="centred", observe_mocap=True
+    )
+    validate(TrainConfig(env=cfg))
+    env = builders.make_env(cfg, seed=0)
+    inner = getattr(env, "base_env", env)  # RestartingEnv wraps it
+    assert (inner.action_repeat, inner.observation_norm, inner.observe_mocap) == (
+        3,
+        "centred",
+        True,
+    )
+    assert env.observation_spec["observation"].shape == (2, 9)
+    for field, value, match in (
+        ("action_repeat", 0, r"env.action_repeat must be a positive integer, got 0"),
+        ("action_scale", 0.0, r"env.action_scale must be a number > 0, got 0.0"),
+        ("observation_norm", "z", r"env.observation_norm must be one of \('none', 'centred'\)"),
+        ("observe_mocap", "yes", r"env.observe_mocap must be true or false"),
+    ):
+        bad = EnvConfig(name="reacher", **{field: value})
+        with pytest.raises(ConfigError, match=match):
+            validate(TrainConfig(env=bad))
+    with pytest.raises(
+        ConfigError, match=r"env.action_repeat must be 1 unless env.name is 'reacher'"
+    ):
+        validate(TrainConfig(env=EnvConfig(name="axes", action_repeat=3)))

@@ -161,7 +161,10 @@ def test_train_script_runs_on_reacher(tmp_path):
     assert (
         ckpt["config"]["optim"]["lr"] == 5e-4 and ckpt["config"]["exploration"]["eps_end"] == 0.05
     )
-    assert ckpt["model"]["encoder.0.weight"].shape[1] == 6  # hard: ee xyz + goal xyz
+    # hard: ee xyz + goal xyz + the mocap target's offset (env=reacher: observe_mocap)
+    assert ckpt["model"]["encoder.0.weight"].shape[1] == 9
+    env_cfg = ckpt["config"]["env"]
+    assert (env_cfg["action_repeat"], env_cfg["observation_norm"]) == (3, "centred")
     assert ckpt["model"]["psi_head.2.bias"].shape[0] == 9 * 8  # 9 actions x z, one hidden layer
     assert ckpt["model"]["psi_head.0.weight"].shape[0] == 16  # z_factor 2: hidden width 2z
     # the trained model drives the GIF of examples/render_reacher.py

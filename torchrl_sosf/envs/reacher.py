@@ -107,8 +107,8 @@ _ACTION_ARRAY = np.array([a for _, a in ACTIONS], dtype=np.float64)  # [9, 4]
 
 # Metaworld's reach env keeps a puck on the table. ``SawyerReachEnvV3.reset_model`` loops
 # forever if the puck lies within 0.15 m (xy) of the goal, so the puck is parked here, far from
-# every goal (checked below, at import), and made inert: no contacts, gravity compensated,
-# invisible. It plays no part in the task.
+# every goal (checked below, at import), and made inert: no contacts, held in place against
+# gravity (an applied force), invisible. It plays no part in the task.
 _PUCK_PARK = np.array([0.0, 0.95, 0.02])
 _PUCK_GOAL_MIN_XY = 0.15  # Metaworld's own threshold
 
@@ -132,7 +132,9 @@ def make_metaworld_reach_env(goal: np.ndarray | None = None, inert_puck: bool = 
     The goal is fixed through Metaworld's task vector (``_last_rand_vec = [puck_xyz, goal_xyz]``
     with ``_freeze_rand_vec``), so ``reset()`` keeps it. The puck is parked at a position
     checked to be far from the goal (which rules out ``reset_model``'s endless loop) and, if
-    ``inert_puck``, made inert (no contacts, gravity compensated, invisible). The site Metaworld
+    ``inert_puck``, made inert (no contacts, invisible, held in place by an applied force equal
+    to its weight: ``body_gravcomp`` would do nothing on a compiled model without gravity
+    compensation, ``model.ngravcomp == 0``). The site Metaworld
     uses to show its goal is hidden. ``max_path_length`` is lifted so ``step()`` never raises.
 
     Examples:
@@ -153,7 +155,6 @@ def make_metaworld_reach_env(goal: np.ndarray | None = None, inert_puck: bool = 
         model.geom_contype[gid] = 0
         model.geom_conaffinity[gid] = 0
         model.geom_rgba[gid, 3] = 0.0
-        model.body_gravcomp[model.body("obj").id] = 1.0
     model.site_rgba[model.site("goal").id, 3] = 0.0
     env._last_rand_vec = np.concatenate([_PUCK_PARK, goal])
     env._freeze_rand_vec = True
@@ -161,7 +162,22 @@ def make_metaworld_reach_env(goal: np.ndarray | None = None, inert_puck: bool = 
     env._partially_observable = False
     env.max_path_length = 2**62
     env.reset()
+    if inert_puck:
+        _hold_puck(env.model, env.data)
     return env
+
+
+def _hold_puck(model, data) -> None:
+    """Cancels gravity on the (contact-free) puck with ``xfrc_applied``, so it stays where it is.
+
+    ``xfrc_applied`` is part of ``mjSTATE_INTEGRATION``, so the saved start state keeps it.
+    """
+    obj = model.body("obj").id
+    data.qvel[
+        model.jnt_dofadr[model.body_jntadr[obj]] : model.jnt_dofadr[model.body_jntadr[obj]] + 6
+    ] = 0.0
+    data.xfrc_applied[obj, :3] = -model.opt.gravity * model.body_subtreemass[obj]
+    mujoco.mj_forward(model, data)
 
 
 # --------------------------------------------------------------------------------------------
@@ -195,11 +211,25 @@ def _track_renderer(renderer) -> None:
 
 _VARIANTS = ("easy", "hard")
 _GOAL_SETS = ("train", "test")
+_OBS_NORMS = ("none", "centred")
+#: ``observation_norm="centred"``: positions become ``(p - _OBS_CENTRE) / _OBS_SCALE``,
+#: distances ``d / _OBS_SCALE`` and the mocap offset ``offset / _MOCAP_OFFSET_SCALE``
+_OBS_CENTRE = np.array([0.0, 0.6, 0.2])
+_OBS_SCALE = 0.2
+_MOCAP_OFFSET_SCALE = 0.05
 
 
 def _check_choice(name, value, allowed):
     if not isinstance(value, str) or value not in allowed:
         raise ValueError(f"{name} must be one of {tuple(allowed)}, got {value!r}")
+
+
+def _is_real(value) -> bool:
+    return (
+        not isinstance(value, bool)
+        and isinstance(value, (int, float, np.integer, np.floating))
+        and math.isfinite(value)
+    )
 
 
 class ReacherEnv(CompleteOutputMixin, EnvBase):
@@ -218,14 +248,34 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         goal_tolerance: termination distance in metres (paper: 0.07).
         lean_step: ``True`` steps MuJoCo directly (same trajectory, ~3.5x faster);
             ``False`` calls Metaworld's full ``step()`` on one ``SawyerReachEnvV3`` per element.
+        action_repeat: Metaworld steps per env step (default 1, the paper's setting): the chosen
+            action is applied this many times (each moves the mocap target ``action_scale``),
+            then the state is observed and rewarded once. ``max_steps`` counts env steps.
+        action_scale: mocap displacement per step and unit of action, in metres (default 0.01,
+            Metaworld's ``action_scale``).
+        observation_norm: ``"none"`` (default: metres) or ``"centred"``: positions become
+            ``(p - (0, 0.6, 0.2)) / 0.2``, distances ``d / 0.2`` and the mocap offset
+            ``offset / 0.05``, so every input is of order 1. ``position`` stays in metres.
+        observe_mocap: append the offset of the hidden mocap target from the hand
+            (``mocap - hand``, 3 values) to ``observation`` (default ``False``). The hand
+            trails the target by up to ~3.4 cm and keeps moving after the agent stops, so
+            without it the observation is not Markov.
         device: device of the returned tensors (the simulation runs on the CPU).
         seed: seed of the per-element goal samplers; ``None`` draws one from torch's RNG.
 
+    The defaults are the paper-literal environment; ``examples/configs/env/reacher.yaml`` uses
+    ``action_repeat=3, observation_norm="centred", observe_mocap=True``, with which stock DQN
+    learns (see docs/envs/reacher.md).
+
     Keys: ``action`` (``OneHot(9)``, see :attr:`ACTIONS`), ``observation`` (float32),
-    ``position`` (end-effector xyz, float32 [3]), ``goal_id`` (int64 in 0..7), ``reward``
+    ``position`` (end-effector xyz in metres, float32 [3]), ``goal_id`` (int64 in 0..7), ``reward``
     (``-distance`` in metres after the step, [1]), ``done`` / ``terminated`` / ``truncated``.
     ``terminated`` and ``truncated`` are never both true: reaching the goal on the last step is
     a termination.
+
+    An action row must hold only zeros and ones, at least one one; a row with several ones
+    (an exact tie in a greedy ``QValueActor``, whose one-hot is ``q == q.max()``) takes the
+    first one, as ``argmax`` does.
 
     ``reset`` honours the ``"_reset"`` mask (only the masked elements are reset) and accepts a
     ``goal_id=`` keyword (int or tensor broadcastable to ``batch_size``, any of the 8 ids) to
@@ -241,6 +291,10 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         >>> td = env.rollout(200, break_when_any_done=False)
         >>> td["next", "reward"].shape  # batch dims first, then time
         torch.Size([4, 200, 1])
+        >>> env = ReacherEnv(4, "hard", action_repeat=3, observation_norm="centred",
+        ...                  observe_mocap=True, seed=0)
+        >>> env.reset()["observation"].shape  # hand, goal, mocap offset
+        torch.Size([4, 9])
     """
 
     ACTIONS = ACTIONS
@@ -260,6 +314,10 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         max_steps: int = 150,
         goal_tolerance: float = 0.07,
         lean_step: bool = True,
+        action_repeat: int = 1,
+        action_scale: float = 0.01,
+        observation_norm: str = "none",
+        observe_mocap: bool = False,
         device=None,
         seed: int | None = None,
     ):
@@ -283,6 +341,23 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
             )
         if not isinstance(lean_step, (bool, np.bool_)):
             raise ValueError(f"lean_step must be one of (True, False), got {lean_step!r}")
+        if (
+            isinstance(action_repeat, bool)
+            or not isinstance(action_repeat, (int, np.integer))
+            or action_repeat < 1
+        ):
+            raise ValueError(
+                f"action_repeat must be a positive integer (1: the paper's setting, 3: the "
+                f"learnable preset), got {action_repeat!r}"
+            )
+        if not _is_real(action_scale) or action_scale <= 0:
+            raise ValueError(
+                "action_scale must be a positive number of metres per step (0.01: Metaworld's "
+                f"1 cm), got {action_scale!r}"
+            )
+        _check_choice("observation_norm", observation_norm, _OBS_NORMS)
+        if not isinstance(observe_mocap, (bool, np.bool_)):
+            raise ValueError(f"observe_mocap must be one of (True, False), got {observe_mocap!r}")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
             raise ValueError(f"seed must be an integer or None, got {seed!r}")
 
@@ -293,6 +368,11 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         self.max_steps = int(max_steps)
         self.goal_tolerance = float(goal_tolerance)
         self.lean_step = bool(lean_step)
+        self.action_repeat = int(action_repeat)
+        self.action_scale = float(action_scale)
+        self.observation_norm = observation_norm
+        self._centred = observation_norm == "centred"
+        self.observe_mocap = bool(observe_mocap)
         self._goal_set = np.array(TRAIN_GOAL_IDS if goals == "train" else TEST_GOAL_IDS)
         self._n = n = int(np.prod(batch_size)) if len(batch_size) else 1
         self._out_cpu = self.device is None or torch.device(self.device).type == "cpu"
@@ -304,7 +384,7 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         self._frame_skip = int(self._mw.frame_skip)
         self._mocap_low = np.asarray(self._mw.mocap_low, dtype=np.float64).copy()
         self._mocap_high = np.asarray(self._mw.mocap_high, dtype=np.float64).copy()
-        self._action_scale = float(self._mw.action_scale)
+        self._action_scale = self.action_scale
         self._hand_id = self._model.body("hand").id
         self._mocap_id = int(self._model.body_mocapid[self._model.body("mocap").id])
         self._init_state = np.empty(mujoco.mj_stateSize(self._model, _STATE_SIG))
@@ -316,6 +396,8 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         else:
             self._envs = [self._mw] + [make_metaworld_reach_env() for _ in range(n - 1)]
             self._datas = [e.data for e in self._envs]
+            for e in self._envs:
+                e.action_scale = self.action_scale
         for d in self._datas:
             mujoco.mj_setState(self._model, d, self._init_state, _STATE_SIG)
             mujoco.mj_forward(self._model, d)
@@ -353,7 +435,7 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
 
     def _make_specs(self):
         bs = self.batch_size
-        obs_dim = 13 if self.variant == "easy" else 6
+        obs_dim = (13 if self.variant == "easy" else 6) + 3 * self.observe_mocap
         self.observation_spec = Composite(
             observation=Unbounded(shape=(*bs, obs_dim), dtype=torch.float32, device=self.device),
             position=Unbounded(shape=(*bs, 3), dtype=torch.float32, device=self.device),
@@ -439,11 +521,13 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         if not self._out_cpu:
             action = action.cpu()
         onehot = action.reshape(n, self.NUM_ACTIONS).numpy()
-        bad = np.flatnonzero(onehot.sum(-1) != 1)
+        # zeros and ones, at least one one; a tie (several ones) takes the first, as argmax does
+        bad = np.flatnonzero(((onehot != 0) & (onehot != 1)).any(-1) | (onehot.max(-1) != 1))
         if bad.size:
             raise ValueError(
                 f"action must be one-hot over the {self.NUM_ACTIONS} actions of "
-                f"ReacherEnv.ACTIONS, got {onehot[bad[0]].tolist()} (batch element {bad[0]})"
+                f"ReacherEnv.ACTIONS (zeros and ones; a tie takes the first one), got "
+                f"{onehot[bad[0]].tolist()} (batch element {bad[0]})"
             )
         acts = onehot.argmax(-1).tolist()
         pos = self._pos
@@ -451,27 +535,30 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
             model, fs, hand, mid = self._model, self._frame_skip, self._hand_id, self._mocap_id
             lo, hi, scale = self._mocap_low, self._mocap_high, self._action_scale
             step, kin = mujoco.mj_step, mujoco.mj_kinematics
+            repeat = self.action_repeat
             for i, a in enumerate(acts):
                 d = self._datas[i]
                 # Same as Metaworld's set_xyz_action + do_simulation, minus the bookkeeping:
                 # move the mocap target one unit along one axis (clipped to Metaworld's mocap
                 # box; the mocap quaternion never changes), set the gripper control, step.
-                if a < 6:
-                    axis = a >> 1
-                    mp = d.mocap_pos[mid]
-                    v = mp[axis] + (scale if a & 1 == 0 else -scale)
-                    mp[axis] = lo[axis] if v < lo[axis] else (hi[axis] if v > hi[axis] else v)
                 g = 1.0 if a == 6 else (-1.0 if a == 7 else 0.0)
                 ctrl = d.ctrl
                 ctrl[0] = g
                 ctrl[1] = -g
-                step(model, d, fs)
+                for _ in range(repeat):
+                    if a < 6:
+                        axis = a >> 1
+                        mp = d.mocap_pos[mid]
+                        v = mp[axis] + (scale if a & 1 == 0 else -scale)
+                        mp[axis] = lo[axis] if v < lo[axis] else (hi[axis] if v > hi[axis] else v)
+                    step(model, d, fs)
                 kin(model, d)  # mj_step leaves xpos one substep stale
                 pos[i] = d.xpos[hand]
         else:
             for i, a in enumerate(acts):
                 e = self._envs[i]
-                e.step(_ACTION_ARRAY[a])
+                for _ in range(self.action_repeat):
+                    e.step(_ACTION_ARRAY[a])
                 pos[i] = e.data.xpos[self._hand_id]
         steps = self._steps
         steps += 1  # in place: assigning attributes of an EnvBase (an nn.Module) is slow
@@ -481,16 +568,29 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         return self._make_td(obs, dist, terminated, truncated, with_reward=True)
 
     def _observe(self):
-        """Observation [n, 13|6] and distance to the current goal [n] (float64 numpy)."""
+        """Observation [n, 13|6 (+3)] and distance to the current goal [n] (float64 numpy)."""
         pos, gids = self._pos, self._goal_ids
+        c = self._centred
         if self._easy:
             dists = np.sqrt(np.square(pos[:, None, :] - self._goals_np[None]).sum(-1))
             active = dists[self._arange, gids]
             # which goal is active: its slot in its own set (train k and test 4 + k share slot k)
             slot = np.eye(4)[gids % 4]
-            return np.concatenate([dists, active[:, None], slot], axis=-1), active
-        goal = self._goals_np[gids]
-        return np.concatenate([pos, goal], axis=-1), np.sqrt(np.square(pos - goal).sum(-1))
+            s = 1.0 / _OBS_SCALE if c else 1.0
+            parts = [dists * s, active[:, None] * s, slot]
+            dist = active
+        else:
+            goal = self._goals_np[gids]
+            dist = np.sqrt(np.square(pos - goal).sum(-1))
+            if c:
+                parts = [(pos - _OBS_CENTRE) / _OBS_SCALE, (goal - _OBS_CENTRE) / _OBS_SCALE]
+            else:
+                parts = [pos, goal]
+        if self.observe_mocap:
+            mid = self._mocap_id
+            offset = np.stack([d.mocap_pos[mid] for d in self._datas]) - pos
+            parts.append(offset / _MOCAP_OFFSET_SCALE if c else offset)
+        return np.concatenate(parts, axis=-1), dist
 
     def _make_td(self, obs, dist, terminated, truncated, *, with_reward):
         # numpy reshapes + torch.from_numpy on fresh arrays: no copies through torch, and
@@ -650,5 +750,7 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         return (
             f"{type(self).__name__}(batch_size={tuple(self.batch_size)}, variant={self.variant!r}, "
             f"goals={self.goals!r}, max_steps={self.max_steps}, goal_tolerance={self.goal_tolerance}, "
-            f"lean_step={self.lean_step}, device={self.device})"
+            f"lean_step={self.lean_step}, action_repeat={self.action_repeat}, "
+            f"action_scale={self.action_scale}, observation_norm={self.observation_norm!r}, "
+            f"observe_mocap={self.observe_mocap}, device={self.device})"
         )

@@ -84,6 +84,13 @@ def make_env(
                 "random_prob": cfg.random_prob,
             }
         )
+        if cfg.name == "reacher":
+            extra = {
+                "action_repeat": cfg.action_repeat,
+                "action_scale": cfg.action_scale,
+                "observation_norm": cfg.observation_norm,
+                "observe_mocap": cfg.observe_mocap,
+            }
         factory = functools.partial(
             env_cls,
             **extra,

@@ -73,6 +73,11 @@ class EnvConfig:
     # fault tolerance (torchrl_sosf.envs.RestartingEnv): rebuild a crashed / hung simulator
     max_restarts: int = 100  # give up (re-raise) after this many restarts; 0: no wrapper
     step_timeout: Optional[float] = None  # seconds before a step/reset counts as hung (None: never)
+    # Reacher only (ReacherEnv; defaults: the paper-literal env, env=reacher sets 3 / centred / true)
+    action_repeat: int = 1  # Metaworld steps per env step
+    action_scale: float = 0.01  # mocap metres per step and unit of action
+    observation_norm: str = "none"  # none | centred
+    observe_mocap: bool = False  # append the hidden mocap target's offset from the hand
 
 
 @dataclass
@@ -366,6 +371,7 @@ _CHOICES: dict[str, tuple[Any, ...]] = {
     "logger.wandb_mode": ("offline", "online", "disabled"),
     "mode": ("train", "transfer"),
     "env.random_region": (None, "x>0"),
+    "env.observation_norm": ("none", "centred"),
     "exploration.kind": (
         "egreedy",
         "lambda_uniform",
@@ -378,6 +384,7 @@ _CHOICES: dict[str, tuple[Any, ...]] = {
 _POSITIVE_INTS = (
     "env.num_envs",
     "env.max_steps",
+    "env.action_repeat",
     "model.feature_dim",
     "model.z_factor",
     "optim.batch_size",
@@ -404,7 +411,7 @@ _RUN_CHOICES: dict[str, tuple[Any, ...]] = {
     "collector.backend": ("single", "multi_sync", "multi_async", "ray"),
     "on_nonfinite": ("stop", "skip"),
 }
-_BOOLS = ("resume", "env.parallel")
+_BOOLS = ("resume", "env.parallel", "env.observe_mocap")
 
 
 def _get(cfg: Any, path: str) -> Any:
@@ -465,7 +472,7 @@ def validate(cfg: Any) -> None:
     rank = _get(cfg, "model.rank")
     if rank is not None and (not _is_int(rank) or rank <= 0):
         fail("model.rank", "a positive integer or null")
-    for path in ("optim.lr", "optim.adam_eps", "transfer.lr_factor"):
+    for path in ("optim.lr", "optim.adam_eps", "transfer.lr_factor", "env.action_scale"):
         value = _get(cfg, path)
         if not _is_number(value) or value <= 0:
             fail(path, "a number > 0")
@@ -486,6 +493,15 @@ def validate(cfg: Any) -> None:
             fail(f"exploration.{name}_end", f"<= exploration.{name}_init (it only decays)")
     if _get(cfg, "env.random_region") is not None and _get(cfg, "env.name") != "axes":
         fail("env.random_region", "null unless env.name is 'axes' (half-random Axes)")
+    if _get(cfg, "env.name") != "reacher":
+        for path, default in (
+            ("env.action_repeat", 1),
+            ("env.action_scale", 0.01),
+            ("env.observation_norm", "none"),
+            ("env.observe_mocap", False),
+        ):
+            if _get(cfg, path) != default:
+                fail(path, f"{default!r} unless env.name is 'reacher'")
     if _get(cfg, "collector.frames_per_batch") % _get(cfg, "env.num_envs"):
         fail(
             "collector.frames_per_batch",

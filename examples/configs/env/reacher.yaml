@@ -2,12 +2,18 @@
 # Reacher (Appendix C.2, D.2): Sawyer end-effector to a 3-D goal, 9 discrete actions,
 # 150 steps or within 7 cm. Needs the `reacher` extra. variant: easy | hard.
 #   python examples/train.py env=reacher env.variant=hard
+# The env settings are the learnable ones of docs/envs/reacher.md (a documented deviation):
+# the paper-literal env is env.action_repeat=1 env.observation_norm=none env.observe_mocap=false
 env:
   name: reacher
   variant: hard
   goals: train
-  num_envs: 8
+  num_envs: 16
   max_steps: 150
+  action_repeat: 3  # 3 Metaworld steps (3 cm of mocap motion) per env step
+  action_scale: 0.01  # Metaworld's 1 cm per step
+  observation_norm: centred  # positions (p - (0, 0.6, 0.2)) / 0.2, distances / 0.2
+  observe_mocap: true  # the hidden mocap target's offset from the hand: a Markov observation
 optim:
   lr: 0.0005  # Appendix D.2
 exploration:
