@@ -15,6 +15,9 @@ otherwise). Rows:
   loop a collector runs, ``_, td = env.step_and_maybe_reset(td)`` (no resets either).
 * ``ReacherEnv`` rows: the same ``step_and_maybe_reset`` loop, episodes truncated at 150
   steps and auto-reset (resets included in the time). ``batch 8`` counts 8 steps per call.
+* ``--learnable``: also ``ReacherEnv`` with the settings of ``env=reacher``
+  (``action_repeat=3, observation_norm="centred", observe_mocap=True``); its steps are env
+  steps of 3 Metaworld steps each.
 
 Throughput = environment steps / wall time. The machine may be shared: the measurements
 are interleaved over ``--repeats`` rounds and the best round of each row is reported.
@@ -100,6 +103,11 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--full-step", action="store_true", help="also time ReacherEnv(lean_step=False)"
     )
+    parser.add_argument(
+        "--learnable",
+        action="store_true",
+        help="also time the env=reacher settings (action_repeat 3, centred, observe_mocap)",
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
@@ -124,6 +132,13 @@ def main(argv=None) -> None:
         rows["ReacherEnv batch 1 (lean_step=False)"] = (lambda e: lambda: bench_ours(e, acts))(
             ReacherEnv((), lean_step=False, seed=0)
         )
+    if args.learnable:
+        learnable = {"action_repeat": 3, "observation_norm": "centred", "observe_mocap": True}
+        for bs in ((), (8,)):
+            name = f"ReacherEnv batch {max(1, len(bs) and bs[0])} (lean, env=reacher settings)"
+            rows[name] = (lambda e: lambda: bench_ours(e, acts))(
+                ReacherEnv(bs, seed=0, **learnable)
+            )
     best = {k: 0.0 for k in rows}
     for _ in range(args.repeats):
         for k, f in rows.items():

@@ -14,13 +14,23 @@ env:
   action_scale: 0.01  # Metaworld's 1 cm per step
   observation_norm: centred  # positions (p - (0, 0.6, 0.2)) / 0.2, distances / 0.2
   observe_mocap: true  # the hidden mocap target's offset from the hand: a Markov observation
+# loop: the settings of the stock-DQN control (benchmarks/reacher_dqn_control.py), with which
+# both SF models' greedy policies reach the train goals (docs/results/reacher/README.md)
+collector:
+  total_frames: 150000
+  frames_per_batch: 512  # 16 envs x 32 steps
 optim:
   lr: 0.0005  # Appendix D.2
+  updates_per_batch: 64  # 1 update per 8 frames (the Axes default is 1 per 32)
+target:
+  tau: 0.005
 exploration:
   eps_end: 0.05  # Appendix D.2
+  annealing_frames: 75000  # eps 1 -> 0.05 over the first half
 model:
-  # psi / Lambda pathways: one hidden layer of 2z. Second-order: 7,266 parameters on
-  # Reacher-hard, the paper's count is 7,318 (the Axes default, two layers of z: 4,098)
+  # psi / Lambda pathways: one hidden layer of 2z. Second-order: 7,317 parameters on
+  # Reacher-hard with the 9-D observation (7,266 on the paper-literal 6-D one), the paper's
+  # count is 7,318 (the Axes default, two layers of z: 4,098)
   z_factor: 2
   num_hidden: 1
 eval:
