@@ -638,3 +638,38 @@ def test_config_fields_reach_the_env_and_are_validated():
         ConfigError, match=r"env.action_repeat must be 1 unless env.name is 'reacher'"
     ):
         validate(TrainConfig(env=EnvConfig(name="axes", action_repeat=3)))
+
+
+def _load_control():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[1] / "benchmarks" / "reacher_dqn_control.py"
+    spec = importlib.util.spec_from_file_location("reacher_dqn_control", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_control_greedy_eval_counts_reached_goals():
+    """The control's metric: the scripted reach reaches every goal, the idle policy none."""
+    greedy_eval = _load_control().greedy_eval
+    env = ReacherEnv((4,), "hard", action_repeat=3, observe_mocap=True, seed=0)
+    goals = torch.tensor(TRAIN_GOAL_IDS)
+    scripted = lambda td: td.set("action", env.greedy_action(td))  # noqa: E731
+    idle = lambda td: td.set("action", onehot(NOOP, (4,)))  # noqa: E731
+    rate, ret = greedy_eval(scripted, env, goals, torch.zeros(4), 0)
+    assert rate == 1.0 and -3.0 < ret < -1.5  # 13-step reaches, about -2.1 per episode
+    rate, ret = greedy_eval(idle, env, goals, torch.zeros(4), 0)
+    assert rate == 0.0 and ret < -0.25 * 150  # 150 steps about 0.27 m away
+    rate, _ = greedy_eval(scripted, env, goals, torch.full((4,), 5), 0)  # nudged, still reaches
+    assert rate == 1.0
+
+
+def test_control_script_runs():
+    history = _load_control().main(
+        "--frames 2048 --eval-every 1024 --init-random-frames 512 --nudged-episodes 4 "
+        "--frames-per-batch 256 --action-repeat 3 --observe-mocap --observation-norm centred".split()
+    )
+    assert [h["frames"] for h in history] == [1024, 2048]
+    assert all(0.0 <= h["greedy_reached_nudged"] <= 1.0 for h in history)
