@@ -173,9 +173,8 @@ def _hold_puck(model, data) -> None:
     ``xfrc_applied`` is part of ``mjSTATE_INTEGRATION``, so the saved start state keeps it.
     """
     obj = model.body("obj").id
-    data.qvel[
-        model.jnt_dofadr[model.body_jntadr[obj]] : model.jnt_dofadr[model.body_jntadr[obj]] + 6
-    ] = 0.0
+    dof = model.jnt_dofadr[model.body_jntadr[obj]]  # its free joint: 6 dofs
+    data.qvel[dof : dof + 6] = 0.0
     data.xfrc_applied[obj, :3] = -model.opt.gravity * model.body_subtreemass[obj]
     mujoco.mj_forward(model, data)
 
