@@ -28,6 +28,7 @@ from typing import Any, Optional
 
 from torchrl_sosf._validation import is_int, is_number
 from torchrl_sosf.envs.axes import GOAL_SETS, RANDOM_REGIONS, VARIANTS
+from torchrl_sosf.envs.reacher import OBSERVATION_NORMS
 from torchrl_sosf.modules.exploration import LAMBDA_NOISES
 from torchrl_sosf.modules.models import ACTIVATIONS
 from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS
@@ -329,6 +330,28 @@ class EnvConfig:
     )
     remove_map_pickups: bool = setting(
         False, "Doom, goal_spawn=random: drop the map's own pickups", only_env="doom"
+    )
+    # Reacher only (ReacherEnv; defaults: the paper-literal env, env=reacher sets 3 / centred / true)
+    action_repeat: int = setting(
+        1, "Reacher: Metaworld steps per env step", low=1, only_env="reacher"
+    )
+    action_scale: float = setting(
+        0.01,
+        "Reacher: mocap metres per step and unit of action",
+        low=0,
+        low_open=True,
+        only_env="reacher",
+    )
+    observation_norm: str = setting(
+        "none",
+        "Reacher: none, or centred positions and scaled distances",
+        choices=OBSERVATION_NORMS,
+        only_env="reacher",
+    )
+    observe_mocap: bool = setting(
+        False,
+        "Reacher: append the hidden mocap target's offset from the hand",
+        only_env="reacher",
     )
 
 
