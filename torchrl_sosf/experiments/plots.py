@@ -1,6 +1,6 @@
 """Standard plots of one run: its ``metrics.csv`` -> learning curve, losses, diagnostics PNGs.
 
-Command line (installed as ``sosf-plot``; also ``python examples/plot_run.py``)::
+Command line (installed as ``sosf-plot``; also ``python examples/rendering/plot_run.py``)::
 
     sosf-plot runs/<run>                 # writes runs/<run>/plots/*.png
     sosf-plot runs/<run>/metrics.csv --out figures/

@@ -1,10 +1,10 @@
 """A stock TorchRL DQN script on Axes-hard: the starting point of the tutorial.
 
-docs/tutorial_dqn_to_sf.md turns it into examples/dqn_to_sf.py by swapping `DQNLoss`
-for `SecondOrderSFLoss` (and the Q-network for an SF model); tests/test_tutorial.py
+docs/tutorial_dqn_to_sf.md turns it into examples/tutorial/dqn_to_sf.py by swapping `DQNLoss`
+for `SecondOrderSFLoss` (and the Q-network for an SF model); tests/examples/test_tutorial.py
 checks that the two files differ by exactly that diff.
 
-    python examples/dqn_stock.py --total-frames 100000
+    python examples/tutorial/dqn_stock.py --total-frames 100000
 """
 
 import argparse

@@ -15,7 +15,7 @@ pytest.importorskip("vizdoom", reason="needs the doom extra")
 
 import torch  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = [
     "collector.total_frames=256",
     "collector.frames_per_batch=64",

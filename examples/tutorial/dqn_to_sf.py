@@ -1,9 +1,9 @@
-"""The tutorial script: examples/dqn_stock.py with `DQNLoss` swapped for `SecondOrderSFLoss`.
+"""The tutorial script: examples/tutorial/dqn_stock.py with `DQNLoss` swapped for `SecondOrderSFLoss`.
 
-docs/tutorial_dqn_to_sf.md walks through the diff; tests/test_tutorial.py checks that
+docs/tutorial_dqn_to_sf.md walks through the diff; tests/examples/test_tutorial.py checks that
 the two files differ by exactly that diff and that this script runs.
 
-    python examples/dqn_to_sf.py --total-frames 100000
+    python examples/tutorial/dqn_to_sf.py --total-frames 100000
 """
 
 import argparse

@@ -20,7 +20,7 @@ from torchrl_sosf.experiments.checkpoint import load_run_checkpoint, save_run_ch
 from torchrl_sosf.experiments.config import ConfigError, TrainConfig
 from torchrl_sosf.experiments.loop import run
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # 24 batches of 128 frames, a checkpoint after every batch; learning from batch 4
 SMALL = [
     "env.num_envs=16",

@@ -157,7 +157,7 @@ def test_the_choices_are_the_librarys_constants():
 
 
 def test_the_messages_read_as_before():
-    # the wording each kind of declaration produces (tests/test_config_validation.py
+    # the wording each kind of declaration produces (tests/experiments/test_config_validation.py
     # checks these through the Hydra scripts)
     expected = {
         "env.name": "one of ('axes', 'reacher', 'doom')",

@@ -457,7 +457,7 @@ def _load_bench():
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_axes_env.py"
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_axes_env.py"
     if not path.exists():
         pytest.skip("benchmarks/bench_axes_env.py not available")
     spec = importlib.util.spec_from_file_location("bench_axes_env", path)

@@ -15,7 +15,7 @@ import pytest
 
 from torchrl_sosf.experiments.config import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _script(name: str, tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:

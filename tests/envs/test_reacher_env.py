@@ -644,7 +644,7 @@ def _load_control():
     import importlib.util
     import pathlib
 
-    path = pathlib.Path(__file__).parents[1] / "benchmarks" / "reacher_dqn_control.py"
+    path = pathlib.Path(__file__).parents[2] / "benchmarks" / "reacher_dqn_control.py"
     spec = importlib.util.spec_from_file_location("reacher_dqn_control", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

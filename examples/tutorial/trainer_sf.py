@@ -8,7 +8,7 @@ progress bar and in the logger). `SecondOrderSFLoss` is an ordinary `LossModule`
 the trainer sums its `loss_*` entries and logs the mean of every entry it returns
 (the four losses and the diagnostics: TD errors, tr(Lambda), ||psi||, ...).
 
-    python examples/trainer_sf.py --total-frames 300000 --logger csv --log-dir runs/trainer
+    python examples/tutorial/trainer_sf.py --total-frames 300000 --logger csv --log-dir runs/trainer
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Turn a run's metrics.csv into PNG plots: learning curve, losses, diagnostics.
 
-    python examples/plot_run.py runs/<run>            # -> runs/<run>/plots/*.png
-    python examples/plot_run.py runs/<run> --out figs
+    python examples/rendering/plot_run.py runs/<run>            # -> runs/<run>/plots/*.png
+    python examples/rendering/plot_run.py runs/<run> --out figs
 
 The same command is installed as ``sosf-plot``.
 """

@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
@@ -15,7 +14,7 @@ import torch
 
 from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SMALL = [
     "collector.total_frames=6144",
     "collector.init_random_frames=1024",
@@ -26,24 +25,14 @@ SMALL = [
 ]
 
 
-def _script(name: str, *overrides: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, HYDRA_FULL_ERROR="0", PYTHONWARNINGS="ignore")
-    # keep Hydra's own run folder (.hydra/, logs) out of the repository
-    hydra_dir = tempfile.mkdtemp(prefix="hydra-")
-    return subprocess.run(
-        [sys.executable, str(ROOT / "examples" / name), *overrides, f"hydra.run.dir={hydra_dir}"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        env=env,
-        timeout=600,
-    )
+def _script(run_script, name: str, *overrides: str) -> subprocess.CompletedProcess:
+    return run_script(f"examples/{name}", *overrides, hydra=True, env={"HYDRA_FULL_ERROR": "0"})
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def trained(tmp_path_factory, run_script):
     out = tmp_path_factory.mktemp("train")
-    proc = _script("train.py", *SMALL, f"output_dir={out}", "seed=1")
+    proc = _script(run_script, "train.py", *SMALL, f"output_dir={out}", "seed=1")
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out, proc
 
@@ -69,9 +58,10 @@ def test_train_script_writes_results(trained):
     assert any((out / "logs").rglob("*.csv"))
 
 
-def test_transfer_script_relearns_only_reward(trained, tmp_path):
+def test_transfer_script_relearns_only_reward(trained, tmp_path, run_script):
     out, _ = trained
     proc = _script(
+        run_script,
         "transfer.py",
         *SMALL,
         f"transfer.checkpoint={out / 'checkpoint.pt'}",
@@ -97,8 +87,8 @@ def test_transfer_script_relearns_only_reward(trained, tmp_path):
         ("mode=transfer", "transfer.checkpoint"),
     ],
 )
-def test_bad_values_fail_early_with_the_field_name(override, field):
-    proc = _script("train.py", override, "progress=false")
+def test_bad_values_fail_early_with_the_field_name(override, field, run_script):
+    proc = _script(run_script, "train.py", override, "progress=false")
     assert proc.returncode == 2
     assert field in proc.stderr and "must be" in proc.stderr
     assert "Traceback" not in proc.stderr
@@ -108,8 +98,8 @@ def test_bad_values_fail_early_with_the_field_name(override, field):
     "override, fragment",
     [("model.widht=3", "widht"), ("model.feature_dim=abc", "feature_dim")],
 )
-def test_unknown_keys_and_wrong_types_are_rejected_by_the_schema(override, fragment):
-    proc = _script("train.py", override)
+def test_unknown_keys_and_wrong_types_are_rejected_by_the_schema(override, fragment, run_script):
+    proc = _script(run_script, "train.py", override)
     assert proc.returncode != 0
     assert fragment in proc.stderr
 
@@ -146,9 +136,10 @@ def test_default_config_is_valid():
     validate(TrainConfig())
 
 
-def test_train_script_runs_on_reacher(tmp_path):
+def test_train_script_runs_on_reacher(tmp_path, run_script):
     pytest.importorskip("metaworld", reason="needs the reacher extra")
     proc = _script(
+        run_script,
         "train.py",
         "env=reacher",
         *SMALL,
@@ -167,12 +158,12 @@ def test_train_script_runs_on_reacher(tmp_path):
     assert (env_cfg["action_repeat"], env_cfg["observation_norm"]) == (3, "centred")
     assert ckpt["model"]["psi_head.2.bias"].shape[0] == 9 * 8  # 9 actions x z, one hidden layer
     assert ckpt["model"]["psi_head.0.weight"].shape[0] == 16  # z_factor 2: hidden width 2z
-    # the trained model drives the GIF of examples/render_reacher.py
+    # the trained model drives the GIF of examples/rendering/render_reacher.py
     gif = tmp_path / "trained.gif"
     proc = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "examples" / "render_reacher.py"),
+            str(ROOT / "examples" / "rendering" / "render_reacher.py"),
             "--gif",
             str(gif),
             "--goal",

@@ -2,8 +2,8 @@
 
 Usage::
 
-    python examples/render_doom.py                      # all three into docs/images/
-    python examples/render_doom.py --out-dir /tmp/doom --seed 3 --only map
+    python examples/rendering/render_doom.py                      # all three into docs/images/
+    python examples/rendering/render_doom.py --out-dir /tmp/doom --seed 3 --only map
 
 Writes, into ``--out-dir`` (default ``docs/images``):
 

@@ -2,10 +2,10 @@
 
 Usage::
 
-    python examples/render_reacher.py --out docs/images/reacher.png
-    python examples/render_reacher.py --gif docs/images/reacher_reach.gif --goal 1
-    python examples/render_reacher.py --out a.png --camera corner   # a Metaworld camera
-    python examples/render_reacher.py --gif trained.gif --goal 1 \
+    python examples/rendering/render_reacher.py --out docs/images/reacher.png
+    python examples/rendering/render_reacher.py --gif docs/images/reacher_reach.gif --goal 1
+    python examples/rendering/render_reacher.py --out a.png --camera corner   # a Metaworld camera
+    python examples/rendering/render_reacher.py --gif trained.gif --goal 1 \
         --checkpoint docs/results/reacher/runs/hard_second_order_seed0_train/checkpoint.pt
 
 Train goals are green balls, test goals red; the current goal also carries a translucent

@@ -1,4 +1,4 @@
-"""examples/trainer_sf.py: SecondOrderSFLoss inside torchrl.trainers.Trainer with stock hooks."""
+"""examples/tutorial/trainer_sf.py: SecondOrderSFLoss inside torchrl.trainers.Trainer with stock hooks."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import pytest
 import torch
 from torchrl.record.loggers import CSVLogger
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("trainer_sf", ROOT / "examples" / "trainer_sf.py")
+    spec = importlib.util.spec_from_file_location("trainer_sf", ROOT / "examples" / "tutorial" / "trainer_sf.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

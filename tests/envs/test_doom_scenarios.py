@@ -28,7 +28,7 @@ from torchrl_sosf.envs.doom import DoomEnv, build_textmap, four_rooms_layout  # 
 from torchrl_sosf.envs.doom.scenario import build_wad_bytes  # noqa: E402
 
 torch.set_num_threads(1)
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FORWARD = 0
 CLIP = 2007
 LAYOUT = four_rooms_layout()

@@ -280,7 +280,7 @@ def test_doom_training_survives_its_game_process_being_killed(tmp_path):
     import subprocess
     import sys
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore", HYDRA_FULL_ERROR="0")
     proc = subprocess.Popen(
         [

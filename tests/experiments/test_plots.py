@@ -1,4 +1,4 @@
-"""`sosf-plot` / examples/plot_run.py: a real run's metrics.csv becomes PNG plots."""
+"""`sosf-plot` / examples/rendering/plot_run.py: a real run's metrics.csv becomes PNG plots."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from torchrl_sosf.experiments import TrainConfig, run
 from torchrl_sosf.experiments.plots import main, plot_run, read_metrics
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def test_script_writes_the_standard_plots(run_dir, tmp_path):
     proc = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "examples" / "plot_run.py"),
+            str(ROOT / "examples" / "rendering" / "plot_run.py"),
             str(run_dir),
             "--out",
             str(tmp_path),

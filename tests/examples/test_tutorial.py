@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = ROOT / "examples"
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLES = ROOT / "examples" / "tutorial"
 PAGE = ROOT / "docs" / "tutorial_dqn_to_sf.md"
 
 
@@ -39,7 +39,7 @@ def test_page_shows_the_real_diff():
     (block,) = re.findall(r"```diff\n(.*?)```", PAGE.read_text(), flags=re.S)
     assert block == script_diff(), (
         "docs/tutorial_dqn_to_sf.md is out of date; paste the output of "
-        "`python tests/test_tutorial.py`"
+        "`python tests/examples/test_tutorial.py`"
     )
 
 

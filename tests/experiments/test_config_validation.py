@@ -1,6 +1,6 @@
 """Bad overrides through the real Hydra scripts: each fails early, naming the field.
 
-tests/test_scripts.py covers a few (feature_dim, gamma, variant, eps_end, a misspelt key);
+tests/examples/test_scripts.py covers a few (feature_dim, gamma, variant, eps_end, a misspelt key);
 this list covers the rest of the schema, the run-control fields (resume, on_nonfinite,
 collector backends, env restarts) and transfer.py. All cases run in *one* subprocess that
 executes ``examples/<script>.py`` once per case (Hydra, schema and ``validate`` as on the
@@ -20,7 +20,7 @@ import pytest
 
 from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # (script, overrides, text the error must contain: the field)
 BAD = [

@@ -1,7 +1,7 @@
 """Draws the Axes task: the lattice, the 4 train and 4 test goals, the start cells and
 optimal trajectories from the environment itself (``AxesEnv.optimal_action``).
 
-    python examples/render_axes.py --out docs/images/axes.png
+    python examples/rendering/render_axes.py --out docs/images/axes.png
 """
 
 from __future__ import annotations
