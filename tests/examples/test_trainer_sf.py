@@ -13,7 +13,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("trainer_sf", ROOT / "examples" / "tutorial" / "trainer_sf.py")
+    spec = importlib.util.spec_from_file_location(
+        "trainer_sf", ROOT / "examples" / "tutorial" / "trainer_sf.py"
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
