@@ -82,7 +82,9 @@ class MetricsWriter:
         self.rows = rows or 0
         self.fields = _restore_rows(self.path, rows) if rows is not None else None
         self._progress = dict(unit="frame", dynamic_ncols=True, **(progress or {}))
-        self._file = self._writer = self.pbar = None
+        self._file: Any = None  # opened by __enter__
+        self._writer: Any = None
+        self.pbar: Any = None
 
     def __enter__(self) -> MetricsWriter:
         self._file = open(self.path, "a" if self.fields else "w", newline="")  # noqa: SIM115
