@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import subprocess
+import sys
 from typing import Any
 
 import pytest
@@ -244,3 +246,19 @@ def test_structured_config_keeps_working():
         validate(merged)
     with pytest.raises(Exception, match="num_envs"):  # the type comes from the annotation
         OmegaConf.merge(schema, OmegaConf.from_dotlist(["env.num_envs=many"]))
+
+
+def test_the_config_imports_without_the_optional_extras():
+    # the README's main command installs no extra: the config (and train.py) must not need
+    # MuJoCo / Metaworld / ViZDoom to import
+    code = (
+        "import sys\n"
+        "for name in ('mujoco', 'metaworld', 'vizdoom'):\n"
+        "    sys.modules[name] = None  # any import of them raises ImportError\n"
+        "import torchrl_sosf.experiments.config as config\n"
+        "import torchrl_sosf.experiments.loop\n"
+        "print(config.settings()['env.observation_norm'].choices)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "('none', 'centred')" in proc.stdout

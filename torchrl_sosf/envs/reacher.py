@@ -48,6 +48,7 @@ from torchrl_sosf._compat import new_tensordict
 from torchrl_sosf._validation import check_batch_size, check_choice, is_number
 from torchrl_sosf.envs.axes import GOAL_SETS, VARIANTS
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
+from torchrl_sosf.envs.options import OBSERVATION_NORMS
 
 _EXTRA_MSG = "ReacherEnv needs the `reacher` extra: pip install 'torchrl-sosf[reacher]'"
 
@@ -212,7 +213,6 @@ def _track_renderer(renderer) -> None:
         _ATEXIT_REGISTERED = True
 
 
-OBSERVATION_NORMS = ("none", "centred")
 #: ``observation_norm="centred"``: positions become ``(p - _OBS_CENTRE) / _OBS_SCALE``,
 #: distances ``d / _OBS_SCALE`` and the mocap offset ``offset / _MOCAP_OFFSET_SCALE``
 _OBS_CENTRE = np.array([0.0, 0.6, 0.2])

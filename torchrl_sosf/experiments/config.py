@@ -28,7 +28,7 @@ from typing import Any, Optional
 
 from torchrl_sosf._validation import is_int, is_number
 from torchrl_sosf.envs.axes import GOAL_SETS, RANDOM_REGIONS, VARIANTS
-from torchrl_sosf.envs.reacher import OBSERVATION_NORMS
+from torchrl_sosf.envs.options import OBSERVATION_NORMS
 from torchrl_sosf.modules.exploration import LAMBDA_NOISES
 from torchrl_sosf.modules.models import ACTIVATIONS
 from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS
