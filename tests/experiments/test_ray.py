@@ -70,10 +70,14 @@ def _worker_outputs_follow_the_weights(backend: str) -> None:
                 break
     finally:
         collector.shutdown()
-    # async workers may hand in batches collected before the update: allow two of them,
-    # then every batch must come from the new weights and the new epsilon
-    stale = 0 if backend != "multi_async" else 2
-    assert len(seen) == 6 and all(m and g for m, g in seen[stale:]), seen
+    assert len(seen) == 6, seen
+    fresh = [m and g for m, g in seen]
+    if backend == "multi_async":
+        # each of the 2 async workers may hand in one batch collected before the update, in
+        # any order (seen once: fresh, stale, fresh, ...); the last ones must be fresh
+        assert fresh.count(False) <= 2 and all(fresh[-2:]), seen
+    else:
+        assert all(fresh), seen  # synchronous: every batch after the update is fresh
 
 
 @pytest.mark.parametrize("backend", ["multi_sync", "multi_async"])
