@@ -53,3 +53,24 @@ def run_script() -> Callable[..., subprocess.CompletedProcess]:
         )
 
     return run
+
+
+@pytest.fixture
+def train_doom(tmp_path, run_script) -> Callable[..., subprocess.CompletedProcess]:
+    """Runs ``examples/train_doom.py *overrides`` with one torch thread, the Doom cache and
+    Hydra's run folder under ``tmp_path``."""
+
+    def run(*overrides: str, timeout: float = 180) -> subprocess.CompletedProcess:
+        return run_script(
+            "examples/train_doom.py",
+            *overrides,
+            f"hydra.run.dir={tmp_path / 'hydra'}",
+            env={
+                "HYDRA_FULL_ERROR": "1",
+                "OMP_NUM_THREADS": "1",
+                "TORCHRL_SOSF_DOOM_CACHE": str(tmp_path / "doom_cache"),
+            },
+            timeout=timeout,
+        )
+
+    return run

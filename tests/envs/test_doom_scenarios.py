@@ -402,34 +402,11 @@ TINY = [
 ]
 
 
-def _train_doom(*overrides: str, tmp_path: Path) -> subprocess.CompletedProcess:
-    env = dict(
-        os.environ,
-        HYDRA_FULL_ERROR="1",
-        PYTHONWARNINGS="ignore",
-        OMP_NUM_THREADS="1",
-        TORCHRL_SOSF_DOOM_CACHE=str(tmp_path / "doom_cache"),
-    )
-    return subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "examples" / "train_doom.py"),
-            *overrides,
-            f"hydra.run.dir={tmp_path / 'hydra'}",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        env=env,
-        timeout=180,
-    )
-
-
-def test_train_doom_custom_wad(tmp_path):
+def test_train_doom_custom_wad(tmp_path, train_doom):
     wad = custom_wad(tmp_path / "my_map.wad", clips=((256.0, 400.0), (800.0, 256.0)))
     out = tmp_path / "run"
     regions = "[[64,64,448,448],[608,64,992,448]]"
-    proc = _train_doom(
+    proc = train_doom(
         *TINY,
         f"env.scenario={wad}",
         "env.goal=variable:AMMO2",
@@ -437,7 +414,6 @@ def test_train_doom_custom_wad(tmp_path):
         "env.agent_spawn=random",
         f"env.spawn_regions={regions}",
         f"output_dir={out}",
-        tmp_path=tmp_path,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
@@ -449,14 +425,14 @@ def test_train_doom_custom_wad(tmp_path):
     assert f"scenario: {wad}" in config and "goal: variable:AMMO2" in config
 
 
-def test_train_doom_bad_scenario_keys(tmp_path):
-    proc = _train_doom(*TINY, "env.scenarioo=x.wad", tmp_path=tmp_path)  # unknown key
+def test_train_doom_bad_scenario_keys(tmp_path, train_doom):
+    proc = train_doom(*TINY, "env.scenarioo=x.wad")  # unknown key
     assert proc.returncode != 0 and "scenarioo" in proc.stderr
     text = tmp_path / "x.wad"
     text.write_text("not a map")
-    proc = _train_doom(*TINY, f"env.scenario={text}", tmp_path=tmp_path)
+    proc = train_doom(*TINY, f"env.scenario={text}")
     assert proc.returncode != 0 and "x.wad: scenario is not a WAD file" in proc.stderr
-    proc = _train_doom(*TINY, "env.goal=treasure", tmp_path=tmp_path)
+    proc = train_doom(*TINY, "env.goal=treasure")
     assert proc.returncode != 0 and "env.goal must be one of 'exit', 'item'" in proc.stderr
 
 

@@ -27,36 +27,10 @@ TINY = [
 ]
 
 
-def _train_doom(*overrides: str, tmp_path: Path) -> subprocess.CompletedProcess:
-    env = dict(
-        os.environ,
-        HYDRA_FULL_ERROR="1",
-        PYTHONWARNINGS="ignore",
-        OMP_NUM_THREADS="1",
-        TORCHRL_SOSF_DOOM_CACHE=str(tmp_path / "doom_cache"),
-    )
-    return subprocess.run(
-        # hydra.run.dir keeps Hydra's own run folder out of the repository
-        [
-            sys.executable,
-            str(ROOT / "examples" / "train_doom.py"),
-            *overrides,
-            f"hydra.run.dir={tmp_path / 'hydra'}",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        env=env,
-        timeout=120,
-    )
-
-
-def test_train_doom_cpu_preset(tmp_path):
+def test_train_doom_cpu_preset(tmp_path, train_doom):
     out = tmp_path / "run"
     # two games in a SerialEnv
-    proc = _train_doom(
-        "preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}", tmp_path=tmp_path
-    )
+    proc = train_doom("preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}", timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "369,772 parameters" in proc.stdout  # z = 32 second-order conv model, printed at start
     for name in ("metrics.csv", "checkpoint.pt", "summary.json", "config.yaml"):
@@ -71,16 +45,16 @@ def test_train_doom_cpu_preset(tmp_path):
     assert ckpt["config"]["buffer"]["size"] == 512
 
 
-def test_train_doom_linear_model_choice(tmp_path):
+def test_train_doom_linear_model_choice(tmp_path, train_doom):
     """preset=cpu model=doom_cpu_linear: the 3-layer encoder, no Lambda head."""
     out = tmp_path / "run"
-    proc = _train_doom(
+    proc = train_doom(
         "preset=cpu",
         "model=doom_cpu_linear",
         *TINY,
         "collector.init_random_frames=256",
         f"output_dir={out}",
-        tmp_path=tmp_path,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
