@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import time
 
 import pytest
 
@@ -94,8 +95,15 @@ def test_wandb_offline_logger_writes_a_local_run(tmp_path, monkeypatch):
     runs = list((tmp_path / "logs").rglob("offline-run-*"))
     assert len(runs) == 1, runs
     (data,) = list(runs[0].glob("*.wandb"))
-    assert data.stat().st_size > 0
-    # the offline run file holds the logged keys
-    blob = data.read_bytes()
-    for key in ("train/loss_psi", "train/lambda_trace", "train/epsilon"):
-        assert key.encode() in blob
+    # the offline run file holds the logged keys. wandb-core writes it from its own
+    # process and finish() can return before the last block reaches disk (a loaded CI
+    # machine saw only the 7-byte header), so wait for the writer, within a deadline
+    keys = ("train/loss_psi", "train/lambda_trace", "train/epsilon")
+    deadline = time.monotonic() + 60.0
+    while True:
+        blob = data.read_bytes()
+        missing = [key for key in keys if key.encode() not in blob]
+        if not missing or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
+    assert not missing, f"{missing} not in {data} ({len(blob)} bytes after 60 s)"
