@@ -268,6 +268,26 @@ def test_max_steps_argument():
     assert not rollout["next", "done"][:, :-1].any()
 
 
+@pytest.mark.parametrize("variant", ["easy", "hard"])
+@pytest.mark.parametrize("batch_size", [(), (16,), (2, 3)])
+def test_task_id_equals_goal_id_at_root_and_next(variant, batch_size):
+    env = AxesEnv(batch_size, variant, "test", seed=3)
+    assert env.observation_spec["task_id"].shape == torch.Size(batch_size)
+    assert env.observation_spec["task_id"].dtype == torch.int64
+    assert "task_id" not in env.state_spec.keys()  # an output: goal_id is the state
+    td = env.reset()
+    assert td["task_id"].dtype == torch.int64 and td["task_id"].shape == batch_size
+    assert torch.equal(td["task_id"], td["goal_id"])
+    assert (td["task_id"] >= 4).all()  # test goals
+    torch.manual_seed(0)
+    r = env.rollout(60, break_when_any_done=False)  # auto partial resets draw new goals
+    for key in ("task_id", ("next", "task_id")):
+        assert r[key].dtype == torch.int64 and r[key].shape == (*batch_size, 60)
+    assert torch.equal(r["task_id"], r["goal_id"])
+    assert torch.equal(r["next", "task_id"], r["next", "goal_id"])
+    assert torch.equal(r["next", "task_id"], r["task_id"])  # a step keeps the task
+
+
 # ----------------------------------------------------------------- reset sampling
 @pytest.mark.parametrize("goals, ids", [("train", [0, 1, 2, 3]), ("test", [4, 5, 6, 7])])
 def test_reset_start_grid_and_goal_sets(goals, ids):

@@ -111,10 +111,12 @@ class AxesEnv(EnvBase):
       shape ``[*batch, 4]``.
 
     Both variants also emit, for analysis, ``"position"`` (``[*batch, 2]``,
-    ``float32``), ``"goal_id"`` (``[*batch]``, ``int64`` in ``0..7``) and
+    ``float32``), ``"goal_id"`` (``[*batch]``, ``int64`` in ``0..7``),
+    ``"task_id"`` (the same values as ``"goal_id"``: the task index that losses and
+    multi-task policies condition on without reading it from the observation) and
     ``"elapsed_steps"`` (``[*batch, 1]``, ``int64``, steps taken in the episode).
-    The environment is stateless in the TorchRL sense: these three keys are the
-    state (``env.state_spec``) and ``_step`` reads them from the input tensordict.
+    The environment is stateless in the TorchRL sense: ``position``, ``goal_id``
+    and ``elapsed_steps`` are the state (``env.state_spec``) and ``_step`` reads them from the input tensordict.
 
     **Half-random Axes.** With ``random_region="x>0"``, an action taken while the
     agent's ``x > 0`` (strictly) is replaced, with probability ``random_prob``, by
@@ -333,6 +335,8 @@ class AxesEnv(EnvBase):
         }
         self.observation_spec = Composite(
             observation=Unbounded(shape=(*bs, obs_dim), dtype=torch.float32, device=dev),
+            # the task index (= goal_id), an output only: the state is goal_id
+            task_id=Categorical(self.NUM_GOALS, shape=bs, dtype=torch.int64, device=dev),
             **{k: v.clone() for k, v in state.items()},
             shape=bs,
             device=dev,
@@ -396,6 +400,7 @@ class AxesEnv(EnvBase):
                 "observation": obs,
                 "position": position,
                 "goal_id": goal_id,
+                "task_id": goal_id.clone(),
                 "elapsed_steps": torch.zeros((*bs, 1), dtype=torch.int64, device=dev),
                 "done": false,
                 "terminated": false.clone(),
@@ -432,6 +437,7 @@ class AxesEnv(EnvBase):
                 "observation": obs,
                 "position": position,
                 "goal_id": goal_id,
+                "task_id": goal_id.clone(),
                 "elapsed_steps": elapsed,
                 "reward": dist.neg(),
                 "done": terminated | truncated,

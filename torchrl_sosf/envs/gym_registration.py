@@ -33,7 +33,7 @@ Examples:
     ((4,), dtype('float32'), Discrete(4))
     >>> obs, reward, terminated, truncated, info = env.step(3)  # "right"
     >>> bool(reward <= 0), sorted(info)
-    (True, ['elapsed_steps', 'goal_id', 'position'])
+    (True, ['elapsed_steps', 'goal_id', 'position', 'task_id'])
     >>> env.close()
 """
 
