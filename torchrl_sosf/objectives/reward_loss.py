@@ -15,6 +15,7 @@ from torchrl.objectives.utils import distance_loss
 
 from torchrl_sosf.modules.reward import SecondOrderReward
 from torchrl_sosf.modules.value_operator import SFValueOperator
+from torchrl_sosf.objectives._checks import check_batch
 
 __all__ = ["SFRewardLoss"]
 
@@ -197,6 +198,7 @@ class SFRewardLoss(LossModule):
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """``loss_reward`` on a batch of transitions; see the class docstring."""
+        check_batch(self, tensordict, action=False)  # a missing key, named
         op = self.value_operator
         reward = tensordict.get(("next", self.tensor_keys.reward)).reshape(tensordict.shape)
         with torch.no_grad():  # frozen features of s'; only o and A learn

@@ -18,6 +18,7 @@ from torchrl.objectives.utils import distance_loss
 
 from torchrl_sosf.modules.packed import packed_diagonal, packed_outer
 from torchrl_sosf.modules.value_operator import SFValueOperator
+from torchrl_sosf.objectives._checks import check_batch
 from torchrl_sosf.objectives.reward_loss import (
     LOSS_FUNCTIONS,
     SFRewardLoss,
@@ -358,6 +359,7 @@ class SecondOrderSFLoss(LossModule):
         """Computes the losses on a batch of transitions; see the class docstring."""
         if self._transfer_loss is not None:  # the deprecated transfer_mode()
             return self._transfer_loss(tensordict)
+        check_batch(self, tensordict)  # a missing key / wrong action layout, named
         batch = self._read(tensordict)
         phi, phi_next = self._online_features(batch)
         targets = self._targets(batch)
