@@ -73,3 +73,31 @@ def test_bad_input_names_the_problem(tmp_path):
     (tmp_path / "metrics.csv").write_text("frames,foo\n1,2\n")
     with pytest.raises(ValueError, match="no reward or loss values"):
         plot_run(tmp_path)
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, "error: metrics: no metrics.csv at"),
+        (b"\x00\x01garbage\xff\xfe\n\x00", "error: metrics: "),
+        ("frames,foo\n1,2\n", "error: metrics: "),  # nothing to plot
+    ],
+)
+def test_command_prints_one_error_line(tmp_path, content, message):
+    if isinstance(content, bytes):
+        (tmp_path / "metrics.csv").write_bytes(content)
+    elif content is not None:
+        (tmp_path / "metrics.csv").write_text(content)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torchrl_sosf.experiments.plots",
+            str(tmp_path / "nowhere") if content is None else str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 2, proc.stderr
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith(message) and "Traceback" not in proc.stderr, proc.stderr

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -63,8 +64,11 @@ def read_metrics(path: str | Path) -> dict[str, list[float]]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"metrics: no metrics.csv at {str(path)!r}")
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except (UnicodeDecodeError, csv.Error) as err:
+        raise ValueError(f"metrics: {str(path)!r} is not a metrics CSV ({err})") from None
     if not rows or "frames" not in rows[0]:
         raise ValueError(f"metrics: {str(path)!r} has no rows or no 'frames' column")
     return {key: [_float(r[key] or "") for r in rows] for key in rows[0]}
@@ -171,6 +175,9 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
 def main(argv: Sequence[str] | None = None) -> int:
     r"""``sosf-plot RUN [--out DIR]``: plots a run and prints the PNG paths.
 
+    A missing folder or a file that is not a run's ``metrics.csv`` prints one
+    ``error: ...`` line and exits with status 2 (no traceback).
+
     Examples:
         >>> import tempfile
         >>> from pathlib import Path
@@ -179,6 +186,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         >>> main([str(run_dir), "--out", str(run_dir / "figs")])  # doctest: +ELLIPSIS
         /.../figs/losses.png
         0
+        >>> import contextlib, sys
+        >>> with contextlib.redirect_stderr(sys.stdout):
+        ...     main([str(run_dir / "nowhere")])  # doctest: +ELLIPSIS
+        error: metrics: no metrics.csv at '/.../nowhere/metrics.csv'
+        2
     """
     parser = argparse.ArgumentParser(
         prog="sosf-plot", description="Plot a torchrl-sosf run's metrics.csv as PNGs."
@@ -187,7 +199,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="output folder (default: <run>/plots)")
     parser.add_argument("--dpi", type=int, default=120)
     args = parser.parse_args(argv)
-    paths = plot_run(args.run, args.out, dpi=args.dpi)
+    try:
+        paths = plot_run(args.run, args.out, dpi=args.dpi)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     for p in paths:
         print(p)
     return 0  # exit status of the console command
