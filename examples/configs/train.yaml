@@ -5,8 +5,12 @@ defaults:
   - env: axes
   - model: second_order
   - _self_
+  # no train.log from Hydra (the run writes its own into its folder) and no .hydra/:
+  # a failed command leaves no folder behind (config.yaml holds the resolved config)
+  - override hydra/job_logging: none
 
 hydra:
+  output_subdir: null
   run:
     dir: runs/${now:%Y%m%d-%H%M%S}_train_${env.name}-${env.variant}_${model.name}_seed${seed}
   job:

@@ -10,9 +10,13 @@ defaults:
   - env: doom
   - model: doom_cpu_second_order
   - _self_
+  # no train.log from Hydra (the run writes its own into its folder) and no .hydra/:
+  # a failed command leaves no folder behind (config.yaml holds the resolved config)
+  - override hydra/job_logging: none
   - preset: cpu
 
 hydra:
+  output_subdir: null
   run:
     dir: runs/${now:%Y%m%d-%H%M%S}_train_doom_${model.name}_z${model.feature_dim}_seed${seed}
   job:

@@ -6,6 +6,9 @@ defaults:
   - env: axes
   - model: second_order
   - _self_
+  # no train.log from Hydra (the run writes its own into its folder) and no .hydra/:
+  # a failed command leaves no folder behind (config.yaml holds the resolved config)
+  - override hydra/job_logging: none
 
 mode: transfer
 env:
@@ -18,6 +21,7 @@ collector:
   total_frames: 250000
 
 hydra:
+  output_subdir: null
   run:
     dir: runs/${now:%Y%m%d-%H%M%S}_transfer_${env.name}-${env.variant}_seed${seed}
   job:

@@ -86,7 +86,7 @@ def test_sigkill_and_resume_matches_uninterrupted_run(tmp_path):
     reference = _start(ref_dir)
 
     kills = 0
-    proc = _start(run_dir, "resume=true")
+    proc = _start(run_dir)  # a new run; each restart resumes it
     for _ in range(3):
         # kill when a random number of batches is logged, after a random extra delay,
         # so that the kill may land in a batch, in the evaluation or in a checkpoint write
@@ -173,7 +173,7 @@ def test_crash_and_resume_in_process_matches_uninterrupted_run(tmp_path, monkeyp
     for k in (5, 4):  # dies at frame 640 (checkpoint: 384), then 1152 (checkpoint: 768)
         monkeypatch.setattr(builders, "make_replay_buffer", dies_at(k))
         with pytest.raises(KeyboardInterrupt):
-            run(_cfg(tmp_path / "run", resume=True, **overrides))
+            run(_cfg(tmp_path / "run", resume=k != 5, **overrides))  # new, then resumed
         with open(tmp_path / "run" / "metrics.csv", "a") as f:
             f.write("1")  # a row cut short by the kill ("1" of "1280,...")
     monkeypatch.setattr(builders, "make_replay_buffer", make_buffer)
@@ -192,8 +192,10 @@ def test_resume_refuses_a_changed_config(tmp_path):
         run(_cfg(tmp_path, resume=True, **{"optim.lr": 0.5}))
 
 
-def test_resume_without_checkpoint_starts_fresh_and_finished_run_is_a_no_op(tmp_path):
-    first = run(_cfg(tmp_path, resume=True))
+def test_resume_without_checkpoint_is_an_error_and_finished_run_is_a_no_op(tmp_path):
+    with pytest.raises(ConfigError, match="resume: no checkpoint in .*: nothing to resume"):
+        run(_cfg(tmp_path, resume=True))
+    first = run(_cfg(tmp_path))
     rows = _rows(tmp_path / "metrics.csv")
     state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     again = run(_cfg(tmp_path, resume=True))

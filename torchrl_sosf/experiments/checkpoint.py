@@ -12,6 +12,12 @@ goes with and is the commit point:
 A ``SIGKILL`` at any instant therefore leaves either the previous pair or the new pair
 complete on disk, never a state file pointing at a half-written buffer.
 
+Only the filled part of a ``LazyTensorStorage`` is written (a 100k-transition buffer
+holding 2,048 transitions takes 2,048 rows on disk, not 100k), and the free disk space is
+checked first: a checkpoint that would not fit raises :class:`DiskSpaceError` and leaves
+the previous pair as it was. A file that is not a readable checkpoint raises
+:class:`CheckpointError` naming it.
+
 :class:`RunCheckpoint` names every part of a run once (model, loss, optimisers,
 exploration, target updater, run state, collector, RNG, buffer): what it saves and what
 it restores follow from that one call.
@@ -19,16 +25,23 @@ it restores follow from that one call.
 
 from __future__ import annotations
 
+import json
 import os
+import pickle
 import shutil
 import time
+import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import is_tensor_collection
+from torchrl.data.replay_buffers.storages import TensorStorage
 
 __all__ = [
+    "CheckpointError",
+    "DiskSpaceError",
     "RunCheckpoint",
     "save_checkpoint",
     "load_checkpoint",
@@ -38,6 +51,138 @@ __all__ = [
 
 CHECKPOINT = "checkpoint.pt"
 _BUFFER_PREFIX = "replay_buffer-"
+
+
+class CheckpointError(ValueError):
+    """A file that is not a readable torchrl-sosf checkpoint; the message names it.
+
+    Examples:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "checkpoint.pt"
+        >>> _ = path.write_bytes(b"not a checkpoint")
+        >>> try:
+        ...     load_checkpoint(path)
+        ... except CheckpointError as err:
+        ...     print(str(err).startswith(f"transfer.checkpoint: {str(path)!r} is not a readable"))
+        True
+    """
+
+
+class DiskSpaceError(OSError):
+    """Too little free disk space for the next checkpoint; the previous one is intact.
+
+    Examples:
+        >>> str(DiskSpaceError("checkpoint: not enough free disk space in runs/a"))
+        'checkpoint: not enough free disk space in runs/a'
+    """
+
+
+# torch.load's errors on a file that is cut short, overwritten or not a torch file
+_UNREADABLE = (
+    pickle.UnpicklingError,
+    EOFError,
+    RuntimeError,
+    zipfile.BadZipFile,
+    OSError,
+    ImportError,  # a pickle of classes this install does not have
+    AttributeError,
+    ValueError,
+    KeyError,
+    IndexError,
+    TypeError,
+)
+
+
+def _read(path: Path, field: str) -> Any:
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except _UNREADABLE as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(
+            f"{field}: {str(path)!r} is not a readable checkpoint (truncated, or not a "
+            f"torch file: {first})"
+        ) from None
+
+
+def _nbytes(obj: Any) -> int:
+    """Bytes of the tensors in a nested state (what ``torch.save`` will write, about)."""
+    if isinstance(obj, torch.Tensor):
+        return obj.numel() * obj.element_size()
+    if isinstance(obj, Mapping):
+        return sum(_nbytes(v) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return sum(_nbytes(v) for v in obj)
+    return 0
+
+
+def _filled_storage(buffer) -> Any:
+    """The buffer's ``TensorStorage`` when only a prefix of it is filled (else ``None``)."""
+    storage = getattr(buffer, "storage", None)
+    if (
+        isinstance(storage, TensorStorage)
+        and storage.initialized
+        and is_tensor_collection(storage._storage)
+        and len(storage) < storage.max_size
+        and storage.ndim == 1
+    ):
+        return storage
+    return None
+
+
+def _buffer_nbytes(buffer) -> int:
+    storage = getattr(buffer, "storage", None)
+    if not isinstance(storage, TensorStorage) or not storage.initialized:
+        return 0
+    data = storage._storage
+    total = _nbytes(dict(data.items(True, True))) if is_tensor_collection(data) else 0
+    return total * len(storage) // max(storage.max_size, 1)
+
+
+def _check_space(output_dir: Path, need: int) -> None:
+    free = shutil.disk_usage(output_dir).free
+    need = int(need * 1.1) + 1_000_000  # pickling overhead, metadata files
+    if free < need:
+        raise DiskSpaceError(
+            f"checkpoint: not enough free disk space in {output_dir}: the checkpoint needs "
+            f"about {need / 1e6:,.1f} MB, {free / 1e6:,.1f} MB free; nothing was written and "
+            "the previous checkpoint is intact (free some space, then resume)"
+        )
+
+
+def _dump_buffer(buffer, path: Path) -> None:
+    """``buffer.dumps(path)``, writing only the filled rows of a partly filled storage."""
+    storage = _filled_storage(buffer)
+    if storage is None:
+        buffer.dumps(path)
+        return
+    full = storage._storage
+    storage._storage = full[: len(storage)]  # a view: the dump writes these rows only
+    try:
+        buffer.dumps(path)
+    finally:
+        storage._storage = full
+
+
+def _load_buffer(buffer, path: Path) -> None:
+    """``buffer.loads(path)`` for a dump of :func:`_dump_buffer` (filled rows or all)."""
+    storage = getattr(buffer, "storage", None)
+    meta_file = path / "storage" / "storage_metadata.json"
+    if isinstance(storage, TensorStorage) and not storage.initialized and meta_file.is_file():
+        meta = json.loads(meta_file.read_text())
+        if not meta["is_pytree"] and meta["len"] < storage.max_size:
+            from tensordict import TensorDict
+
+            rows = TensorDict.load_memmap(path / "storage")
+            if rows.shape[0] < storage.max_size:
+                storage._init(rows[0])  # the full capacity, then the saved rows into it
+                full = storage._storage
+                storage._storage = full[: rows.shape[0]]
+                try:
+                    buffer.loads(path)
+                finally:
+                    storage._storage = full
+                return
+    buffer.loads(path)
 
 
 def _fsync_dir(path: Path) -> None:
@@ -80,8 +225,11 @@ def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     _fsync_dir(path.parent)
 
 
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
+def load_checkpoint(path: str | Path, field: str = "transfer.checkpoint") -> dict[str, Any]:
     """The state saved by :func:`save_checkpoint`, on CPU; a missing file names the field.
+
+    A file that is cut short, overwritten or not a torch file raises
+    :class:`CheckpointError` naming ``field`` and the file.
 
     Examples:
         >>> import tempfile
@@ -96,14 +244,21 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"transfer.checkpoint: no checkpoint at {str(path)!r}")
-    return torch.load(path, map_location="cpu", weights_only=False)
+        raise FileNotFoundError(f"{field}: no checkpoint at {str(path)!r}")
+    state = _read(path, field)
+    if not isinstance(state, dict):
+        raise CheckpointError(
+            f"{field}: {str(path)!r} holds a {type(state).__name__}, not a torchrl-sosf checkpoint"
+        )
+    return state
 
 
 def save_run_checkpoint(output_dir: Path, state: dict[str, Any], buffer=None) -> Path:
     """Saves ``state`` (and ``buffer``'s storage) as the run's checkpoint, atomically.
 
     ``state["frames"]`` names the buffer folder. Returns the path of ``checkpoint.pt``.
+    Only the filled rows of the buffer are written; :class:`DiskSpaceError` (before
+    anything is written) when the free disk space is short.
 
     Examples:
         >>> import logging, tempfile
@@ -121,6 +276,8 @@ def save_run_checkpoint(output_dir: Path, state: dict[str, Any], buffer=None) ->
     output_dir = Path(output_dir)
     ckpt = output_dir / CHECKPOINT
     state = dict(state)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    _check_space(output_dir, _nbytes(state) + (_buffer_nbytes(buffer) if buffer is not None else 0))
     keep = None
     if buffer is not None:
         # a fresh name each time, so the folder the current state file names is never touched
@@ -128,7 +285,7 @@ def save_run_checkpoint(output_dir: Path, state: dict[str, Any], buffer=None) ->
         final = output_dir / keep
         tmp = output_dir / f".{keep}.tmp"
         shutil.rmtree(tmp, ignore_errors=True)
-        buffer.dumps(tmp)
+        _dump_buffer(buffer, tmp)
         _fsync_tree(tmp)
         os.rename(tmp, final)
         _fsync_dir(output_dir)
@@ -160,10 +317,10 @@ def load_run_checkpoint(output_dir: Path, buffer=None) -> dict[str, Any] | None:
     ckpt = Path(output_dir) / CHECKPOINT
     if not ckpt.is_file():
         return None
-    state = torch.load(ckpt, map_location="cpu", weights_only=False)
+    state = load_checkpoint(ckpt, field="resume")
     name = state.get("replay_buffer_dir")
     if buffer is not None and name is not None:
-        buffer.loads(Path(output_dir) / name)
+        _load_buffer(buffer, Path(output_dir) / name)
     return state
 
 
@@ -230,7 +387,7 @@ class RunCheckpoint:
         from ``state`` (a :func:`load_run_checkpoint` result), in order."""
         name = state.get("replay_buffer_dir")
         if self.buffer is not None and name is not None:
-            self.buffer.loads(self.output_dir / name)
+            _load_buffer(self.buffer, self.output_dir / name)
         for name, part in self.components.items():
             if state.get(name) is None:
                 continue

@@ -625,8 +625,8 @@ class TransferConfig:
         >>> cfg = TrainConfig(mode="transfer")
         >>> cfg.transfer = TransferConfig(checkpoint="runs/train/checkpoint.pt")
         >>> validate(cfg)
-        >>> cfg.transfer.init_value, cfg.transfer.lr_factor
-        (0.1, 2.0)
+        >>> cfg.transfer.init_value, cfg.transfer.init_noise, cfg.transfer.lr_factor
+        (0.1, 0.1, 2.0)
         >>> validate(TrainConfig(mode="transfer"))
         Traceback (most recent call last):
         ...
@@ -636,7 +636,12 @@ class TransferConfig:
 
     checkpoint: Optional[str] = setting(None, "path to a training run's checkpoint.pt")
     init_value: float = setting(0.1, "o, L, R re-initialised to this constant")
-    init_noise: float = setting(0.0, "optional noise that breaks the L/R symmetry", low=0)
+    init_noise: float = setting(
+        0.1,
+        "std of the noise added to the constant init; 0 leaves A = L R^T rank one and "
+        "transfer near random (docs/results/axes)",
+        low=0,
+    )
     lr_factor: float = setting(
         2.0, "transfer learning rate = lr_factor * optim.lr", low=0, low_open=True
     )
@@ -796,6 +801,18 @@ def validate(cfg: Any) -> None:
     for path, spec in _settings(TrainConfig).items():
         if spec.only_env not in (None, env_name) and _get(cfg, path) != spec.default:
             fail(path, f"{spec.default!r} unless env.name is {spec.only_env!r}")
+    if _get(cfg, "optim.batch_size") > _get(cfg, "buffer.size"):
+        fail("optim.batch_size", f"<= buffer.size ({_get(cfg, 'buffer.size')})")
+    per_batch, warmup = (
+        _get(cfg, "collector.frames_per_batch"),
+        _get(cfg, "collector.init_random_frames"),
+    )
+    if -(-_get(cfg, "collector.total_frames") // per_batch) * per_batch < warmup:
+        fail(  # the frames of the last batch, whole batches counted, stay below the warmup
+            "collector.total_frames",
+            f">= collector.init_random_frames ({warmup}): the run would end before its "
+            "first update",
+        )
     if _get(cfg, "collector.frames_per_batch") % _get(cfg, "env.num_envs"):
         fail(
             "collector.frames_per_batch",

@@ -28,12 +28,12 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from tqdm.auto import tqdm
 
 from torchrl_sosf._compat import anneal
 from torchrl_sosf.envs.restart import RESTART_KEY
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.checkpoint import (
+    CheckpointError,
     RunCheckpoint,
     load_checkpoint,
     load_run_checkpoint,
@@ -48,6 +48,17 @@ from torchrl_sosf.experiments.config import (
     validate,
 )
 from torchrl_sosf.experiments.episodes import EpisodeReturns
+from torchrl_sosf.experiments.guards import (
+    RunInterrupted,
+    RunLog,
+    StopSignals,
+    check_memory,
+    default_folder_name,
+    is_new_folder,
+    output_folder,
+    remove_if_never_started,
+    say,
+)
 from torchrl_sosf.experiments.metrics import MetricsWriter
 from torchrl_sosf.experiments.run_state import CollectorState, RNGState, RunState
 from torchrl_sosf.experiments.update import NonFiniteUpdate, Updater
@@ -56,6 +67,7 @@ from torchrl_sosf.modules import count_parameters
 __all__ = [
     "RunResult",
     "NonFiniteError",
+    "RunInterrupted",
     "Evaluation",
     "run",
     "to_config",
@@ -167,10 +179,12 @@ def _default_output_dir(cfg: TrainConfig) -> Path:
 
         return Path(HydraConfig.get().runtime.output_dir)
     except (ImportError, ValueError):
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        return (
-            Path("runs") / f"{stamp}_{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}"
-        )
+        out = Path("runs") / default_folder_name(cfg)
+        for n in range(2, 1000):  # two runs started in the same second: a new folder each
+            if not out.exists():
+                break
+            out = out.with_name(f"{default_folder_name(cfg)}-{n}")
+        return out
 
 
 def to_config(cfg: Any) -> TrainConfig:
@@ -207,8 +221,13 @@ class NonFiniteError(FloatingPointError):
 def run(cfg: TrainConfig | Any) -> RunResult:
     """Trains (``cfg.mode == "train"``) or transfers (``"transfer"``) one model.
 
-    With ``cfg.resume`` and a checkpoint in ``cfg.output_dir`` the run continues from it
-    (see docs/scaling.md for what is restored and what is bit-for-bit).
+    With ``cfg.resume`` the run continues from the checkpoint in ``cfg.output_dir`` (see
+    docs/scaling.md for what is restored and what is bit-for-bit); without
+    ``output_dir``, from the latest run of the same config under ``runs/``. A new run
+    never writes into a folder that holds another run, and ``resume`` with nothing to
+    resume is an error (:func:`~torchrl_sosf.experiments.guards.output_folder`).
+    ``SIGINT`` / ``SIGTERM`` stop the run after its batch with a final checkpoint and
+    raise :class:`~torchrl_sosf.experiments.guards.RunInterrupted`.
 
     Examples:
         A tiny run (2,048 frames, under a second on a CPU):
@@ -247,9 +266,20 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     """
     cfg = to_config(cfg)
     validate(cfg)
-    output_dir = Path(cfg.output_dir) if cfg.output_dir else _default_output_dir(cfg)
     trained = _transfer_source(cfg)  # transfer: the trained model; it sets model and env
+    output_dir = output_folder(cfg, default=lambda: _default_output_dir(cfg))
     saved = _saved_run(cfg, output_dir)  # resume: the checkpoint to continue (None: new run)
+    was_new = is_new_folder(output_dir)
+    try:
+        with RunLog(output_dir, progress=cfg.progress), StopSignals() as stop:
+            return _run(cfg, output_dir, trained, saved, stop)
+    except BaseException:
+        remove_if_never_started(output_dir, was_new)  # no folder for a run that never ran
+        raise
+
+
+def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) -> RunResult:
+    """:func:`run` once its folder, log and signal handlers are set up."""
     torch.manual_seed(cfg.seed)
     device = builders.resolve_device(cfg.device)
     output_dir.mkdir(parents=True, exist_ok=True)
@@ -260,6 +290,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     eval_env = builders.make_env(
         cfg.env, num_envs=cfg.eval.num_envs, seed=cfg.seed + 10_000, device=device
     )
+    check_memory(cfg, env, device=device)  # the buffer and a batch fit the memory
     model = builders.make_model(cfg, env).to(device)
     if trained is not None:  # the trained weights first: the transfer loss then resets o and A
         model.load_state_dict(trained["model"])
@@ -318,7 +349,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         collector=CollectorState(collector, env),
         rng=RNGState(env=env, eval_env=eval_env),  # last: restoring it must be the last draw
     )
-    tqdm.write(
+    say(
         f"[torchrl-sosf] {cfg.mode} {cfg.model.name} (beta={cfg.model.beta}, "
         f"z={cfg.model.feature_dim}) on {cfg.env.name}-{cfg.env.variant}/{cfg.env.goals}: "
         f"{num_parameters:,} parameters; output in {output_dir}"
@@ -327,7 +358,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         checkpoint.load(saved)
         if collector is not None and cfg.collector.backend != "single":
             collector.update_policy_weights_()  # the workers got the weights before the load
-        tqdm.write(
+        say(
             f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {state.frames:,}"
         )
 
@@ -372,11 +403,17 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                     metrics.sync()  # the CSV rows the checkpoint covers
                     checkpoint.save()
                     saved_frames = state.frames
+                if stop.signum is not None:  # SIGINT / SIGTERM: the final checkpoint below
+                    break
         finally:
             if collector is not None:
                 collector.shutdown()
     if saved_frames != state.frames:
         checkpoint.save()
+    if stop.signum is not None:
+        stopped = RunInterrupted(stop.signum, state.frames, output_dir)
+        say(f"[torchrl-sosf] {stopped}: checkpoint written to {stopped.checkpoint}")
+        raise stopped
     return _finish(cfg, output_dir, state, num_parameters, wall_time=time.perf_counter() - start)
 
 
@@ -412,7 +449,12 @@ def _transfer_source(cfg: TrainConfig) -> dict[str, Any] | None:
     if cfg.mode != "transfer":
         return None
     trained = load_checkpoint(cfg.transfer.checkpoint)
-    config = trained["config"]
+    config = trained.get("config")
+    if not (isinstance(config, dict) and "model" in trained and "model" in config):
+        raise CheckpointError(
+            f"transfer.checkpoint: {cfg.transfer.checkpoint!r} is not a torchrl-sosf training "
+            f"checkpoint (it holds {sorted(map(str, trained))}, not 'config' and 'model')"
+        )
     cfg.model = ModelConfig(**config["model"])
     cfg.env.name, cfg.env.variant = config["env"]["name"], config["env"]["variant"]
     return trained
@@ -424,9 +466,8 @@ def _saved_run(cfg: TrainConfig, output_dir: Path) -> dict[str, Any] | None:
     if not cfg.resume:
         return None
     saved = load_run_checkpoint(output_dir)  # state only; the buffer is restored later
-    if saved is None:
-        tqdm.write(f"[torchrl-sosf] resume: no checkpoint in {output_dir}, starting a new run")
-        return None
+    if saved is None:  # output_folder checked it exists: removed since
+        raise ConfigError(f"resume: no checkpoint in {output_dir}: nothing to resume")
     if "resume" not in saved:
         raise ConfigError(
             f"resume: {output_dir / 'checkpoint.pt'} holds no resume state (written by an "
@@ -457,7 +498,7 @@ def _extend(buffer, data: TensorDictBase, state: RunState) -> None:
         # first one, so they stay out of the buffer and the score
         keep = ~flags.squeeze(-1)
         state.restarted += int(flags.sum())
-        tqdm.write(
+        say(
             f"[torchrl-sosf] {int(flags.sum())} transition(s) interrupted by an env restart "
             f"dropped at frame {state.frames:,} ({state.restarted} so far)"
         )
@@ -512,7 +553,7 @@ def _stop_or_skip(err: NonFiniteUpdate, cfg, state: RunState, saved_frames: int,
             f"{msg}; the run stopped, {kept}. Try a lower optim.lr or "
             "optim.max_grad_norm, or on_nonfinite=skip."
         ) from None
-    tqdm.write(f"[torchrl-sosf] {msg}: batch skipped (on_nonfinite=skip)")
+    say(f"[torchrl-sosf] {msg}: batch skipped (on_nonfinite=skip)")
 
 
 def _finish(cfg, output_dir: Path, state: RunState, num_parameters: int, wall_time: float):

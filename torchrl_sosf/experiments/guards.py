@@ -1,0 +1,418 @@
+"""What guards a run: its folder, its memory, its signals and its log.
+
+* :func:`output_folder`: where a run writes. A new run never writes into a folder that
+  holds another run (``checkpoint.pt`` or ``metrics.csv``): it is refused, naming the
+  folder and the two ways out. ``resume=true`` needs a checkpoint to continue; without
+  ``output_dir`` it continues the latest run of the same config under ``runs/``.
+* :func:`check_memory`: the replay buffer and a sampled batch must fit the memory.
+* :class:`StopSignals`: ``SIGINT`` / ``SIGTERM`` stop the run after the current batch,
+  with a final checkpoint (:class:`RunInterrupted`); a second signal stops at once.
+* :class:`RunLog`: ``train.log`` in the run folder gets the run's messages and TorchRL's
+  log lines; while the progress bar is shown, TorchRL's lines are printed above it
+  (without colour codes) instead of through it.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import signal
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+from tqdm.auto import tqdm
+
+from torchrl_sosf.experiments.config import ConfigError, TrainConfig, check_resumable
+
+__all__ = [
+    "RUN_FILES",
+    "holds_run",
+    "output_folder",
+    "latest_run",
+    "default_folder_name",
+    "check_memory",
+    "RunInterrupted",
+    "StopSignals",
+    "RunLog",
+    "say",
+    "display_path",
+    "remove_if_never_started",
+]
+
+#: the files that make a folder a run's (Hydra's ``.hydra/`` or an empty ``train.log`` do not)
+RUN_FILES: tuple[str, ...] = ("checkpoint.pt", "metrics.csv")
+_LOG = logging.getLogger("torchrl_sosf.run")
+_LOG.propagate = False  # the console gets the message from tqdm.write, the file from here
+_LOG.setLevel(logging.INFO)
+
+
+def display_path(path: str | Path) -> str:
+    """``path`` relative to the working directory when it lies under it (as typed).
+
+    Examples:
+        >>> display_path(Path.cwd() / "runs" / "a")
+        'runs/a'
+        >>> display_path("/elsewhere/b")
+        '/elsewhere/b'
+    """
+    path = Path(path)
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def holds_run(folder: str | Path) -> bool:
+    """Whether ``folder`` holds a run's files (``checkpoint.pt`` or ``metrics.csv``).
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> holds_run(d), holds_run(d / "missing")
+        (False, False)
+        >>> _ = (d / "metrics.csv").write_text("frames\\n")
+        >>> holds_run(d)
+        True
+    """
+    folder = Path(folder)
+    return any((folder / name).is_file() for name in RUN_FILES)
+
+
+def default_folder_name(cfg: TrainConfig) -> str:
+    """``<time>_<mode>_<env>-<variant>_<model>_seed<seed>``, the name of a default run folder.
+
+    Examples:
+        >>> default_folder_name(TrainConfig())  # doctest: +ELLIPSIS
+        '..._train_axes-hard_second_order_seed0'
+    """
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return f"{stamp}_{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}_seed{cfg.seed}"
+
+
+def _saved_config(folder: Path) -> dict | None:
+    try:
+        loaded = OmegaConf.to_container(OmegaConf.load(folder / "config.yaml"))
+    except Exception:  # noqa: BLE001 - any unreadable config: not a run to continue
+        return None
+    return loaded if isinstance(loaded, dict) else None
+
+
+def latest_run(cfg: TrainConfig, root: str | Path) -> Path:
+    """The run folder under ``root`` with a checkpoint of ``cfg``'s experiment (every
+    field but the run-control ones equal), most recently checkpointed first.
+
+    Raises:
+        ConfigError: when there is none, with the command-line ways out.
+
+    Examples:
+        >>> import tempfile
+        >>> root = Path(tempfile.mkdtemp())
+        >>> latest_run(TrainConfig(), root)  # doctest: +ELLIPSIS +NORMALIZE_WHITESPACE
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: resume: no run of this config under ...
+    """
+    root = Path(root)
+    found, others = [], 0
+    for folder in sorted(root.iterdir()) if root.is_dir() else ():
+        if not (folder / "checkpoint.pt").is_file():
+            continue
+        saved = _saved_config(folder)
+        try:
+            if saved is None:
+                raise ConfigError("no config.yaml")
+            check_resumable(saved, cfg, folder)
+        except ConfigError:
+            others += 1
+            continue
+        found.append(folder)
+    if not found:
+        raise ConfigError(
+            f"resume: no run of this config under {display_path(root)} to continue ({others} "
+            "checkpointed run(s) there have other settings); pass output_dir=<run folder> "
+            "with resume=true, or drop resume=true to start a new run"
+        )
+    return max(found, key=lambda f: (f / "checkpoint.pt").stat().st_mtime_ns)
+
+
+def output_folder(cfg: TrainConfig, default: Callable[[], Path]) -> Path:
+    """The folder a run writes to; refuses the folder of another run.
+
+    ``cfg.output_dir`` if set; else, with ``resume``, the latest run of the same config
+    next to where ``default()`` would put a new one (:func:`latest_run`); else
+    ``default()``.
+
+    Raises:
+        ConfigError: a new run (no ``resume``) in a folder that holds a run, or a
+            ``resume`` with no checkpoint to continue.
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> cfg = TrainConfig(output_dir=str(d))
+        >>> output_folder(cfg, default=lambda: Path("unused")) == d
+        True
+        >>> _ = (d / "metrics.csv").write_text("frames\\n")
+        >>> output_folder(cfg, default=lambda: Path("unused"))  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: output_dir: ... holds another run ...
+        >>> cfg.resume = True
+        >>> output_folder(cfg, default=lambda: Path("unused"))  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: resume: ... holds a run that stopped ...
+    """
+    if cfg.output_dir:
+        out = Path(cfg.output_dir)
+    elif cfg.resume:
+        out = latest_run(cfg, default().parent)
+        say(f"[torchrl-sosf] resume: continuing {display_path(out)}, the latest run of this config")
+    else:
+        out = default()
+    shown = display_path(out)
+    if cfg.resume and not (out / "checkpoint.pt").is_file():
+        if holds_run(out):
+            raise ConfigError(
+                f"resume: {shown} holds a run that stopped before its first checkpoint: "
+                "nothing to resume; start a new run with another output_dir"
+            )
+        raise ConfigError(
+            f"resume: no checkpoint in {shown}: nothing to resume (is output_dir right?); "
+            "drop resume=true to start a new run there"
+        )
+    if not cfg.resume and holds_run(out):
+        files = ", ".join(name for name in RUN_FILES if (out / name).is_file())
+        raise ConfigError(
+            f"output_dir: {shown} holds another run ({files}); add resume=true to continue "
+            "it, or pass a new output_dir for a new run (nothing was changed)"
+        )
+    return out
+
+
+def is_new_folder(folder: Path) -> bool:
+    """Whether ``folder`` is missing or empty (a run may remove it if it never starts)."""
+    return not folder.exists() or (folder.is_dir() and not any(folder.iterdir()))
+
+
+def remove_if_never_started(folder: Path, was_new: bool) -> None:
+    """Removes ``folder`` if this run created it and no batch was logged or checkpointed.
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp()) / "run"
+        >>> d.mkdir()
+        >>> _ = (d / "config.yaml").write_text("seed: 0\\n")
+        >>> remove_if_never_started(d, was_new=True)
+        >>> d.exists()
+        False
+    """
+    if not was_new or not folder.is_dir() or (folder / "checkpoint.pt").exists():
+        return
+    metrics = folder / "metrics.csv"
+    if metrics.is_file() and len(metrics.read_text().splitlines()) > 1:
+        return  # it ran: its rows stay
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+# -- memory ----------------------------------------------------------------------------
+def _available_memory(device: Any) -> int | None:
+    import torch
+
+    if str(device).startswith("cuda") and torch.cuda.is_available():
+        return int(torch.cuda.mem_get_info(torch.device(device))[0])
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(cfg: TrainConfig, env: Any, available: int | None = None, device="cpu") -> int:
+    """Refuses a replay buffer (plus a sampled batch) larger than the free memory.
+
+    A transition is measured on ``env.fake_tensordict()`` (what the buffer stores per
+    frame); the buffer holds ``buffer.size`` of them, a sampled batch
+    ``optim.batch_size`` (counted 8 times: the sample, its float copy and the
+    activations). ``available``: bytes free (default: ``MemAvailable``, or the GPU's
+    free memory for a CUDA device). Returns the bytes per transition.
+
+    Raises:
+        ConfigError: naming ``buffer.size`` / ``optim.batch_size`` and the estimate.
+
+    Examples:
+        >>> from torchrl_sosf.experiments.builders import make_env
+        >>> cfg = TrainConfig()
+        >>> env = make_env(cfg.env, num_envs=1, seed=0)
+        >>> check_memory(cfg, env, available=2**40) < 2_000  # bytes per Axes transition
+        True
+        >>> cfg.buffer.size = 10**10
+        >>> check_memory(cfg, env, available=2**34)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: buffer.size=10000000000 needs about ...
+    """
+    fake = env.fake_tensordict()
+    per = sum(v.numel() * v.element_size() for v in fake.values(True, True)) // max(fake.numel(), 1)
+    per += 32  # the collector's trajectory ids and the like
+    buffer_bytes = cfg.buffer.size * per
+    batch_bytes = 8 * cfg.optim.batch_size * per
+    if available is None:
+        available = _available_memory(device)
+    if available is not None and buffer_bytes + batch_bytes > available:
+        raise ConfigError(
+            f"buffer.size={cfg.buffer.size} needs about {buffer_bytes / 2**30:,.1f} GB for the "
+            f"replay buffer ({per:,} bytes per transition) and optim.batch_size="
+            f"{cfg.optim.batch_size} about {batch_bytes / 2**30:,.1f} GB per batch, but "
+            f"{available / 2**30:,.1f} GB of memory are free; lower buffer.size or "
+            "optim.batch_size"
+        )
+    return int(per)
+
+
+# -- signals ------------------------------------------------------------------------------
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by ``SIGINT`` / ``SIGTERM`` after writing its final checkpoint.
+
+    A ``KeyboardInterrupt``, so code that stops on Ctrl-C keeps doing so. ``signum``,
+    ``frames``, ``output_dir`` and ``checkpoint`` say where it stopped.
+
+    Examples:
+        >>> err = RunInterrupted(signal.SIGTERM, 2048, Path("runs/a"))
+        >>> err.status, err.checkpoint.as_posix(), str(err)
+        (143, 'runs/a/checkpoint.pt', 'interrupted by SIGTERM at frame 2,048')
+    """
+
+    def __init__(self, signum: int, frames: int, output_dir: Path) -> None:
+        self.signum, self.frames, self.output_dir = int(signum), frames, Path(output_dir)
+        self.checkpoint = self.output_dir / "checkpoint.pt"
+        self.status = 128 + self.signum  # the shell's status for a process ended by it
+        super().__init__(f"interrupted by {signal.Signals(signum).name} at frame {frames:,}")
+
+
+class StopSignals:
+    """While active, ``SIGINT`` / ``SIGTERM`` only set :attr:`signum` (the loop then stops
+    after its batch); a second one raises ``KeyboardInterrupt`` at once. Outside the main
+    thread it does nothing (Python delivers signals there only).
+
+    Examples:
+        >>> with StopSignals() as stop:
+        ...     os.kill(os.getpid(), signal.SIGTERM)
+        ...     time.sleep(0.1)
+        >>> stop.signum == signal.SIGTERM
+        True
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:  # the second one: stop now
+            self._restore()
+            raise KeyboardInterrupt
+        self.signum = signum
+        tqdm.write(
+            f"[torchrl-sosf] {signal.Signals(signum).name}: stopping after this batch with a "
+            "checkpoint (again: stop at once, without one)"
+        )
+
+    def _restore(self) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
+
+    def __enter__(self) -> StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._restore()
+
+
+# -- train.log ---------------------------------------------------------------------------
+def say(message: str) -> None:
+    """Prints ``message`` above the progress bar and adds it to the run's ``train.log``.
+
+    Examples:
+        >>> say("[torchrl-sosf] hello")
+        [torchrl-sosf] hello
+    """
+    tqdm.write(message)
+    _LOG.info(message)
+
+
+class _TqdmHandler(logging.Handler):
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            tqdm.write(self.format(record))
+        except Exception:  # noqa: BLE001 - logging must never stop a run
+            self.handleError(record)
+
+
+class RunLog:
+    """``train.log`` in ``folder`` for the run's messages (:func:`say`) and TorchRL's log;
+    with ``progress``, TorchRL's console lines go above the bar, without colour codes.
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> with RunLog(d, progress=False):
+        ...     say("[torchrl-sosf] started")
+        [torchrl-sosf] started
+        >>> (d / "train.log").read_text().split(" ", 2)[2]
+        '[torchrl-sosf] started\\n'
+    """
+
+    def __init__(self, folder: Path, progress: bool) -> None:
+        self.folder, self.progress = Path(folder), progress
+        self._file: logging.Handler | None = None
+        self._swapped: list[logging.Handler] = []
+        self._tqdm: logging.Handler | None = None
+
+    def __enter__(self) -> RunLog:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._file = logging.FileHandler(self.folder / "train.log", encoding="utf-8")
+        self._file.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
+        torchrl = logging.getLogger("torchrl")
+        for logger in (_LOG, torchrl):
+            logger.disabled = False  # a logging config (Hydra's "disabled") may have
+            logger.addHandler(self._file)
+        if self.progress:
+            self._swapped = [
+                h
+                for h in torchrl.handlers
+                if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler)
+            ]
+            for h in self._swapped:
+                torchrl.removeHandler(h)
+            self._tqdm = _TqdmHandler(level=self._swapped[0].level if self._swapped else 0)
+            self._tqdm.setFormatter(logging.Formatter("[torchrl] %(message)s"))
+            torchrl.addHandler(self._tqdm)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        torchrl = logging.getLogger("torchrl")
+        if self._tqdm is not None:
+            torchrl.removeHandler(self._tqdm)
+        for h in self._swapped:
+            torchrl.addHandler(h)
+        for logger in (_LOG, torchrl):
+            logger.removeHandler(self._file)
+        if self._file is not None:
+            self._file.close()
