@@ -240,3 +240,19 @@ def test_failed_invocations_leave_no_run_folders(tmp_path):
     assert proc.returncode == 2 and "error: unknown key 'foo'" in err, err
     runs = tmp_path / "runs"
     assert not runs.exists() or not list(runs.iterdir()), list(runs.iterdir())
+
+
+def test_torchrl_log_lines_go_above_the_bar_without_colour_and_into_train_log(tmp_path, capsys):
+    import logging
+
+    from torchrl_sosf.experiments.guards import RunLog
+
+    torchrl = logging.getLogger("torchrl")
+    with RunLog(tmp_path, progress=True):
+        torchrl.info("Initialized LazyTensorStorage")
+    torchrl.info("after the run")  # torchrl's own handler again
+    out = capsys.readouterr().out
+    assert "[torchrl] Initialized LazyTensorStorage\n" in out
+    assert "\033[" not in out.split("after the run")[0]  # no raw colour codes in the bar
+    log = (tmp_path / "train.log").read_text()
+    assert "Initialized LazyTensorStorage" in log and "after the run" not in log

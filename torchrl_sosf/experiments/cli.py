@@ -86,7 +86,10 @@ def check_cli_config(cfg: Any, model_choice: str | None = None) -> None:
     hydra = _hydra()
     if model_choice is None and hydra is not None:
         model_choice = hydra.runtime.choices.get("model")
-    env_name = cfg["env"]["name"] if isinstance(cfg, (DictConfig, dict)) else cfg.env.name
+    if isinstance(cfg, (DictConfig, dict)):
+        env_name = (cfg.get("env") or {}).get("name", "axes")
+    else:
+        env_name = cfg.env.name
     if problem is None and model_choice and model_choice.startswith("doom_") and env_name != "doom":
         problem = (
             f"model={model_choice} is a Doom model (examples/configs/model/{model_choice}.yaml) "

@@ -41,6 +41,7 @@ __all__ = [
     "RunLog",
     "say",
     "display_path",
+    "is_new_folder",
     "remove_if_never_started",
 ]
 
@@ -196,7 +197,14 @@ def output_folder(cfg: TrainConfig, default: Callable[[], Path]) -> Path:
 
 
 def is_new_folder(folder: Path) -> bool:
-    """Whether ``folder`` is missing or empty (a run may remove it if it never starts)."""
+    """Whether ``folder`` is missing or empty (a run may remove it if it never starts).
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp())
+        >>> is_new_folder(d), is_new_folder(d / "missing"), is_new_folder(d.parent)
+        (True, True, False)
+    """
     return not folder.exists() or (folder.is_dir() and not any(folder.iterdir()))
 
 
@@ -309,7 +317,9 @@ class StopSignals:
     Examples:
         >>> with StopSignals() as stop:
         ...     os.kill(os.getpid(), signal.SIGTERM)
-        ...     time.sleep(0.1)
+        ...     time.sleep(0.1)  # doctest: +NORMALIZE_WHITESPACE
+        [torchrl-sosf] SIGTERM: stopping after this batch with a checkpoint (again: stop at
+        once, without one)
         >>> stop.signum == signal.SIGTERM
         True
     """
@@ -375,7 +385,7 @@ class RunLog:
         >>> with RunLog(d, progress=False):
         ...     say("[torchrl-sosf] started")
         [torchrl-sosf] started
-        >>> (d / "train.log").read_text().split(" ", 2)[2]
+        >>> (d / "train.log").read_text().split(" ", 1)[1]  # after the time
         '[torchrl-sosf] started\\n'
     """
 

@@ -358,9 +358,7 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
         checkpoint.load(saved)
         if collector is not None and cfg.collector.backend != "single":
             collector.update_policy_weights_()  # the workers got the weights before the load
-        say(
-            f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {state.frames:,}"
-        )
+        say(f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {state.frames:,}")
 
     # -- the loop: collect -> extend -> update -> log ---------------------------------
     saved_frames = state.frames if saved is not None else -1  # the checkpoint on disk
