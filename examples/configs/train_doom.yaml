@@ -10,10 +10,10 @@ defaults:
   - env: doom
   - model: doom_cpu_second_order
   - _self_
+  - preset: cpu
   # no train.log from Hydra (the run writes its own into its folder) and no .hydra/:
   # a failed command leaves no folder behind (config.yaml holds the resolved config)
   - override hydra/job_logging: none
-  - preset: cpu
 
 hydra:
   output_subdir: null
