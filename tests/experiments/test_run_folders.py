@@ -248,9 +248,12 @@ def test_torchrl_log_lines_go_above_the_bar_without_colour_and_into_train_log(tm
     from torchrl_sosf.experiments.guards import RunLog
 
     torchrl = logging.getLogger("torchrl")
+    level = torchrl.level
+    torchrl.setLevel(logging.INFO)  # other tests quiet it
     with RunLog(tmp_path, progress=True):
         torchrl.info("Initialized LazyTensorStorage")
     torchrl.info("after the run")  # torchrl's own handler again
+    torchrl.setLevel(level)
     out = capsys.readouterr().out
     assert "[torchrl] Initialized LazyTensorStorage\n" in out
     assert "\033[" not in out.split("after the run")[0]  # no raw colour codes in the bar
