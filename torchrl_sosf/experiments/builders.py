@@ -260,8 +260,9 @@ def make_loss(cfg: TrainConfig, model: SFValueOperator) -> SecondOrderSFLoss | S
         ['loss_lambda', 'loss_psi', 'loss_reconstruction', 'loss_reward']
         >>> cfg.mode = "transfer"
         >>> loss = make_loss(cfg, model)
-        >>> type(loss).__name__, bool((model.reward.o == 0.1).all())
-        ('SFRewardLoss', True)
+        >>> o = model.reward.o  # 0.1 + N(0, 0.1^2) noise (transfer.init_noise)
+        >>> type(loss).__name__, bool((o - 0.1).abs().max() < 0.6), bool((o == 0.1).all())
+        ('SFRewardLoss', True, False)
         >>> list(loss(env.rollout(5, model).reshape(-1)).keys())
         ['loss_reward', 'reward_error']
     """
