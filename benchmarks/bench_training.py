@@ -15,14 +15,18 @@ and target updater) runs with
 * ``SecondOrderSFLoss`` with the paper's alternating updates,
 * ``SecondOrderSFLoss`` with beta=0 (linear SF, z=24),
 
-and prints frames/s and the ratio to the stock DQN loop (target: second-order >= 0.9x).
+and prints the median frames/s and the ratio to the stock DQN loop (target: second-order
+>= 0.9x): the loops run in interleaved rounds, the ratio is taken within each round and
+its median and range over the rounds are printed.
 
-    python benchmarks/bench_training.py [--frames 60000] [--repeats 2] [--threads 1]
+    python benchmarks/bench_training.py [--frames 60000] [--repeats 3] [--threads 1]
+        [--variants joint alternating]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import torch
@@ -113,12 +117,30 @@ def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
     return counted / (time.perf_counter() - start)
 
 
+def _variants() -> dict[str, tuple[TrainConfig, str]]:
+    variants = {}
+    base = TrainConfig()
+    variants["dqn"] = ("DQNLoss (MLP, same width)", base, "dqn")
+    variants["dqn_plumbing"] = ("DQNLoss, this loop's plumbing", base, "dqn_plumbing")
+    variants["sf_stock"] = ("SecondOrderSFLoss z=8 joint, stock plumbing", base, "sf_stock")
+    joint = TrainConfig()
+    joint.optim.update_scheme = "joint"
+    variants["joint"] = ("SecondOrderSFLoss z=8 joint", joint, "sf")
+    alternating = TrainConfig()
+    alternating.optim.update_scheme = "alternating"
+    variants["alternating"] = ("SecondOrderSFLoss z=8 alternating", alternating, "sf")
+    lin = TrainConfig()
+    lin.model.beta, lin.model.feature_dim, lin.model.name = 0.0, 24, "linear"
+    variants["linear"] = ("SecondOrderSFLoss beta=0 z=24 (linear)", lin, "sf")
+    return variants  # type: ignore[return-value]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--frames", type=int, default=60_000)
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument(
         "--threads",
         type=int,
@@ -126,40 +148,39 @@ def main() -> None:
         help="torch threads (1: small nets gain nothing from more, and a shared machine "
         "makes multi-threaded timings erratic)",
     )
+    variants = _variants()
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        choices=list(variants),
+        default=list(variants),
+        help="loops to time (dqn, the reference, is always included)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-
-    variants = {}
-    base = TrainConfig()
-    variants["DQNLoss (MLP, same width)"] = (base, "dqn")
-    variants["DQNLoss, this loop's plumbing"] = (base, "dqn_plumbing")
-    variants["SecondOrderSFLoss z=8 joint, stock plumbing"] = (base, "sf_stock")
-    joint = TrainConfig()
-    joint.optim.update_scheme = "joint"
-    variants["SecondOrderSFLoss z=8 joint"] = (joint, "sf")
-    alternating = TrainConfig()
-    alternating.optim.update_scheme = "alternating"
-    variants["SecondOrderSFLoss z=8 alternating"] = (alternating, "sf")
-    lin = TrainConfig()
-    lin.model.beta, lin.model.feature_dim, lin.model.name = 0.0, 24, "linear"
-    variants["SecondOrderSFLoss beta=0 z=24 (linear)"] = (lin, "sf")
+    chosen = ["dqn"] + [v for v in args.variants if v != "dqn"]
 
     cfg0 = TrainConfig()
     print(
         f"AxesEnv-hard x{cfg0.env.num_envs}, frames_per_batch={cfg0.collector.frames_per_batch}, "
         f"updates_per_batch={cfg0.optim.updates_per_batch}, batch_size={cfg0.optim.batch_size}, "
-        f"frames={args.frames}, best of {args.repeats}, torch threads={torch.get_num_threads()}"
+        f"frames={args.frames}, {args.repeats} interleaved rounds, "
+        f"torch threads={torch.get_num_threads()}"
     )
-    # interleaved rounds, best of each: a burst of load on the shared cores hits
-    # every variant alike instead of one
-    results = dict.fromkeys(variants, 0.0)
+    # interleaved rounds: a burst of load on shared cores hits the variants of a round
+    # alike; the ratio is taken within each round, then its median and range reported
+    fps: dict[str, list[float]] = {v: [] for v in chosen}
     for _ in range(args.repeats):
-        for name, (cfg, kind) in variants.items():
-            results[name] = max(results[name], run_loop(cfg, kind, args.frames))
-    dqn = results["DQNLoss (MLP, same width)"]
-    print(f"{'loop':42s} {'frames/s':>10s} {'vs DQN':>8s}")
-    for name, fps in results.items():
-        print(f"{name:42s} {fps:10.0f} {fps / dqn:8.2f}x")
+        for v in chosen:
+            _, cfg, kind = variants[v]
+            fps[v].append(run_loop(cfg, kind, args.frames))
+    print(f"{'loop':42s} {'frames/s':>10s} {'vs DQN':>8s} {'range of rounds':>17s}")
+    for v in chosen:
+        ratios = sorted(f / d for f, d in zip(fps[v], fps["dqn"]))
+        print(
+            f"{variants[v][0]:42s} {statistics.median(fps[v]):10.0f} "
+            f"{statistics.median(ratios):8.2f}x {ratios[0]:8.2f}-{ratios[-1]:.2f}x"
+        )
 
 
 if __name__ == "__main__":

@@ -156,7 +156,9 @@ def test_target_update_matches_softupdate_bit_for_bit():
     # the private attributes the shim reads
     assert set(ua._sources.keys()) == {"value_network_params"}
     assert all(k.startswith("target_") for k in ua._targets.keys())
-    for step in range(5):
+    for step in range(8):
+        if step == 5:  # new parameter tensors: the shim's cached leaf lists must follow
+            a.double(), b.double()
         for loss in (a, b):  # move the sources identically
             with torch.no_grad():
                 for p in loss.value_network_params.values(True, True):
@@ -166,6 +168,7 @@ def test_target_update_matches_softupdate_bit_for_bit():
         ta = list(a.target_value_network_params.values(True, True))
         tb = list(b.target_value_network_params.values(True, True))
         assert all(torch.equal(x, y) for x, y in zip(ta, tb))
+    assert ta[0].dtype == torch.float64
     # the targets did move towards the sources (the test is not vacuous)
     assert not torch.equal(ta[0], next(iter(a.value_network_params.values(True, True))))
 

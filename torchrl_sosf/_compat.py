@@ -12,7 +12,8 @@ breakage into one failing test that names the internal:
 * :func:`collector_trajectory_state` / :func:`load_collector_trajectory_state` - the single
   collector's ``_carrier`` and ``_traj_pool`` (a resumed run continues its episodes);
 * :func:`anneal` - ``EGreedyModule.step``'s per-frame loop, done exactly in one pass;
-* :func:`target_update` - ``SoftUpdate``'s ``_sources`` / ``_targets``, lerped in one pass.
+* :func:`target_update` - ``SoftUpdate``'s ``_sources`` / ``_targets``, lerped in one pass
+  (``torch._foreach_lerp_``).
 
 (``conv.py`` and the loss's head reshaping have their own shims.)
 """
@@ -170,8 +171,12 @@ def target_update(updater) -> None:
 
     ``SoftUpdate.step`` lerps each target network towards its source through
     ``TensorDict.data`` views (which cost more than the lerp for small networks); the
-    same ``lerp_`` on the leaf tensors gives the same targets bit for bit. Other
-    updaters (``HardUpdate``, subclasses) are stepped as usual.
+    same ``lerp_`` on the leaf tensors gives the same targets bit for bit. The leaf lists
+    are gathered once per updater (walking the TensorDicts costs ten times the lerps)
+    and again when the loss's parameter objects were replaced (a cast such as
+    ``loss.double()`` keeps them and swaps their ``.data``, which is read per call;
+    ``load_state_dict`` and ``SoftUpdate.init_`` write in place).
+    Other updaters (``HardUpdate``, subclasses) are stepped as usual.
 
     Examples:
         >>> from torchrl.modules import MLP, QValueActor
@@ -191,15 +196,29 @@ def target_update(updater) -> None:
         return
     for name in updater._target_names:  # as the stock step: touch the target properties
         getattr(updater.loss_module, name)
-    weight = 1 - updater.eps
-    with torch.no_grad():
-        for key, source in updater._sources.items():
-            target = updater._targets.get(f"target_{key}")
-            if target.requires_grad:
-                raise RuntimeError("the target parameter is part of a graph.")
-            if isinstance(source, TensorDictBase):
-                pairs = zip(target.values(True, True), source.values(True, True))
-            else:
-                pairs = [(target, source)]
-            for t, s in pairs:
-                t.data.lerp_(s.data, weight)
+    first = next(updater.loss_module.parameters(), None)
+    cached = updater.__dict__.get("_sosf_lerp_leaves")
+    if cached is None or cached[0] is not first:
+        cached = (first, *_lerp_leaves(updater))
+        updater.__dict__["_sosf_lerp_leaves"] = cached
+    _, targets, sources = cached
+    with torch.no_grad():  # on .data, as the stock step (a cast swaps a leaf's .data)
+        # CPU: one lerp_ per tensor, as the stock step; other devices: fused, same maths
+        torch._foreach_lerp_([t.data for t in targets], [s.data for s in sources], 1 - updater.eps)
+
+
+def _lerp_leaves(updater) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """The (target, source) leaf tensors ``SoftUpdate.step`` lerps, as two lists."""
+    targets: list[torch.Tensor] = []
+    sources: list[torch.Tensor] = []
+    for key, source in updater._sources.items():
+        target = updater._targets.get(f"target_{key}")
+        if target.requires_grad:
+            raise RuntimeError("the target parameter is part of a graph.")
+        if isinstance(source, TensorDictBase):
+            targets += target.values(True, True)
+            sources += source.values(True, True)
+        else:
+            targets.append(target)
+            sources.append(source)
+    return targets, sources

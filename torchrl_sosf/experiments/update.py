@@ -95,15 +95,13 @@ class Updater:
         """Applies update number ``step`` on ``batch``; returns the loss output."""
         self.loss.diagnostics = diagnostics
         out = self.loss(batch)
-        bad = [
-            f"{k} ({out[k].item()})"
-            for k in out.keys()
-            if k.startswith("loss_") and not torch.isfinite(out[k]).all()
-        ]
-        if bad:
+        losses = [k for k in out.keys() if k.startswith("loss_")]
+        # one check for all the losses; the names only when one failed
+        if not torch.isfinite(torch.cat([out[k].reshape(-1) for k in losses])).all():
+            bad = [f"{k} ({out[k].item()})" for k in losses if not torch.isfinite(out[k]).all()]
             raise NonFiniteUpdate(f"non-finite loss: {', '.join(bad)}")
         name = self.names[step % len(self.names)]
-        keys = self.group_losses[name] or [k for k in out.keys() if k.startswith("loss_")]
+        keys = self.group_losses[name] or losses
         total = sum(out[k] for k in keys if k in out.keys())
         optim = self.optimizers[name]
         optim.zero_grad(set_to_none=True)

@@ -33,6 +33,7 @@ __all__ = [
 ]
 
 _INDEX_CACHE: dict[tuple[int, torch.device], tuple[torch.Tensor, torch.Tensor]] = {}
+_FLAT_CACHE: dict[tuple[int, torch.device], tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
 
 
 def packed_size(feature_dim: int) -> int:
@@ -78,6 +79,16 @@ def triu_indices(feature_dim: int, device: torch.device | str | None = None):
     return _INDEX_CACHE[key]
 
 
+def _flat_indices(feature_dim: int, device: torch.device):
+    """Flat indices of ``(i, j)`` and ``(j, i)`` in a ``z x z`` matrix for the packed
+    entries, and the mask of the diagonal ones (cached per size and device)."""
+    key = (feature_dim, torch.device(device))
+    if key not in _FLAT_CACHE:
+        rows, cols = triu_indices(feature_dim, device)
+        _FLAT_CACHE[key] = (rows * feature_dim + cols, cols * feature_dim + rows, rows == cols)
+    return _FLAT_CACHE[key]
+
+
 def pack_symmetric(matrix: torch.Tensor) -> torch.Tensor:
     """Packs the upper triangle of ``matrix`` [..., z, z] into [..., z(z+1)/2].
 
@@ -118,7 +129,8 @@ def packed_outer(phi: torch.Tensor) -> torch.Tensor:
         tensor([1., 2., 4.])
     """
     rows, cols = triu_indices(phi.shape[-1], phi.device)
-    return phi[..., rows] * phi[..., cols]
+    # index_select: the same entries as phi[..., rows], several times faster on CPU
+    return phi.index_select(-1, rows) * phi.index_select(-1, cols)
 
 
 def packed_trace_weights(matrix: torch.Tensor) -> torch.Tensor:
@@ -132,11 +144,13 @@ def packed_trace_weights(matrix: torch.Tensor) -> torch.Tensor:
         >>> packed_trace_weights(A)
         tensor([1., 5., 4.])
     """
-    rows, cols = triu_indices(matrix.shape[-1], matrix.device)
-    sym = matrix + matrix.transpose(-1, -2)
-    weights = sym[..., rows, cols]
+    upper, lower, diagonal = _flat_indices(matrix.shape[-1], matrix.device)
+    # (A + A^T)[i, j] = A_ij + A_ji for the packed (i, j), read from the flat matrix
+    # (two index_selects instead of a z x z sum and a 2-d gather; the same values)
+    flat = matrix.flatten(-2)
+    weights = flat.index_select(-1, upper) + flat.index_select(-1, lower)
     # the diagonal of A + A^T counts A_ii twice
-    return torch.where(rows == cols, weights * 0.5, weights)
+    return torch.where(diagonal, weights * 0.5, weights)
 
 
 def packed_trace(matrix: torch.Tensor, packed: torch.Tensor) -> torch.Tensor:
