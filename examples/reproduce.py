@@ -17,7 +17,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_sosf.experiments.cli import table_from_cli
-from torchrl_sosf.experiments.reproduce import ReproduceConfig, reproduce
+from torchrl_sosf.paper.reproduce import ReproduceConfig, reproduce
 
 ConfigStore.instance().store(name="reproduce_schema", node=ReproduceConfig)
 

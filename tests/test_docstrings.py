@@ -27,7 +27,7 @@ EXTRAS = {
 # public names still without an example (owned by the experiments work; see the docs
 # issue): the check below fails once one of these gets an example, so the list shrinks.
 NO_EXAMPLE_YET = {
-    "torchrl_sosf.experiments.reproduce": {"ReproduceConfig", "reproduce"},
+    "torchrl_sosf.paper.reproduce": {"ReproduceConfig", "reproduce"},
 }
 
 
