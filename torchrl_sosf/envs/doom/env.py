@@ -58,6 +58,21 @@ SUMMON_PLAYER_RADIUS = 16.0
 _RESOLUTION_RE = re.compile(r"^(?:RES_)?(\d+)[xX](\d+)$")
 
 
+# DoomGame setters of what the agent never sees (HUD, weapon, effects), all turned off
+_RENDERING_OFF = (
+    "set_render_hud",
+    "set_render_minimal_hud",
+    "set_render_crosshair",
+    "set_render_weapon",
+    "set_render_decals",
+    "set_render_particles",
+    "set_render_effects_sprites",
+    "set_render_messages",
+    "set_render_corpses",
+    "set_render_screen_flashes",
+)
+
+
 def _import_vizdoom():
     try:
         import vizdoom
@@ -217,8 +232,34 @@ class DoomEnv(EnvBase):
         self._vzd = vzd
         self.game = None  # so that close() works if validation fails
         self._leash = None
+        # validation, in the order of the arguments; each part sets its attributes
+        builtin = self._init_scenario(scenario, map_name)
+        self.goal, self._goal_var = self._parse_goal(goal)
+        if isinstance(frame_skip, bool) or not isinstance(frame_skip, int) or frame_skip < 1:
+            raise ValueError(f"frame_skip must be an int >= 1; got {frame_skip!r}")
+        self.frame_skip = frame_skip
+        self._resolution_name, self.width, self.height = self._parse_resolution(screen_resolution)
+        self._init_rewards(step_reward, goal_reward, goal)
+        if isinstance(doom_skill, bool) or doom_skill not in (1, 2, 3, 4, 5):
+            raise ValueError(f"doom_skill must be one of 1, 2, 3, 4, 5; got {doom_skill!r}")
+        self._init_spawns(builtin, layout, spawn_regions, agent_spawn, goal_spawn)
+        self._init_goal_item(goal_item, goal_item_radius, min_goal_distance)
+        self.return_position = bool(return_position)
+        self.categorical_action_encoding = bool(categorical_action_encoding)
+        self._init_engine_options(remove_map_pickups, engine_timeout)
+        self._init_wads(builtin, iwad, cache_dir)
 
-        # ---- validation -----------------------------------------------------
+        super().__init__(device=device, batch_size=torch.Size([]))
+        self.game = self._start_game(doom_skill, objects_info, cache_dir)
+        self._init_episode_state()
+        self._make_specs()
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(seed)
+
+    # ---- the parts of __init__, in its order ------------------------------------
+    def _init_scenario(self, scenario, map_name) -> bool:
+        """Sets ``scenario`` and ``map_name``; returns whether it is the built-in one."""
         if isinstance(scenario, os.PathLike) or (
             isinstance(scenario, str) and scenario not in SCENARIOS
         ):
@@ -242,11 +283,10 @@ class DoomEnv(EnvBase):
         self.map_name = map_name.upper()
         if builtin and not self.map_name.startswith("MAP"):
             raise ValueError(f"map_name of 'four_rooms' must look like 'MAP01'; got {map_name!r}")
-        self.goal, self._goal_var = self._parse_goal(goal)
-        if isinstance(frame_skip, bool) or not isinstance(frame_skip, int) or frame_skip < 1:
-            raise ValueError(f"frame_skip must be an int >= 1; got {frame_skip!r}")
-        self.frame_skip = frame_skip
-        self._resolution_name, self.width, self.height = self._parse_resolution(screen_resolution)
+        return builtin
+
+    def _init_rewards(self, step_reward, goal_reward, goal) -> None:
+        """Sets ``step_reward`` and ``goal_reward`` (a number or ``"delta"``)."""
         if goal_reward == "fixed":
             goal_reward = _DEFAULT_GOAL_REWARD
         for name, value in (("step_reward", step_reward), ("goal_reward", goal_reward)):
@@ -268,8 +308,9 @@ class DoomEnv(EnvBase):
             )
         self.step_reward = float(step_reward)
         self.goal_reward = goal_reward if goal_reward == "delta" else float(goal_reward)
-        if isinstance(doom_skill, bool) or doom_skill not in (1, 2, 3, 4, 5):
-            raise ValueError(f"doom_skill must be one of 1, 2, 3, 4, 5; got {doom_skill!r}")
+
+    def _init_spawns(self, builtin, layout, spawn_regions, agent_spawn, goal_spawn) -> None:
+        """Sets ``layout``, ``spawn_regions``, ``agent_spawn`` and ``goal_spawn``."""
         if layout is not None and not builtin:
             raise ValueError("layout is only for scenario='four_rooms'")
         if layout is not None and not isinstance(layout, FourRoomsLayout):
@@ -300,6 +341,9 @@ class DoomEnv(EnvBase):
                 raise ValueError(f"{name}='random' needs spawn_regions for a custom WAD")
         self.agent_spawn = agent_spawn
         self.goal_spawn = goal_spawn
+
+    def _init_goal_item(self, goal_item, goal_item_radius, min_goal_distance) -> None:
+        """Sets the summoned goal's class, its pick-up radius and its distance to the agent."""
         if not isinstance(goal_item, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", goal_item):
             raise ValueError(f"goal_item must be an actor class name; got {goal_item!r}")
         self.goal_item = goal_item
@@ -311,17 +355,17 @@ class DoomEnv(EnvBase):
                 raise ValueError(f"{name} must be a number >= 0; got {value!r}")
         self.goal_item_radius = float(goal_item_radius)
         self.min_goal_distance = float(min_goal_distance)
-        self.return_position = bool(return_position)
-        self.categorical_action_encoding = bool(categorical_action_encoding)
 
+    def _init_engine_options(self, remove_map_pickups, engine_timeout) -> None:
+        """Sets ``remove_map_pickups`` and ``engine_timeout``."""
         if not isinstance(remove_map_pickups, bool):
             raise ValueError(
                 f"remove_map_pickups must be True or False; got {remove_map_pickups!r}"
             )
-        if remove_map_pickups and goal_spawn != "random":
+        if remove_map_pickups and self.goal_spawn != "random":
             raise ValueError(
                 "remove_map_pickups=True removes the map's pickups in favour of a summoned "
-                f"goal item: it needs goal_spawn='random'; got goal_spawn={goal_spawn!r}"
+                f"goal item: it needs goal_spawn='random'; got goal_spawn={self.goal_spawn!r}"
             )
         self.remove_map_pickups = remove_map_pickups
         if engine_timeout is not None and (
@@ -334,6 +378,9 @@ class DoomEnv(EnvBase):
             )
         self.engine_timeout = None if engine_timeout is None else float(engine_timeout)
 
+    def _init_wads(self, builtin, iwad, cache_dir) -> None:
+        """Sets ``iwad`` and ``wad_path`` (built, checked, and stripped of pickups if asked)."""
+        vzd = self._vzd
         if iwad is None:
             iwad = os.path.join(os.path.dirname(vzd.__file__), "freedoom2.wad")
         iwad_info = read_wad(iwad, role="iwad")
@@ -358,9 +405,9 @@ class DoomEnv(EnvBase):
             cache = Path(cache_dir).expanduser() if cache_dir is not None else default_cache_dir()
             self.wad_path = str(strip_pickups(info, self.map_name, self._pk3(vzd), cache))
 
-        super().__init__(device=device, batch_size=torch.Size([]))
-
-        # ---- game ------------------------------------------------------------
+    def _start_game(self, doom_skill, objects_info, cache_dir):
+        """The configured, initialised ``DoomGame`` (under its :class:`EngineLeash`)."""
+        vzd = self._vzd
         game = vzd.DoomGame()
         game.set_doom_game_path(self.iwad)
         game.set_doom_scenario_path(self.wad_path)
@@ -370,18 +417,7 @@ class DoomEnv(EnvBase):
         game.set_screen_format(vzd.ScreenFormat.RGB24)
         game.set_window_visible(False)
         game.set_sound_enabled(False)
-        for setter in (
-            "set_render_hud",
-            "set_render_minimal_hud",
-            "set_render_crosshair",
-            "set_render_weapon",
-            "set_render_decals",
-            "set_render_particles",
-            "set_render_effects_sprites",
-            "set_render_messages",
-            "set_render_corpses",
-            "set_render_screen_flashes",
-        ):
+        for setter in _RENDERING_OFF:
             getattr(game, setter)(False)
         B = vzd.Button
         # The last button only turns the player to a random angle at reset.
@@ -412,8 +448,10 @@ class DoomEnv(EnvBase):
         except BaseException:
             leash.close()
             raise
-        self.game = game
+        return game
 
+    def _init_episode_state(self) -> None:
+        """The action table and the per-episode state, before the first reset."""
         self._actions = [[1.0 if i == a else 0.0 for i in range(5)] for a in range(4)]
         self._noop = [0.0] * 5
         # Per-step state lives in a plain dict: EnvBase.__setattr__ is slow.
@@ -425,10 +463,6 @@ class DoomEnv(EnvBase):
         }
         self.goal_position: tuple[float, float] | None = None
         self.agent_start: tuple[float, float, float] | None = None
-        self._make_specs()
-        if seed is None:
-            seed = int(torch.empty((), dtype=torch.int64).random_().item())
-        self.set_seed(seed)
 
     # ---- argument parsing ----------------------------------------------------
     def _parse_goal(self, goal):
