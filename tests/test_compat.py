@@ -178,3 +178,43 @@ def test_target_update_leaves_hard_updates_to_their_own_step():
     updater = HardUpdate(loss, value_network_update_interval=2)
     _compat.target_update(updater)
     assert updater.counter == 1
+
+
+def test_qvaluemodule_hooks_that_argmax_qvalue_module_overrides():
+    from torchrl.modules import QValueModule
+
+    for name, params in (("_one_hot", ["value"]), ("_default_action_value", ["values", "action"])):
+        assert isinstance(inspect.getattr_static(QValueModule, name), staticmethod), name
+        assert list(inspect.signature(getattr(QValueModule, name)).parameters) == params
+    calls = []
+
+    class Recording(QValueModule):
+        @staticmethod
+        def _one_hot(value):
+            calls.append("_one_hot")
+            return QValueModule._one_hot(value)
+
+        @staticmethod
+        def _default_action_value(values, action):
+            calls.append("_default_action_value")
+            return QValueModule._default_action_value(values, action)
+
+    Recording("one-hot")(torch.tensor([[1.0, 2.0]]))
+    assert calls == ["_one_hot", "_default_action_value"]  # forward goes through both
+    # the stock one-hot on a tie has several ones: why the override exists
+    assert QValueModule("one-hot")(torch.tensor([[3.0, 3.0]]))[0].tolist() == [[1, 1]]
+
+
+def test_argmax_qvalue_module_one_action_on_ties_and_masks():
+    tie = torch.tensor([[1.0, 3.0, 3.0], [2.0, 2.0, 2.0]])
+    action, _, chosen = _compat.ArgmaxQValueModule("one-hot")(tie)
+    assert action.tolist() == [[0, 1, 0], [1, 0, 0]]
+    assert chosen.tolist() == [[3.0], [2.0]]
+    masked = _compat.ArgmaxQValueModule(
+        "one-hot", action_mask_key="mask", out_keys=["action", "action_value", "chosen"]
+    )
+    td = TensorDict(
+        action_value=torch.tensor([[5.0, 1.0, 1.0]]), mask=torch.tensor([[False, True, True]])
+    ).auto_batch_size_(1)
+    td = masked(td)
+    assert td["action"].tolist() == [[0, 1, 0]] and td["chosen"].tolist() == [[1.0]]

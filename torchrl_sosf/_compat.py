@@ -13,7 +13,9 @@ breakage into one failing test that names the internal:
   collector's ``_carrier`` and ``_traj_pool`` (a resumed run continues its episodes);
 * :func:`anneal` - ``EGreedyModule.step``'s per-frame loop, done exactly in one pass;
 * :func:`target_update` - ``SoftUpdate``'s ``_sources`` / ``_targets``, lerped in one pass
-  (``torch._foreach_lerp_``).
+  (``torch._foreach_lerp_``);
+* :class:`ArgmaxQValueModule` - overrides of ``QValueModule._one_hot`` /
+  ``QValueModule._default_action_value`` (one action on ties).
 
 (``conv.py`` and the loss's head reshaping have their own shims.)
 """
@@ -26,7 +28,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
-from torchrl.modules import EGreedyModule
+from torchrl.modules import EGreedyModule, QValueModule
 from torchrl.objectives import SoftUpdate
 
 __all__ = [
@@ -36,6 +38,7 @@ __all__ = [
     "load_collector_trajectory_state",
     "anneal",
     "target_update",
+    "ArgmaxQValueModule",
 ]
 
 
@@ -222,3 +225,31 @@ def _lerp_leaves(updater) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
             targets.append(target)
             sources.append(source)
     return targets, sources
+
+
+class ArgmaxQValueModule(QValueModule):
+    """TorchRL's ``QValueModule`` whose one-hot action is that of ``argmax``.
+
+    ``QValueModule`` builds its one-hot action with the private static method
+    ``_one_hot`` (``value == value.max()``: several ones on a tie) and, for one-hot
+    actions, reads ``chosen_action_value`` with ``_default_action_value``
+    (``(action * values).sum()``). Both are overridden here: the one-hot of
+    ``argmax`` (the first maximal action, as for ``"categorical"``) and a gather at it
+    (exact, and finite beside masked values). The public class built on it is
+    :class:`~torchrl_sosf.modules.GreedyQValueModule`.
+
+    Examples:
+        >>> tie = torch.tensor([[1.0, 3.0, 3.0]])
+        >>> action, value, chosen = ArgmaxQValueModule("one-hot")(tie)
+        >>> action.tolist(), chosen.tolist()
+        ([[0, 1, 0]], [[3.0]])
+    """
+
+    @staticmethod
+    def _one_hot(value: torch.Tensor) -> torch.Tensor:
+        return torch.nn.functional.one_hot(value.argmax(-1), value.shape[-1])
+
+    @staticmethod
+    def _default_action_value(values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        # a gather, not (action * values).sum(): exact, and finite next to masked values
+        return values.gather(-1, action.argmax(-1, keepdim=True))

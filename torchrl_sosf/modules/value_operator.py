@@ -10,8 +10,8 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Categorical, Composite, OneHot, TensorSpec, Unbounded
-from torchrl.modules import QValueModule
 
+from torchrl_sosf._compat import ArgmaxQValueModule
 from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.packed import packed_size
 from torchrl_sosf.modules.reward import SecondOrderReward
@@ -22,7 +22,7 @@ _ACTION_SPACES = ("one-hot", "categorical")
 _HEADS = ("psi_head", "lambda_head")
 
 
-class GreedyQValueModule(QValueModule):
+class GreedyQValueModule(ArgmaxQValueModule):
     """TorchRL's ``QValueModule`` that picks exactly one action, also on ties.
 
     ``QValueModule``'s one-hot action is ``value == value.max()``: on an exact tie
@@ -44,14 +44,7 @@ class GreedyQValueModule(QValueModule):
         ([[0, 1, 0]], [[3.0]])
     """
 
-    @staticmethod
-    def _one_hot(value: torch.Tensor) -> torch.Tensor:
-        return nn.functional.one_hot(value.argmax(-1), value.shape[-1])
-
-    @staticmethod
-    def _default_action_value(values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        # a gather, not (action * values).sum(): exact, and finite next to masked values
-        return values.gather(-1, action.argmax(-1, keepdim=True))
+    # the overrides of QValueModule's private methods live in _compat.ArgmaxQValueModule
 
 
 class SFValueOperator(TensorDictModuleBase):
