@@ -36,7 +36,9 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
-KINDS = ("egreedy", "lambda_uniform", "lambda_gaussian", "lambda_per_entry", "variance_bonus")
+from torchrl_sosf.experiments.config import EXPLORATION_KINDS
+
+KINDS = EXPLORATION_KINDS  # the config's exploration.kind choices, from the library
 LABELS = {
     "egreedy": "epsilon-greedy",
     "lambda_uniform": "Lambda noise, uniform",

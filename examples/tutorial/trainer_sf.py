@@ -31,6 +31,7 @@ from torchrl.trainers import (
 )
 
 from torchrl_sosf.envs import AxesEnv
+from torchrl_sosf.experiments.config import LOGGER_BACKENDS
 from torchrl_sosf.modules import make_sf_mlp
 from torchrl_sosf.objectives import SecondOrderSFLoss
 
@@ -93,7 +94,7 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser()
     parser.add_argument("--total-frames", type=int, default=300_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--logger", default="csv", choices=["csv", "tensorboard", "wandb", "none"])
+    parser.add_argument("--logger", default="csv", choices=LOGGER_BACKENDS)
     parser.add_argument("--log-dir", default="runs/trainer_sf")
     args = parser.parse_args()
     torch.set_num_threads(1)
