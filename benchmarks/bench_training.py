@@ -14,6 +14,8 @@ and target updater) runs with
   included) and plumbing;
 * ``SecondOrderSFLoss`` with the paper's alternating updates,
 * ``SecondOrderSFLoss`` with beta=0 (linear SF, z=24),
+* with ``--variants ... joint_compiled``: the joint loop with ``optim.compile=true``
+  (the compilation, in the first, untimed batch, takes minutes),
 
 and prints the median frames/s and the ratio to the stock DQN loop (target: second-order
 >= 0.9x): the loops run in interleaved rounds, the ratio is taken within each round and
@@ -86,6 +88,7 @@ def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
             builders.make_optimizers(cfg, loss, cfg.optim.lr),
             max_grad_norm=cfg.optim.max_grad_norm,
             target_updater=None if stock else target_updater,
+            compile=cfg.optim.compile,
         )
         action_spec = model.action_spec
         n = cfg.optim.updates_per_batch
@@ -129,6 +132,9 @@ def _variants() -> dict[str, tuple[TrainConfig, str]]:
     alternating = TrainConfig()
     alternating.optim.update_scheme = "alternating"
     variants["alternating"] = ("SecondOrderSFLoss z=8 alternating", alternating, "sf")
+    compiled = TrainConfig()
+    compiled.optim.compile = True
+    variants["joint_compiled"] = ("SecondOrderSFLoss z=8 joint, torch.compile", compiled, "sf")
     lin = TrainConfig()
     lin.model.beta, lin.model.feature_dim, lin.model.name = 0.0, 24, "linear"
     variants["linear"] = ("SecondOrderSFLoss beta=0 z=24 (linear)", lin, "sf")
@@ -153,8 +159,9 @@ def main() -> None:
         "--variants",
         nargs="+",
         choices=list(variants),
-        default=list(variants),
-        help="loops to time (dqn, the reference, is always included)",
+        default=[v for v in variants if v != "joint_compiled"],
+        help="loops to time (dqn, the reference, is always included; joint_compiled, "
+        "optim.compile=true, only when named: it compiles for minutes)",
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)

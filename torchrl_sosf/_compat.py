@@ -205,9 +205,9 @@ def target_update(updater) -> None:
         cached = (first, *_lerp_leaves(updater))
         updater.__dict__["_sosf_lerp_leaves"] = cached
     _, targets, sources = cached
-    with torch.no_grad():  # on .data, as the stock step (a cast swaps a leaf's .data)
+    with torch.no_grad():  # targets through .data, as the stock step; sources only read
         # CPU: one lerp_ per tensor, as the stock step; other devices: fused, same maths
-        torch._foreach_lerp_([t.data for t in targets], [s.data for s in sources], 1 - updater.eps)
+        torch._foreach_lerp_([t.data for t in targets], sources, 1 - updater.eps)
 
 
 def _lerp_leaves(updater) -> tuple[list[torch.Tensor], list[torch.Tensor]]:

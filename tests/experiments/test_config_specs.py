@@ -188,6 +188,7 @@ def test_resumable_fields_are_the_run_control_ones():
         "progress_position",
         "output_dir",
         "device",
+        "optim.compile",
         "checkpoint_interval_frames",
         "on_nonfinite",
         "collector.total_frames",

@@ -451,6 +451,11 @@ class OptimConfig:
     max_grad_norm: Optional[float] = setting(
         10.0, "gradient-norm clip per loss group (None: no clipping)", low=0, low_open=True
     )
+    compile: bool = setting(
+        False,
+        "torch.compile the loss (faster once compiled, after minutes; not bit for bit with eager)",
+        resumable=True,
+    )
 
 
 @dataclass

@@ -278,6 +278,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         max_grad_norm=cfg.optim.max_grad_norm,
         target_updater=target_updater,
         param_names=param_names,
+        compile=cfg.optim.compile,
     )
     policy, explore = builders.make_exploration(cfg, model)
     # what the buffer leaves out: the policy's outputs, which the loss recomputes
