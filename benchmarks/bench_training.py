@@ -88,7 +88,8 @@ def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
             builders.make_optimizers(cfg, loss, cfg.optim.lr),
             max_grad_norm=cfg.optim.max_grad_norm,
             target_updater=None if stock else target_updater,
-            compile=cfg.optim.compile,
+            # only when asked: the benchmark also runs against checkouts without the option
+            **({"compile": True} if getattr(cfg.optim, "compile", False) else {}),
         )
         action_spec = model.action_spec
         n = cfg.optim.updates_per_batch
