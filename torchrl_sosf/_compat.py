@@ -12,7 +12,10 @@ breakage into one failing test that names the internal:
 * :func:`collector_trajectory_state` / :func:`load_collector_trajectory_state` - the single
   collector's ``_carrier`` and ``_traj_pool`` (a resumed run continues its episodes);
 * :func:`anneal` - ``EGreedyModule.step``'s per-frame loop, done exactly in one pass;
-* :func:`target_update` - ``SoftUpdate``'s ``_sources`` / ``_targets``, lerped in one pass.
+* :func:`target_update` - ``SoftUpdate``'s ``_sources`` / ``_targets``, lerped in one pass
+  (``torch._foreach_lerp_``);
+* :class:`ArgmaxQValueModule` - overrides of ``QValueModule._one_hot`` /
+  ``QValueModule._default_action_value`` (one action on ties).
 
 (``conv.py`` and the loss's head reshaping have their own shims.)
 """
@@ -25,7 +28,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
-from torchrl.modules import EGreedyModule
+from torchrl.modules import EGreedyModule, QValueModule
 from torchrl.objectives import SoftUpdate
 
 __all__ = [
@@ -35,6 +38,7 @@ __all__ = [
     "load_collector_trajectory_state",
     "anneal",
     "target_update",
+    "ArgmaxQValueModule",
 ]
 
 
@@ -170,8 +174,12 @@ def target_update(updater) -> None:
 
     ``SoftUpdate.step`` lerps each target network towards its source through
     ``TensorDict.data`` views (which cost more than the lerp for small networks); the
-    same ``lerp_`` on the leaf tensors gives the same targets bit for bit. Other
-    updaters (``HardUpdate``, subclasses) are stepped as usual.
+    same ``lerp_`` on the leaf tensors gives the same targets bit for bit. The leaf lists
+    are gathered once per updater (walking the TensorDicts costs ten times the lerps)
+    and again when the loss's parameter objects were replaced (a cast such as
+    ``loss.double()`` keeps them and swaps their ``.data``, which is read per call;
+    ``load_state_dict`` and ``SoftUpdate.init_`` write in place).
+    Other updaters (``HardUpdate``, subclasses) are stepped as usual.
 
     Examples:
         >>> from torchrl.modules import MLP, QValueActor
@@ -191,15 +199,57 @@ def target_update(updater) -> None:
         return
     for name in updater._target_names:  # as the stock step: touch the target properties
         getattr(updater.loss_module, name)
-    weight = 1 - updater.eps
-    with torch.no_grad():
-        for key, source in updater._sources.items():
-            target = updater._targets.get(f"target_{key}")
-            if target.requires_grad:
-                raise RuntimeError("the target parameter is part of a graph.")
-            if isinstance(source, TensorDictBase):
-                pairs = zip(target.values(True, True), source.values(True, True))
-            else:
-                pairs = [(target, source)]
-            for t, s in pairs:
-                t.data.lerp_(s.data, weight)
+    first = next(updater.loss_module.parameters(), None)
+    cached = updater.__dict__.get("_sosf_lerp_leaves")
+    if cached is None or cached[0] is not first:
+        cached = (first, *_lerp_leaves(updater))
+        updater.__dict__["_sosf_lerp_leaves"] = cached
+    _, targets, sources = cached
+    with torch.no_grad():  # targets through .data, as the stock step; sources only read
+        # CPU: one lerp_ per tensor, as the stock step; other devices: fused, same maths
+        torch._foreach_lerp_([t.data for t in targets], sources, 1 - updater.eps)
+
+
+def _lerp_leaves(updater) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """The (target, source) leaf tensors ``SoftUpdate.step`` lerps, as two lists."""
+    targets: list[torch.Tensor] = []
+    sources: list[torch.Tensor] = []
+    for key, source in updater._sources.items():
+        target = updater._targets.get(f"target_{key}")
+        if target.requires_grad:
+            raise RuntimeError("the target parameter is part of a graph.")
+        if isinstance(source, TensorDictBase):
+            targets += target.values(True, True)
+            sources += source.values(True, True)
+        else:
+            targets.append(target)
+            sources.append(source)
+    return targets, sources
+
+
+class ArgmaxQValueModule(QValueModule):
+    """TorchRL's ``QValueModule`` whose one-hot action is that of ``argmax``.
+
+    ``QValueModule`` builds its one-hot action with the private static method
+    ``_one_hot`` (``value == value.max()``: several ones on a tie) and, for one-hot
+    actions, reads ``chosen_action_value`` with ``_default_action_value``
+    (``(action * values).sum()``). Both are overridden here: the one-hot of
+    ``argmax`` (the first maximal action, as for ``"categorical"``) and a gather at it
+    (exact, and finite beside masked values). The public class built on it is
+    :class:`~torchrl_sosf.modules.GreedyQValueModule`.
+
+    Examples:
+        >>> tie = torch.tensor([[1.0, 3.0, 3.0]])
+        >>> action, value, chosen = ArgmaxQValueModule("one-hot")(tie)
+        >>> action.tolist(), chosen.tolist()
+        ([[0, 1, 0]], [[3.0]])
+    """
+
+    @staticmethod
+    def _one_hot(value: torch.Tensor) -> torch.Tensor:
+        return torch.nn.functional.one_hot(value.argmax(-1), value.shape[-1])
+
+    @staticmethod
+    def _default_action_value(values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        # a gather, not (action * values).sum(): exact, and finite next to masked values
+        return values.gather(-1, action.argmax(-1, keepdim=True))

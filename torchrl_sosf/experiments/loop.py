@@ -309,6 +309,7 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
         max_grad_norm=cfg.optim.max_grad_norm,
         target_updater=target_updater,
         param_names=param_names,
+        compile=cfg.optim.compile,
     )
     policy, explore = builders.make_exploration(cfg, model)
     # what the buffer leaves out: the policy's outputs, which the loss recomputes
