@@ -1,4 +1,4 @@
-"""TensorDict modules: the second-order reward, packed Lambda helpers, the SF value operator."""
+"""TensorDict modules: the second-order reward, packed Lambda helpers, the SF value operator, GPI."""
 
 from torchrl_sosf.modules.conv import (
     PixelDecoder,
@@ -12,6 +12,7 @@ from torchrl_sosf.modules.exploration import (
     VarianceBonusExploration,
     occupancy_covariance,
 )
+from torchrl_sosf.modules.gpi import GPIPolicy
 from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.models import (
     count_parameters,
@@ -35,6 +36,7 @@ from torchrl_sosf.modules.value_operator import GreedyQValueModule, SFValueOpera
 __all__ = [
     "SecondOrderReward",
     "SFValueOperator",
+    "GPIPolicy",
     "SFKeys",
     "GreedyQValueModule",
     "make_sf_mlp",

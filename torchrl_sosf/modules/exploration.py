@@ -26,6 +26,7 @@ from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, exploration_type
 
 from torchrl_sosf._validation import check_number
+from torchrl_sosf.modules.gpi import GPIPolicy
 from torchrl_sosf.modules.packed import unpack_symmetric
 from torchrl_sosf.modules.value_operator import SFValueOperator
 
@@ -94,7 +95,7 @@ class _AnnealedSFExploration(TensorDictModuleBase):
 
     def __init__(
         self,
-        operator: SFValueOperator,
+        operator: SFValueOperator | GPIPolicy,
         init: float,
         end: float,
         annealing_num_steps: int,
@@ -107,8 +108,10 @@ class _AnnealedSFExploration(TensorDictModuleBase):
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
-        if not isinstance(operator, SFValueOperator):
-            raise TypeError(f"operator must be an SFValueOperator, got {type(operator).__name__}")
+        if not isinstance(operator, (SFValueOperator, GPIPolicy)):
+            raise TypeError(
+                f"operator must be an SFValueOperator or a GPIPolicy, got {type(operator).__name__}"
+            )
         if operator.beta == 0 or operator.lambda_head is None:
             raise ValueError(
                 f"{type(self).__name__} needs Lambda: the operator must have beta != 0 "
@@ -148,7 +151,11 @@ class _AnnealedSFExploration(TensorDictModuleBase):
         # the operator's action selection (GreedyQValueModule: encoding, mask, ties)
         self.action_selector = operator.make_action_selector(self.keys)
         k = self.keys
-        self.in_keys = [k.psi, k.lambda_] + ([k.action_mask] if k.action_mask is not None else [])
+        # several policies: the task id picks the policy (or GPI's reward row)
+        multi = isinstance(operator, GPIPolicy) or operator.num_policies is not None
+        self.multi_policy = multi
+        self.in_keys = [k.psi, k.lambda_] + ([k.task_id] if multi else [])
+        self.in_keys += [k.action_mask] if k.action_mask is not None else []
         self.out_keys = [k.action_value, k.action, k.chosen_action_value]
         self.register_buffer(f"{name}_init", torch.tensor(init, device=device))
         self.register_buffer(f"{name}_end", torch.tensor(end, device=device))
@@ -181,6 +188,15 @@ class _AnnealedSFExploration(TensorDictModuleBase):
     ) -> tuple[torch.Tensor, dict]:
         raise NotImplementedError
 
+    def _values(self, psi: torch.Tensor, packed_lambda: torch.Tensor) -> torch.Tensor:
+        """The greedy values of the operator (a GPIPolicy: GPI's maximum) for ``psi``,
+        ``Lambda``; the task ids of a multi-policy operator are those of the current
+        tensordict."""
+        op, task = self._operator, self.__dict__.get("_task")
+        if isinstance(op, GPIPolicy):
+            return op.gpi_values(psi, packed_lambda, task)[0]
+        return op.action_values(psi, packed_lambda, task=task)
+
     # the keys, kept as attributes for compatibility
     psi_key = property(lambda self: self.keys.psi)
     lambda_key = property(lambda self: self.keys.lambda_)
@@ -193,6 +209,8 @@ class _AnnealedSFExploration(TensorDictModuleBase):
             return tensordict
         psi = tensordict.get(self.keys.psi)
         packed_lambda = tensordict.get(self.keys.lambda_)
+        if self.multi_policy:
+            self.__dict__["_task"] = self._operator.read_task(tensordict)
         action_value, extras = self.explore_values(psi, packed_lambda)
         for key, value in extras.items():
             tensordict.set(key, value)
@@ -294,8 +312,9 @@ class LambdaNoiseExploration(_AnnealedSFExploration):
         alpha = self.alpha.to(packed_lambda.dtype)
         if self.noise == "per_entry":
             shape = packed_lambda.shape
-        else:  # one scalar per sample: shared by the actions and the entries
-            shape = (*packed_lambda.shape[:-2], 1, 1)
+        else:  # one scalar per sample: shared by the policies, actions and entries
+            lead = packed_lambda.dim() - (3 if self.multi_policy else 2)
+            shape = (*packed_lambda.shape[:lead], *(1,) * (packed_lambda.dim() - lead))
         if self.noise == "gaussian":
             unit = torch.randn(shape, device=packed_lambda.device, dtype=packed_lambda.dtype)
         else:
@@ -306,7 +325,7 @@ class LambdaNoiseExploration(_AnnealedSFExploration):
     def explore_values(self, psi: torch.Tensor, packed_lambda: torch.Tensor):
         eps = self.sample_eps(packed_lambda)
         lambda_hat = packed_lambda + eps * packed_lambda
-        return self._operator.action_values(psi, lambda_hat), {}
+        return self._values(psi, lambda_hat), {}
 
     def extra_repr(self) -> str:
         return f"noise={self.noise!r}, " + super().extra_repr()
@@ -372,6 +391,12 @@ class VarianceBonusExploration(_AnnealedSFExploration):
         **kwargs,
     ) -> None:
         super().__init__(operator, kappa_init, kappa_end, annealing_num_steps, **kwargs)
+        if self.multi_policy:
+            raise ValueError(
+                "VarianceBonusExploration supports single-policy operators only "
+                "(num_policies=None); use LambdaNoiseExploration or EGreedyModule with "
+                "several policies / GPIPolicy"
+            )
         gamma = check_number("gamma", gamma, minimum=0)
         if gamma >= 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {gamma!r}")

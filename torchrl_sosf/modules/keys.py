@@ -31,6 +31,9 @@ class SFKeys:
             ``"chosen_action_value"``.
         action_mask (NestedKey or None): boolean mask [..., A] of the allowed actions,
             as for TorchRL's ``QValueModule``; ``None`` (default) allows every action.
+        task_id (NestedKey): the task of each sample (int64, batch shape), read by
+            multi-task operators (``num_policies``) and
+            :class:`~torchrl_sosf.modules.GPIPolicy`. Defaults to ``"task_id"``.
 
     Examples:
         >>> from torchrl_sosf.modules import SFKeys
@@ -50,6 +53,7 @@ class SFKeys:
     action: NestedKey = "action"
     chosen_action_value: NestedKey = "chosen_action_value"
     action_mask: NestedKey | None = None
+    task_id: NestedKey = "task_id"
 
     def replace(self, **changes) -> SFKeys:
         """A copy with ``changes`` (field names as above).

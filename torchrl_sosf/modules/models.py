@@ -73,6 +73,7 @@ def make_sf_mlp(
     reconstruction: bool = True,
     in_keys: Sequence[NestedKey] = ("observation",),
     action_space: str = "one-hot",
+    num_policies: int | None = None,
 ) -> SFValueOperator:
     """The paper's MLP successor-feature model for vector observations.
 
@@ -101,6 +102,9 @@ def make_sf_mlp(
             size"); ``0`` (default) keeps the one-layer encoder ``Linear(obs, z)``.
         head_activation: non-linearity of the pathways' hidden layers.
         reconstruction: build the decoder (reconstruction loss).
+        num_policies: ``P`` policies (one per task, for GPI): the heads output
+            ``P`` blocks and the reward has ``num_tasks=P`` rows; ``None`` (default)
+            is the single-task model.
 
     Examples:
         >>> op = make_sf_mlp(4, 4, feature_dim=8, beta=1.0)
@@ -108,6 +112,8 @@ def make_sf_mlp(
         True
         >>> make_sf_mlp(4, 4, feature_dim=24, beta=0.0).lambda_head is None
         True
+        >>> make_sf_mlp(4, 4, feature_dim=8, num_policies=3).psi_head[-1].out_features
+        96
     """
     observation_dim = check_int("observation_dim", observation_dim, 1)
     num_actions = check_int("num_actions", num_actions, 1)
@@ -142,6 +148,7 @@ def make_sf_mlp(
         head_activation=head_activation,
         in_keys=in_keys,
         action_space=action_space,
+        num_policies=num_policies,
     )
 
 
@@ -158,11 +165,13 @@ def sf_operator_from_encoder(
     head_activation: str = "relu",
     in_keys: Sequence[NestedKey] = ("observation",),
     action_space: str = "one-hot",
+    num_policies: int | None = None,
 ) -> SFValueOperator:
     """The paper's psi / Lambda pathways and reward model around any encoder.
 
     Both pathways have ``num_hidden`` shared hidden layers of width
-    ``hidden_features`` and one output block per action; the Lambda pathway
+    ``hidden_features`` and one output block per action (per policy and action
+    with ``num_policies=P``, whose reward then has ``P`` rows); the Lambda pathway
     outputs the packed upper triangle and is not built when ``beta == 0``.
 
     Examples:
@@ -173,9 +182,12 @@ def sf_operator_from_encoder(
         12
     """
     z = feature_dim
-    psi_head = mlp_head(z, num_actions * z, hidden_features, num_hidden, head_activation)
+    blocks = num_actions * (
+        1 if num_policies is None else check_int("num_policies", num_policies, 1)
+    )
+    psi_head = mlp_head(z, blocks * z, hidden_features, num_hidden, head_activation)
     lambda_head = (
-        mlp_head(z, num_actions * packed_size(z), hidden_features, num_hidden, head_activation)
+        mlp_head(z, blocks * packed_size(z), hidden_features, num_hidden, head_activation)
         if beta != 0
         else None
     )
@@ -183,12 +195,13 @@ def sf_operator_from_encoder(
         encoder=encoder,
         psi_head=psi_head,
         lambda_head=lambda_head,
-        reward=SecondOrderReward(z, rank=rank),
+        reward=SecondOrderReward(z, rank=rank, num_tasks=num_policies),
         num_actions=num_actions,
         beta=beta,
         decoder=decoder,
         in_keys=in_keys,
         action_space=action_space,
+        num_policies=num_policies,
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -12,9 +13,10 @@ from torch import nn
 from torchrl.data import Categorical, Composite, OneHot, TensorSpec, Unbounded
 from torchrl.modules import QValueModule
 
+from torchrl_sosf._validation import is_int
 from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.packed import packed_size
-from torchrl_sosf.modules.reward import SecondOrderReward
+from torchrl_sosf.modules.reward import SecondOrderReward, task_index
 
 __all__ = ["SFValueOperator", "GreedyQValueModule"]
 
@@ -82,6 +84,20 @@ class SFValueOperator(TensorDictModuleBase):
     The heads always receive ``phi.detach()``, so no TD loss on ``psi`` or
     ``Lambda`` can change the encoder (Section 3.2 of the paper).
 
+    **Several policies** (``num_policies=P``, for transfer by GPI): the heads
+    predict the successor features of ``P`` policies at once, policy ``k`` being
+    the greedy policy of task ``k`` (reward row ``k`` of a
+    ``SecondOrderReward(num_tasks>=P)``)::
+
+        psi    = psi_head(phi.detach())                    [..., P, A, z]
+        lambda = lambda_head(phi.detach())                 [..., P, A, z(z+1)/2]
+        action_value = Q_{k,k} = psi_k^T o_k + beta tr(A_k Lambda_k)   [..., A]
+
+    with ``k`` read from ``task_key`` (int64, the batch shape, in ``[0, P)``).
+    The heads run once for all policies (one batched computation);
+    :class:`~torchrl_sosf.modules.GPIPolicy` acts on the maximum over the
+    policies instead.
+
     Args:
         encoder (nn.Module): maps the ``in_keys`` tensors to features ``phi``
             [..., z]. ``nn.Identity()`` with one-hot observations is a tabular model.
@@ -105,6 +121,11 @@ class SFValueOperator(TensorDictModuleBase):
         action_mask_key (NestedKey, optional): boolean mask [..., A] of the allowed
             actions, as ``QValueActor(action_mask_key=...)``. Defaults to ``None``
             (no mask).
+        num_policies (int, optional): ``P``, the number of policies (tasks) whose
+            successor features the heads predict; ``None`` (default) is the
+            single-policy operator (no policy dim, no task read).
+        task_key (NestedKey): where the task id of each sample is read when
+            ``num_policies`` is set. Defaults to ``"task_id"``.
 
     Examples:
         >>> import torch
@@ -128,6 +149,25 @@ class SFValueOperator(TensorDictModuleBase):
         >>> td = op(td.set("mask", torch.tensor([[False, True]]).expand(7, 2)))
         >>> td["action"].argmax(-1).unique().tolist()
         [1]
+
+        Two policies, one per task; each sample acts with the policy of its task:
+
+        >>> op2 = SFValueOperator(
+        ...     encoder=nn.Linear(n_obs, z),
+        ...     psi_head=nn.Linear(z, 2 * n_actions * z),
+        ...     lambda_head=nn.Linear(z, 2 * n_actions * z * (z + 1) // 2),
+        ...     reward=SecondOrderReward(z, num_tasks=2),
+        ...     num_actions=n_actions,
+        ...     num_policies=2,
+        ... )
+        >>> td = TensorDict({"observation": torch.randn(7, n_obs),
+        ...                  "task_id": torch.tensor([0, 1, 1, 0, 1, 0, 0])}, [7])
+        >>> td = op2(td)
+        >>> td["psi"].shape, td["lambda"].shape, td["action_value"].shape
+        (torch.Size([7, 2, 2, 3]), torch.Size([7, 2, 2, 6]), torch.Size([7, 2]))
+        >>> q_1 = op2.reward.value(td["psi"][1, 1], td["lambda"][1, 1], task=torch.tensor(1))
+        >>> bool(torch.allclose(td["action_value"][1], q_1))
+        True
     """
 
     def __init__(
@@ -143,12 +183,32 @@ class SFValueOperator(TensorDictModuleBase):
         in_keys: Sequence[NestedKey] = ("observation",),
         action_space: str = "one-hot",
         action_mask_key: NestedKey | None = None,
+        num_policies: int | None = None,
+        task_key: NestedKey = "task_id",
     ) -> None:
         super().__init__()
         if not isinstance(num_actions, int) or isinstance(num_actions, bool) or num_actions <= 0:
             raise ValueError(f"num_actions must be a positive int, got {num_actions!r}")
         if not isinstance(reward, SecondOrderReward):
             raise TypeError(f"reward must be a SecondOrderReward, got {type(reward).__name__}")
+        if num_policies is not None:
+            if not is_int(num_policies) or num_policies < 1:
+                raise ValueError(
+                    f"num_policies must be a positive int (None: one policy), got {num_policies!r}"
+                )
+            num_policies = int(num_policies)
+            if reward.num_tasks is None or reward.num_tasks < num_policies:
+                raise ValueError(
+                    f"reward must have num_tasks >= num_policies ({num_policies}): one reward "
+                    f"row per policy's task, got num_tasks={reward.num_tasks} (build "
+                    f"SecondOrderReward(..., num_tasks={num_policies}))"
+                )
+        elif reward.num_tasks is not None:
+            raise ValueError(
+                f"a multi-task reward (num_tasks={reward.num_tasks}) needs num_policies: "
+                "pass num_policies=P (one psi / Lambda head per task), or use "
+                "SecondOrderReward(..., num_tasks=None)"
+            )
         beta = float(beta)
         if not beta >= 0 or beta != beta:
             raise ValueError(f"beta must be a finite number >= 0, got {beta!r}")
@@ -171,7 +231,8 @@ class SFValueOperator(TensorDictModuleBase):
         self.beta = beta
         self.action_space = action_space
         self.observation_keys = in_keys
-        self.set_keys(action_mask=action_mask_key)
+        self.num_policies = num_policies
+        self.set_keys(action_mask=action_mask_key, task_id=task_key)
 
     # -- keys -------------------------------------------------------------------
     def set_keys(self, **keys: NestedKey | None) -> None:
@@ -179,13 +240,15 @@ class SFValueOperator(TensorDictModuleBase):
 
         Keyword names are the fields of :class:`~torchrl_sosf.modules.SFKeys`
         (``phi``, ``psi``, ``lambda_``, ``action_value``, ``action``,
-        ``chosen_action_value``, ``action_mask``); exploration modules built after
-        the call follow the new keys. The observation keys are ``in_keys`` of the
-        constructor.
+        ``chosen_action_value``, ``action_mask``, ``task_id``); exploration modules
+        built after the call follow the new keys. The observation keys are
+        ``in_keys`` of the constructor.
         """
         self.keys = getattr(self, "keys", SFKeys()).replace(**keys)
         k = self.keys
         self.in_keys = list(self.observation_keys)
+        if self.num_policies is not None:
+            self.in_keys.append(k.task_id)
         if k.action_mask is not None:
             self.in_keys.append(k.action_mask)
         out_keys: list[NestedKey] = [k.phi, k.psi]
@@ -256,7 +319,9 @@ class SFValueOperator(TensorDictModuleBase):
         ``head`` is ``"psi_head"`` or ``"lambda_head"``; its output may be
         ``[*batch_shape, A * width]`` or already ``[*batch_shape, A, width]``, where
         ``batch_shape`` is that of ``phi`` without its last dim. The loss applies it
-        to the outputs of the lagged (target) copies of the heads.
+        to the outputs of the lagged (target) copies of the heads. With
+        ``num_policies=P`` the result is ``[*batch_shape, P, A, width]``, from
+        ``[*batch_shape, P * A * width]`` or ``[*batch_shape, P, A, width]``.
 
         Examples:
             >>> import torch
@@ -268,21 +333,25 @@ class SFValueOperator(TensorDictModuleBase):
         if head not in _HEADS:
             raise ValueError(f"head must be one of {_HEADS}, got {head!r}")
         width = self.feature_dim if head == "psi_head" else self.packed_lambda_size
-        if out.shape[len(batch_shape) :] == (self.num_actions, width):
+        dims = (self.num_actions, width)
+        if self.num_policies is not None:
+            dims = (self.num_policies, *dims)
+        if out.shape[len(batch_shape) :] == dims:
             return out
-        if out.shape[-1] == self.num_actions * width:
-            return out.unflatten(-1, (self.num_actions, width))
+        if out.shape[-1] == math.prod(dims):
+            return out.unflatten(-1, dims)
+        flat = " * ".join(map(str, dims))
         raise ValueError(
-            f"{head} must output [..., {self.num_actions} * {width}] or "
-            f"[..., {self.num_actions}, {width}], got {tuple(out.shape)}"
+            f"{head} must output [..., {flat}] or [..., {', '.join(map(str, dims))}], "
+            f"got {tuple(out.shape)}"
         )
 
     def successor_features(self, phi: torch.Tensor) -> torch.Tensor:
-        """``psi`` [..., A, z], from ``phi.detach()``."""
+        """``psi`` [..., A, z] (or [..., P, A, z]), from ``phi.detach()``."""
         return self.reshape_head(self.psi_head(phi.detach()), "psi_head", phi.shape[:-1])
 
     def second_moments(self, phi: torch.Tensor) -> torch.Tensor:
-        """Packed ``Lambda`` [..., A, z(z+1)/2], from ``phi.detach()``."""
+        """Packed ``Lambda`` [..., A, z(z+1)/2] (or [..., P, A, ...]), from ``phi.detach()``."""
         if self.lambda_head is None:
             raise RuntimeError("this operator has no lambda_head (beta=0)")
         return self.reshape_head(self.lambda_head(phi.detach()), "lambda_head", phi.shape[:-1])
@@ -292,13 +361,62 @@ class SFValueOperator(TensorDictModuleBase):
         psi: torch.Tensor,
         packed_lambda: torch.Tensor | None,
         beta: float | None = None,
+        task: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """``Q = psi^T o + beta tr(A Lambda)`` [..., A] (Eq. 2)."""
+        """``Q = psi^T o + beta tr(A Lambda)`` [..., A] (Eq. 2).
+
+        With ``num_policies``, ``psi`` is [..., P, A, z] and ``task`` (int64 [...],
+        in ``[0, P)``) is required: the values are ``Q_{k,k}`` of policy ``k =
+        task`` under reward row ``k``.
+        """
         beta = self.beta if beta is None else beta
-        return self.reward.value(psi, packed_lambda, beta)
+        if self.num_policies is None:
+            return self.reward.value(psi, packed_lambda, beta)
+        if task is None:
+            raise ValueError(
+                f"task is required by an operator with num_policies={self.num_policies} "
+                f"(the {self.keys.task_id!r} entry)"
+            )
+        task = task_index(task, self.num_policies, key=self.keys.task_id, what="policies")
+        psi = self.select_policy(psi, task)
+        if packed_lambda is not None:
+            packed_lambda = self.select_policy(packed_lambda, task)
+        return self.reward.value(psi, packed_lambda, beta, task=task)
+
+    @staticmethod
+    def select_policy(values: torch.Tensor, policy: torch.Tensor) -> torch.Tensor:
+        """``values[..., policy, :, :]``: [..., P, A, w] and index [...] -> [..., A, w]."""
+        index = policy[..., None, None, None].expand(*policy.shape, 1, *values.shape[-2:])
+        return values.gather(-3, index).squeeze(-3)
+
+    def read_task(self, tensordict: TensorDictBase, num: int | None = None) -> torch.Tensor:
+        """The task ids [*batch] at ``keys.task_id``, checked to lie in ``[0, num)``.
+
+        ``num`` defaults to ``num_policies``. A missing entry, a float dtype or an
+        id out of range raises a ``ValueError`` naming the key and the range.
+        """
+        key = self.keys.task_id
+        num = self.num_policies if num is None else num
+        if num is None:
+            raise ValueError("this operator has one policy (num_policies=None): it reads no task")
+        task = tensordict.get(key, None)
+        if task is None:
+            raise ValueError(
+                f"the tensordict has no {key!r} entry: an operator with num_policies={num} "
+                f"reads each sample's task id (int64, in [0, {num})) there; have the env "
+                "write it, or change the key with task_key= / set_keys(task_id=...)"
+            )
+        return task_index(
+            task,
+            num,
+            key=key,
+            batch_shape=tensordict.shape,
+            what="policies" if num == self.num_policies else "reward rows",
+        )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         k = self.keys
+        task = None if self.num_policies is None else self.read_task(tensordict)
         phi = self.features(*(tensordict.get(key) for key in self.observation_keys))
         psi = self.successor_features(phi)
         tensordict.set(k.phi, phi)
@@ -307,5 +425,5 @@ class SFValueOperator(TensorDictModuleBase):
         if self.beta != 0:
             packed_lambda = self.second_moments(phi)
             tensordict.set(k.lambda_, packed_lambda)
-        tensordict.set(k.action_value, self.action_values(psi, packed_lambda))
+        tensordict.set(k.action_value, self.action_values(psi, packed_lambda, task=task))
         return self.qvalue(tensordict)

@@ -13,7 +13,8 @@ from torch import nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
-from torchrl_sosf.modules.reward import SecondOrderReward
+from torchrl_sosf._validation import check_int
+from torchrl_sosf.modules.reward import SecondOrderReward, task_index
 from torchrl_sosf.modules.value_operator import SFValueOperator
 
 __all__ = ["SFRewardLoss"]
@@ -49,10 +50,26 @@ def _reward_regression(
     reward: torch.Tensor,
     beta: float,
     loss_function: str,
+    task: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(prediction, per-sample error)`` of Eq. 8: ``r ~ phi(s')^T o + beta phi^T A phi``."""
-    prediction = reward_model(phi_next, beta)
+    """``(prediction, per-sample error)`` of Eq. 8: ``r ~ phi(s')^T o + beta phi^T A phi``
+    (on each sample's reward row ``task`` for a multi-task reward)."""
+    prediction = reward_model(phi_next, beta, task=task)
     return prediction, distance_loss(prediction, reward, loss_function)
+
+
+def _read_task(tensordict: TensorDictBase, key: NestedKey, num: int, what: str) -> torch.Tensor:
+    """The task ids of a batch of transitions, at ``key`` or ``("next", key)``."""
+    task = tensordict.get(key, None)
+    if task is None:
+        task = tensordict.get(_next_key(key), None)
+    if task is None:
+        raise ValueError(
+            f"the batch has no {key!r} entry (nor ('next', {key!r})): a multi-task loss "
+            f"reads each transition's task id (int64, in [0, {num})) there; collect with "
+            "an env that writes it, or change the key with set_keys(task_id=...)"
+        )
+    return task_index(task, num, key=key, batch_shape=tensordict.shape, what=what)
 
 
 class SFRewardLoss(LossModule):
@@ -78,6 +95,14 @@ class SFRewardLoss(LossModule):
     descent keeps them identical, so ``A = L R^T`` stays rank one;
     ``init_noise > 0`` breaks that symmetry.
 
+    With a multi-task reward (``num_tasks=T``, the transfer of GPI) each
+    transition's task id (int64, read at ``task_id`` or ``("next", task_id)``, in
+    ``[0, T)``) selects the row it trains. ``num_new_tasks=n`` appends ``n`` rows
+    for the new tasks (:meth:`~torchrl_sosf.modules.SecondOrderReward.add_tasks`,
+    the same constant-plus-noise init) and leaves the trained rows as they are
+    (batches of the new tasks give them no gradient); ``num_new_tasks=0``
+    re-initialises every row.
+
     Args:
         value_operator (SFValueOperator): the trained model.
 
@@ -91,6 +116,8 @@ class SFRewardLoss(LossModule):
         init_noise (float): standard deviation of the noise added to it (``>= 0``).
             Defaults to ``0.0``.
         diagnostics (bool): also return ``reward_error``. Defaults to ``True``.
+        num_new_tasks (int): rows to append to a multi-task reward before the
+            re-initialisation. Defaults to ``0``.
 
     Examples:
         >>> import torch
@@ -123,10 +150,13 @@ class SFRewardLoss(LossModule):
             reward (NestedKey): reward, read under ``"next"``. Defaults to ``"reward"``.
             priority_weight (NestedKey): importance weights, if present. Defaults
                 to ``"priority_weight"``.
+            task_id (NestedKey): task id of a multi-task reward's transitions, read
+                at the root or under ``"next"``. Defaults to ``"task_id"``.
         """
 
         reward: NestedKey = "reward"
         priority_weight: NestedKey = "priority_weight"
+        task_id: NestedKey = "task_id"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -144,6 +174,7 @@ class SFRewardLoss(LossModule):
         init_value: float = 0.1,
         init_noise: float = 0.0,
         diagnostics: bool = True,
+        num_new_tasks: int = 0,
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
@@ -164,8 +195,16 @@ class SFRewardLoss(LossModule):
         self.diagnostics = diagnostics
         # not a child: only the reward model (below) is this loss's to train
         self.__dict__["value_operator"] = value_operator
-        self.reward_model = value_operator.reward
-        self.reinitialise_(init_value, init_noise)
+        reward_model = value_operator.reward
+        self.reward_model = reward_model
+        if reward_model.multitask and value_operator.keys.task_id != "task_id":
+            self.set_keys(task_id=value_operator.keys.task_id)
+        if check_int("num_new_tasks", num_new_tasks, 0):
+            # new rows for the new tasks; the trained rows keep their values
+            reward_model.add_tasks(num_new_tasks, init_value=init_value, init_noise=init_noise)
+            self._freeze_all_but_reward()
+        else:
+            self.reinitialise_(init_value, init_noise)
 
     def reinitialise_(self, init_value: float = 0.1, init_noise: float = 0.0) -> None:
         """Resets ``o``, ``L``, ``R`` to ``init_value`` (+ noise), freezes the rest."""
@@ -174,6 +213,9 @@ class SFRewardLoss(LossModule):
             with torch.no_grad():
                 for p in self.reward_model.parameters():
                     p.add_(torch.randn_like(p) * init_noise)
+        self._freeze_all_but_reward()
+
+    def _freeze_all_but_reward(self) -> None:
         for p in self.value_operator.parameters():
             p.requires_grad_(False)
         for p in self.reward_model.parameters():
@@ -182,7 +224,10 @@ class SFRewardLoss(LossModule):
     @property
     def in_keys(self) -> list[NestedKey]:
         keys = [_next_key(key) for key in self.value_operator.observation_keys]
-        return [*keys, ("next", self.tensor_keys.reward)]
+        keys.append(("next", self.tensor_keys.reward))
+        if self.reward_model.multitask:
+            keys.append(self.tensor_keys.task_id)
+        return keys
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass  # in_keys is computed from tensor_keys on every access
@@ -199,10 +244,15 @@ class SFRewardLoss(LossModule):
         """``loss_reward`` on a batch of transitions; see the class docstring."""
         op = self.value_operator
         reward = tensordict.get(("next", self.tensor_keys.reward)).reshape(tensordict.shape)
+        task = None
+        if self.reward_model.multitask:
+            task = _read_task(
+                tensordict, self.tensor_keys.task_id, self.reward_model.num_tasks, "reward rows"
+            )
         with torch.no_grad():  # frozen features of s'; only o and A learn
             phi_next = op.features(*(tensordict.get(_next_key(k)) for k in op.observation_keys))
         prediction, err = _reward_regression(
-            self.reward_model, phi_next, reward, self.beta, self.loss_function
+            self.reward_model, phi_next, reward, self.beta, self.loss_function, task
         )
         weights = self._maybe_get_priority_weight(tensordict)
         if weights is not None:

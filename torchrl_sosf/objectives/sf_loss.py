@@ -23,10 +23,14 @@ from torchrl_sosf.objectives.reward_loss import (
     SFRewardLoss,
     _check_loss_options,
     _next_key,
+    _read_task,
     _reward_regression,
 )
 
-__all__ = ["SecondOrderSFLoss", "LOSS_FUNCTIONS"]
+__all__ = ["SecondOrderSFLoss", "LOSS_FUNCTIONS", "TERMINAL_MODES"]
+
+# how a terminal transition ends the psi / Lambda recursion (see the class docstring)
+TERMINAL_MODES = ("stop", "absorbing")
 
 
 class _Batch(NamedTuple):
@@ -38,6 +42,7 @@ class _Batch(NamedTuple):
     continuing: torch.Tensor  # [*B, 1], 0 where s' is terminal
     taken: torch.Tensor  # [*B] index of the action taken
     weights: torch.Tensor | None  # [*B] importance weights, if any
+    task: torch.Tensor | None = None  # [*B] task id (policy and reward row), multi-task only
 
 
 class _Targets(NamedTuple):
@@ -82,6 +87,26 @@ class SecondOrderSFLoss(LossModule):
     :class:`~torchrl_sosf.objectives.SFRewardLoss`: it re-initialises ``o``, ``L``,
     ``R``, freezes everything else and computes only ``loss_reward``.
 
+    **Several tasks** (an operator with ``num_policies=P``): each transition's task
+    id ``k`` (int64, read at ``task_id`` or ``("next", task_id)``, in ``[0, P)``)
+    picks the policy and the reward row it trains: ``psi_k`` and ``Lambda_k`` by TD
+    with ``a* = argmax_a Q_{k,k}(s', a)`` of the lagged networks, and the reward
+    regression on row ``k``. The heads still run once for all policies.
+
+    **Terminal transitions** (``terminal``): ``"stop"`` ends the recursion at a
+    terminal ``s'`` (``psi(s, a) = phi(s')``): right for one task. With several
+    tasks whose episodes end at their own goals (Axes), ``psi_j`` would then carry
+    task ``j``'s termination into every other task's value, and GPI would rate
+    "reach goal j, after which nothing more is paid" as good for any task with
+    negative rewards. ``"absorbing"`` instead treats a terminal ``s'`` as a state
+    that repeats forever, on the dynamics shared by all tasks
+    (``psi(s, a) = phi(s') / (1 - gamma)``, ``Lambda(s, a) = phi phi^T / (1 -
+    gamma)``): what the end of an episode is worth is then decided by each task's
+    reward of ``s'``. For a task with reward 0 at its goal (Axes) the two give the
+    same ``Q_{k,k}``. ``None`` (default): ``"stop"`` for one policy,
+    ``"absorbing"`` with ``num_policies`` (see docs/concepts.md, "Several tasks
+    and GPI").
+
     Args:
         value_operator (SFValueOperator): the model.
 
@@ -99,6 +124,8 @@ class SecondOrderSFLoss(LossModule):
             ``psi_norm``). They cost about 10% of an update on small models; a
             training loop can switch the attribute on only for the updates it logs.
             Defaults to ``True``.
+        terminal (str, optional): ``"stop"`` or ``"absorbing"``, see above.
+            Defaults to ``None`` (by the operator: ``"stop"`` for one policy).
 
     Examples:
         >>> import torch
@@ -142,6 +169,9 @@ class SecondOrderSFLoss(LossModule):
             priority_weight (NestedKey): importance weights, if present (a weighted
                 mean is ``sum(w * loss) / sum(w)``, TorchRL's ``_reduce_loss``).
                 Defaults to ``"priority_weight"``.
+            task_id (NestedKey): task of each transition (multi-task operators),
+                read at the root or under ``"next"``. Defaults to the operator's
+                ``keys.task_id`` (``"task_id"``).
         """
 
         action: NestedKey = "action"
@@ -151,6 +181,7 @@ class SecondOrderSFLoss(LossModule):
         reconstruction_target: NestedKey | None = None
         priority: NestedKey = "td_error"
         priority_weight: NestedKey = "priority_weight"
+        task_id: NestedKey = "task_id"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -176,11 +207,16 @@ class SecondOrderSFLoss(LossModule):
         loss_function: str = "l2",
         reduction: str = "mean",
         diagnostics: bool = True,
+        terminal: str | None = None,
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
                 f"value_operator must be an SFValueOperator, got {type(value_operator).__name__}"
             )
+        if terminal is None:
+            terminal = "stop" if value_operator.num_policies is None else "absorbing"
+        if terminal not in TERMINAL_MODES:
+            raise ValueError(f"terminal must be one of {TERMINAL_MODES}, got {terminal!r}")
         gamma = float(gamma)
         if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {gamma}")
@@ -211,6 +247,10 @@ class SecondOrderSFLoss(LossModule):
             )
         self.reward_model = value_operator.reward
         self.decoder = value_operator.decoder
+        self.terminal = terminal
+        self.num_policies = value_operator.num_policies
+        if self.num_policies is not None and value_operator.keys.task_id != "task_id":
+            self.set_keys(task_id=value_operator.keys.task_id)
 
     # -- keys -----------------------------------------------------------------
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -228,6 +268,8 @@ class SecondOrderSFLoss(LossModule):
                 *op.observation_keys,
                 *[_next_key(key) for key in op.observation_keys],
             ]
+            if op.num_policies is not None:
+                keys.append(self.tensor_keys.task_id)
             self._in_keys = list(dict.fromkeys(keys))
         return self._in_keys
 
@@ -343,6 +385,12 @@ class SecondOrderSFLoss(LossModule):
             return action.argmax(-1)
         return action.long().reshape(batch_shape)
 
+    def _policy(self, values: torch.Tensor, batch: _Batch) -> torch.Tensor:
+        """The values [..., A, w] of each transition's own policy (multi-task), or as is."""
+        if batch.task is None:
+            return values
+        return self.value_operator.select_policy(values, batch.task)
+
     @staticmethod
     def _pick(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
         """``values[..., index, :]`` for values [..., A, width] and index [...]."""
@@ -387,6 +435,9 @@ class SecondOrderSFLoss(LossModule):
             continuing=(~terminated.bool()).to(reward.dtype),
             taken=self._action_index(tensordict.get(keys.action), shape),
             weights=None if weights is None else weights.reshape(shape),
+            task=None
+            if op.num_policies is None
+            else _read_task(tensordict, keys.task_id, op.num_policies, "policies"),
         )
 
     def _online_features(self, batch: _Batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -409,7 +460,11 @@ class SecondOrderSFLoss(LossModule):
         if self.has_lambda:
             raw = self._target("lambda_network")(phi_next)
             lambda_next = op.reshape_head(raw, "lambda_head", lead)
-        q_next = self.reward_model.value(psi_next, lambda_next, self.beta)
+        if batch.task is not None:  # policy k of task k, under reward row k
+            psi_next = op.select_policy(psi_next, batch.task)
+            if lambda_next is not None:
+                lambda_next = op.select_policy(lambda_next, batch.task)
+        q_next = self.reward_model.value(psi_next, lambda_next, self.beta, task=batch.task)
         best = q_next.argmax(-1)  # a* of s'
         discount = self.gamma * batch.continuing
         psi_target = phi_next + discount * self._pick(psi_next, best)
@@ -418,26 +473,35 @@ class SecondOrderSFLoss(LossModule):
             lambda_target = packed_outer(phi_next) + discount * self._pick(lambda_next, best)
         q_best = q_next.gather(-1, best.unsqueeze(-1)).squeeze(-1)
         q_target = batch.reward + self.gamma * batch.continuing.squeeze(-1) * q_best
+        if self.terminal == "absorbing":  # a terminal s' repeats forever
+            ended = batch.continuing == 0
+            forever = 1.0 / (1.0 - self.gamma)
+            psi_target = torch.where(ended, phi_next * forever, psi_target)
+            if lambda_target is not None:
+                lambda_target = torch.where(ended, packed_outer(phi_next) * forever, lambda_target)
+            q_target = torch.where(ended.squeeze(-1), batch.reward * forever, q_target)
         return _Targets(psi=psi_target, lambda_=lambda_target, q=q_target)
 
     def _psi_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
         """``psi(s, a)`` of the action taken and ``loss_psi``."""
         with self._online("psi_network"):
-            psi = self._pick(self.value_operator.successor_features(phi), batch.taken)
+            psi = self._policy(self.value_operator.successor_features(phi), batch)
+            psi = self._pick(psi, batch.taken)
         err = distance_loss(psi, targets.psi, self.loss_function).mean(-1)
         return psi, self._reduce(err, tensordict, batch)
 
     def _lambda_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
         """Packed ``Lambda(s, a)`` and ``loss_lambda``."""
         with self._online("lambda_network"):
-            lam = self._pick(self.value_operator.second_moments(phi), batch.taken)
+            lam = self._policy(self.value_operator.second_moments(phi), batch)
+            lam = self._pick(lam, batch.taken)
         err = distance_loss(lam, targets.lambda_, self.loss_function).mean(-1)
         return lam, self._reduce(err, tensordict, batch)
 
     def _reward_loss(self, phi_next, batch: _Batch, tensordict):
         """Reward regression on the features of ``s'`` (trains encoder, ``o``, ``A``)."""
         pred, err = _reward_regression(
-            self.reward_model, phi_next, batch.reward, self.beta, self.loss_function
+            self.reward_model, phi_next, batch.reward, self.beta, self.loss_function, batch.task
         )
         return pred, self._reduce(err, tensordict, batch)
 
@@ -451,7 +515,7 @@ class SecondOrderSFLoss(LossModule):
     def _priority_and_diagnostics(self, tensordict, out, psi, lam, reward_pred, batch, targets):
         """Writes the priority (squared TD error of the implied Q) and, with
         ``diagnostics``, the detached monitoring values into ``out``."""
-        q = self.reward_model.value(psi, lam, self.beta)
+        q = self.reward_model.value(psi, lam, self.beta, task=batch.task)
         td_error = (q - targets.q).pow(2)
         tensordict.set(self.tensor_keys.priority, td_error.unsqueeze(-1), inplace=True)
         if not self.diagnostics:
