@@ -8,7 +8,6 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector
-from torchrl.envs import RenameTransform, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import EGreedyModule
 
@@ -302,9 +301,8 @@ def test_lambda_noise_follows_gpi_and_alpha_zero_is_greedy():
 
 
 def _axes_with_task(n=4, goals="train"):
-    # the Axes env's goal id as the task id (root and "next")
-    env = AxesEnv(batch_size=(n,), variant="hard", goals=goals, seed=0)
-    return TransformedEnv(env, RenameTransform(["goal_id"], ["task_id"], create_copy=True))
+    # AxesEnv writes task_id (= goal_id) at the root and under "next"
+    return AxesEnv(batch_size=(n,), variant="hard", goals=goals, seed=0)
 
 
 @pytest.mark.parametrize("explore", ["egreedy", "lambda"])

@@ -15,7 +15,13 @@ from torchrl.objectives import HardUpdate, SoftUpdate
 from torchrl.record.loggers import Logger, get_logger
 
 from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig
-from torchrl_sosf.modules import PixelReplayTransform, SFValueOperator, make_sf_conv, make_sf_mlp
+from torchrl_sosf.modules import (
+    GPIPolicy,
+    PixelReplayTransform,
+    SFValueOperator,
+    make_sf_conv,
+    make_sf_mlp,
+)
 from torchrl_sosf.objectives import SecondOrderSFLoss, SFRewardLoss
 
 __all__ = [
@@ -23,6 +29,8 @@ __all__ = [
     "make_env",
     "make_model",
     "make_loss",
+    "make_actor",
+    "num_task_ids",
     "make_target_updater",
     "make_exploration",
     "annealed_values",
@@ -210,6 +218,11 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
         reconstruction=m.reconstruction,
     )
     if _is_pixel_env(env):
+        if m.num_policies is not None:
+            raise ConfigError(
+                f"model.num_policies must be null for a pixel (Doom) model (the multi-task "
+                f"heads are built for the MLP model only), got {m.num_policies!r}"
+            )
         preset = (
             m.name
             if m.name in ("linear", "second_order")
@@ -234,21 +247,49 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
             **shared,
             **strides,
         )
+    if m.num_policies is not None:
+        num_task_ids(env, at_least=m.num_policies)  # the env must say which task each step is
     return make_sf_mlp(
         _observation_dim(env),
         _num_actions(env),
         encoder_hidden=m.encoder_hidden_factor * _observation_dim(env),
+        num_policies=m.num_policies,
         **shared,
     )
 
 
-def make_loss(cfg: TrainConfig, model: SFValueOperator) -> SecondOrderSFLoss | SFRewardLoss:
+def num_task_ids(env: EnvBase, *, at_least: int = 1) -> int:
+    """How many task ids ``env``'s ``"task_id"`` entry can take (its ``Categorical`` spec).
+
+    Examples:
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> num_task_ids(AxesEnv(batch_size=(2,)))  # the 8 goals, train and test
+        8
+    """
+    spec = env.observation_spec.get("task_id", None)
+    n = getattr(getattr(spec, "space", None), "n", None)
+    if n is None:
+        raise ConfigError(
+            "model.num_policies needs an env that writes a 'task_id' entry (int64, a "
+            f"Categorical spec: AxesEnv does), but {type(env).__name__} has "
+            f"{'none' if spec is None else type(spec).__name__}; set model.num_policies=null"
+        )
+    if n < at_least:
+        raise ConfigError(f"model.num_policies must be <= the env's {n} task ids, got {at_least}")
+    return int(n)
+
+
+def make_loss(
+    cfg: TrainConfig, model: SFValueOperator, *, env: EnvBase | None = None
+) -> SecondOrderSFLoss | SFRewardLoss:
     """The loss of ``cfg.mode``, with ``loss.gamma`` and ``loss.loss_function``.
 
-    ``train``: :class:`SecondOrderSFLoss` (the four losses). ``transfer``:
-    :class:`SFRewardLoss`, which re-initialises ``o``, ``L``, ``R`` to
+    ``train``: :class:`SecondOrderSFLoss` (the four losses, ``loss.terminal``).
+    ``transfer``: :class:`SFRewardLoss`, which re-initialises ``o``, ``L``, ``R`` to
     ``transfer.init_value`` (+ ``transfer.init_noise``) and freezes the rest of
-    ``model``, so build it after loading the trained weights.
+    ``model``, so build it after loading the trained weights. A multi-task model
+    (``model.num_policies``) instead keeps its trained rows and gets one new row per
+    task id of ``env`` it lacks (Axes: rows 4..7 for the test goals).
 
     Examples:
         >>> cfg = TrainConfig()
@@ -266,13 +307,51 @@ def make_loss(cfg: TrainConfig, model: SFValueOperator) -> SecondOrderSFLoss | S
         ['loss_reward', 'reward_error']
     """
     if cfg.mode == "transfer":
+        new_rows = 0
+        if model.num_policies is not None:  # one new reward row per new task id
+            if env is None:
+                raise ValueError("make_loss needs the env of a multi-task transfer (env=...)")
+            new_rows = max(0, num_task_ids(env) - model.reward.num_tasks)
         return SFRewardLoss(
             model,
             loss_function=cfg.loss.loss_function,
             init_value=cfg.transfer.init_value,
             init_noise=cfg.transfer.init_noise,
+            num_new_tasks=new_rows,
         )
-    return SecondOrderSFLoss(model, gamma=cfg.loss.gamma, loss_function=cfg.loss.loss_function)
+    return SecondOrderSFLoss(
+        model,
+        gamma=cfg.loss.gamma,
+        loss_function=cfg.loss.loss_function,
+        terminal=cfg.loss.terminal,
+    )
+
+
+def make_actor(cfg: TrainConfig, model: SFValueOperator):
+    """The greedy policy of a run: ``model``, or for a multi-task transfer a
+    :class:`~torchrl_sosf.modules.GPIPolicy` over the training policies
+    (``transfer.gpi=false``: the ablation, new task ``t`` acts with policy
+    ``t mod num_policies`` alone; on Axes test goal ``4 + k`` with train goal ``k``).
+
+    Examples:
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> cfg = TrainConfig(mode="transfer")
+        >>> cfg.model.num_policies = 4
+        >>> env = AxesEnv(batch_size=(2,), goals="test")
+        >>> model = make_model(cfg, env)
+        >>> _ = make_loss(cfg, model, env=env)  # rows 4..7 for the test goals
+        >>> actor = make_actor(cfg, model)
+        >>> type(actor).__name__, actor.num_tasks, actor(env.reset())["gpi_index"].shape
+        ('GPIPolicy', 8, torch.Size([2, 4]))
+        >>> cfg.transfer.gpi = False
+        >>> make_actor(cfg, model).policy_of_task.tolist()
+        [0, 1, 2, 3, 0, 1, 2, 3]
+    """
+    if cfg.mode != "transfer" or model.num_policies is None:
+        return model
+    P = model.num_policies
+    table = None if cfg.transfer.gpi else [t % P for t in range(model.reward.num_tasks)]
+    return GPIPolicy(model, policy_of_task=table)
 
 
 def make_target_updater(cfg: TrainConfig, loss: SecondOrderSFLoss):
@@ -299,7 +378,8 @@ def make_target_updater(cfg: TrainConfig, loss: SecondOrderSFLoss):
 
 
 def make_exploration(cfg: TrainConfig, model: SFValueOperator, *, frames: int | None = None):
-    """``(policy, module)``: the operator followed by the ``exploration.kind`` module.
+    """``(policy, module)``: the actor (:func:`make_actor`: the operator, or a
+    ``GPIPolicy`` in a multi-task transfer) followed by the ``exploration.kind`` module.
 
     ``egreedy``: TorchRL's ``EGreedyModule``; ``lambda_<noise>``:
     :class:`~torchrl_sosf.modules.LambdaNoiseExploration`; ``variance_bonus``:
@@ -324,6 +404,7 @@ def make_exploration(cfg: TrainConfig, model: SFValueOperator, *, frames: int | 
         linear SF model (beta=0, no Lambda), got 'lambda_gaussian'
     """
     e = cfg.exploration
+    actor = make_actor(cfg, model)
     if e.kind != "egreedy":
         from torchrl_sosf.modules import LambdaNoiseExploration, VarianceBonusExploration
 
@@ -343,20 +424,20 @@ def make_exploration(cfg: TrainConfig, model: SFValueOperator, *, frames: int | 
             )
         else:
             explore = LambdaNoiseExploration(
-                model,
+                actor,
                 noise=e.kind.removeprefix("lambda_"),
                 alpha_init=float(e.alpha_init),
                 alpha_end=float(e.alpha_end),
                 annealing_num_steps=steps,
             )
-        return TensorDictSequential(model, explore), explore
+        return TensorDictSequential(actor, explore), explore
     explore = EGreedyModule(
-        model.action_spec,
+        actor.action_spec,
         eps_init=float(e.eps_init),
         eps_end=float(e.eps_end),
         annealing_num_steps=int(e.annealing_frames if frames is None else frames),
     )
-    return TensorDictSequential(model, explore), explore
+    return TensorDictSequential(actor, explore), explore
 
 
 def annealed_values(explore) -> dict[str, float]:

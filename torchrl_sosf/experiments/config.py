@@ -31,7 +31,7 @@ from torchrl_sosf.envs.axes import GOAL_SETS, RANDOM_REGIONS, VARIANTS
 from torchrl_sosf.envs.options import OBSERVATION_NORMS
 from torchrl_sosf.modules.exploration import LAMBDA_NOISES
 from torchrl_sosf.modules.models import ACTIVATIONS
-from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS
+from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS, TERMINAL_MODES
 
 __all__ = [
     "ConfigError",
@@ -383,6 +383,12 @@ class ModelConfig:
     )
     num_hidden: int = setting(2, "hidden layers of the psi / Lambda pathways", low=0)
     rank: Optional[int] = setting(None, "inner dim f of A = L R^T (None: f = z)", low=1)
+    num_policies: Optional[int] = setting(
+        None,
+        "multi-task SFs: one psi / Lambda head and reward row per training task (GPI "
+        "transfer; Axes: 4, task = goal); None: one policy for all tasks",
+        low=1,
+    )
     encoder_activation: str = setting("relu", "non-linearity on phi", choices=tuple(ACTIVATIONS))
     encoder_hidden_factor: int = setting(
         0,
@@ -405,7 +411,7 @@ class LossConfig:
 
     Examples:
         >>> LossConfig()
-        LossConfig(gamma=0.99, loss_function='l2')
+        LossConfig(gamma=0.99, loss_function='l2', terminal=None)
         >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
         Traceback (most recent call last):
         ...
@@ -415,6 +421,12 @@ class LossConfig:
 
     gamma: float = setting(0.99, "discount", low=0, high=1, high_open=True)
     loss_function: str = setting("l2", "TD loss of every term", choices=LOSS_FUNCTIONS)
+    terminal: Optional[str] = setting(
+        None,
+        "terminal transitions: stop (the recursion ends) | absorbing (s' repeats forever, "
+        "the shared dynamics of GPI); None: stop, absorbing with model.num_policies",
+        choices=(None, *TERMINAL_MODES),
+    )
 
 
 @dataclass
@@ -639,6 +651,11 @@ class TransferConfig:
     init_noise: float = setting(0.0, "optional noise that breaks the L/R symmetry", low=0)
     lr_factor: float = setting(
         2.0, "transfer learning rate = lr_factor * optim.lr", low=0, low_open=True
+    )
+    gpi: bool = setting(
+        True,
+        "multi-task model: act with GPIPolicy over the training policies; false: the "
+        "ablation, new task t acts with policy t mod num_policies alone",
     )
 
 
@@ -878,7 +895,7 @@ def as_dict(cfg: Any) -> dict:
 
     Examples:
         >>> as_dict(LossConfig())
-        {'gamma': 0.99, 'loss_function': 'l2'}
+        {'gamma': 0.99, 'loss_function': 'l2', 'terminal': None}
         >>> d = as_dict(TrainConfig())
         >>> d["env"]["num_envs"], d["optim"]["lr"]
         (64, 0.001)

@@ -264,7 +264,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     if trained is not None:  # the trained weights first: the transfer loss then resets o and A
         model.load_state_dict(trained["model"])
     num_parameters = count_parameters(model)
-    loss = builders.make_loss(cfg, model)  # SFRewardLoss in transfer mode
+    loss = builders.make_loss(cfg, model, env=env)  # SFRewardLoss in transfer mode
     lr = cfg.optim.lr
     if trained is not None:
         lr = lr * cfg.transfer.lr_factor
@@ -280,9 +280,10 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         param_names=param_names,
     )
     policy, explore = builders.make_exploration(cfg, model)
+    actor = builders.make_actor(cfg, model)  # greedy: the model, or GPI (multi-task transfer)
     # what the buffer leaves out: the policy's outputs, which the loss recomputes
     # (the packed Lambda alone is 4 z(z+1)/2 floats per frame)
-    recomputed = [k for k in model.out_keys if k != "action"]
+    recomputed = [k for k in actor.out_keys if k != "action"]
     if cfg.collector.backend != "single":
         # the env only gave the model its specs: the workers build their own
         env.close(raise_if_closed=False)
@@ -360,7 +361,7 @@ def run(cfg: TrainConfig | Any) -> RunResult:
                 fps = (state.frames - start_frames) / (time.perf_counter() - start)
                 if state.frames >= state.next_eval or state.frames >= cfg.collector.total_frames:
                     state.eval_score, state.eval_return, state.eval_goal = evaluate_policy(
-                        model, eval_env, cfg.eval.steps
+                        actor, eval_env, cfg.eval.steps
                     )
                     state.next_eval += cfg.eval.interval_frames
                 row, postfix = _row(state, data, builders.annealed_values(explore), logged, fps)
