@@ -16,7 +16,7 @@ from torchrl_sosf.modules import GPIPolicy
 def _cfg(out: Path, **overrides) -> TrainConfig:
     cfg = TrainConfig()
     cfg.output_dir, cfg.progress, cfg.logger.backend, cfg.seed = str(out), False, "none", 1
-    cfg.model.num_policies = 4
+    cfg.model.num_policies, cfg.model.observation_key = 4, "position"  # task-free state
     cfg.env.num_envs, cfg.collector.frames_per_batch = 16, 128
     cfg.collector.total_frames, cfg.collector.init_random_frames = 1024, 256
     cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
@@ -66,6 +66,7 @@ def trained(tmp_path_factory):
 def test_multitask_train_run_shapes(trained):
     state = torch.load(trained.checkpoint, weights_only=False)
     assert state["model"]["reward.o"].shape == (4, 8)  # one row per train goal
+    assert state["model"]["encoder.0.weight"].shape == (8, 2)  # reads the (x, y) position
     assert state["config"]["model"]["num_policies"] == 4
     assert state["config"]["loss"]["terminal"] is None  # absorbing, for several policies
 
@@ -131,7 +132,10 @@ def test_bad_multitask_configs():
     cfg.model.num_policies = 9  # Axes has 8 task ids
     with pytest.raises(ConfigError, match="model.num_policies must be <= the env's 8 task ids"):
         builders.make_model(cfg, builders.make_env(cfg.env, num_envs=2))
-    cfg.model.num_policies = None
+    cfg.model.num_policies, cfg.model.observation_key = 4, "goal_xy"
+    with pytest.raises(ConfigError, match="model.observation_key must name an entry"):
+        builders.make_model(cfg, builders.make_env(cfg.env, num_envs=2))
+    cfg.model.num_policies, cfg.model.observation_key = None, "observation"
     cfg.loss.terminal = "never"
     with pytest.raises(
         ConfigError, match=r"loss.terminal must be one of \(None, 'stop', 'absorbing'\)"

@@ -175,8 +175,13 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
     return batched(num_envs, [factory(i, None) for i in range(num_envs)], device=device)
 
 
-def _observation_dim(env: EnvBase) -> int:
-    spec = env.observation_spec["observation"]
+def _observation_dim(env: EnvBase, key: str = "observation") -> int:
+    spec = env.observation_spec.get(key, None)
+    if spec is None:
+        raise ConfigError(
+            f"model.observation_key must name an entry of the env's observation_spec "
+            f"{sorted(map(str, env.observation_spec.keys()))}, got {key!r}"
+        )
     return int(spec.shape[-1])
 
 
@@ -218,6 +223,11 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
         reconstruction=m.reconstruction,
     )
     if _is_pixel_env(env):
+        if m.observation_key != "observation":
+            raise ConfigError(
+                "model.observation_key must be 'observation' for a pixel (Doom) model (it "
+                f"reads 'pixels'), got {m.observation_key!r}"
+            )
         if m.num_policies is not None:
             raise ConfigError(
                 f"model.num_policies must be null for a pixel (Doom) model (the multi-task "
@@ -249,11 +259,13 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
         )
     if m.num_policies is not None:
         num_task_ids(env, at_least=m.num_policies)  # the env must say which task each step is
+    obs_dim = _observation_dim(env, m.observation_key)
     return make_sf_mlp(
-        _observation_dim(env),
+        obs_dim,
         _num_actions(env),
-        encoder_hidden=m.encoder_hidden_factor * _observation_dim(env),
+        encoder_hidden=m.encoder_hidden_factor * obs_dim,
         num_policies=m.num_policies,
+        in_keys=(m.observation_key,),
         **shared,
     )
 

@@ -383,6 +383,11 @@ class ModelConfig:
     )
     num_hidden: int = setting(2, "hidden layers of the psi / Lambda pathways", low=0)
     rank: Optional[int] = setting(None, "inner dim f of A = L R^T (None: f = z)", low=1)
+    observation_key: str = setting(
+        "observation",
+        "the env entry the (MLP) model reads; e.g. 'position' on Axes: a task-independent "
+        "state for multi-task SFs and GPI (the goal then comes from task_id alone)",
+    )
     num_policies: Optional[int] = setting(
         None,
         "multi-task SFs: one psi / Lambda head and reward row per training task (GPI "

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # GPI transfer on Axes-hard: multi-task (4 policies) vs single-policy models, second-order and
 # linear; transfer to the 4 test goals with GPI, without GPI (test goal 4+k acts with policy k),
-# and today's single-policy transfer. One run at a time.
+# and today's single-policy transfer. Multi-task SFs with loss.terminal=absorbing (the default
+# for several policies) and =stop. One run at a time.
 #   bash docs/results/gpi/run_gpi.sh SEED OUT_DIR [TRAIN_FRAMES] [TRANSFER_FRAMES]
 set -euo pipefail
 SEED=${1:-0}; OUT=${2:-runs/gpi}; TRAIN=${3:-120000}; TRANSFER=${4:-50000}
@@ -9,15 +10,19 @@ export OMP_NUM_THREADS=1
 common="logger.backend=none progress=false seed=$SEED"
 train_anneal=$((TRAIN * 2 / 3)); transfer_anneal=$((TRANSFER * 4 / 5))
 for model in second_order linear; do
-  for kind in multi single; do
-    extra=""; [ "$kind" = multi ] && extra="model.num_policies=4"
+  for kind in multi multistop single; do
+    # multi-task SFs read the agent's position alone (task-independent state, the goal
+    # comes from task_id); loss.terminal: absorbing (the default for several policies) or stop
+    extra=""
+    [ "$kind" = multi ] && extra="model.num_policies=4 model.observation_key=position"
+    [ "$kind" = multistop ] && extra="model.num_policies=4 model.observation_key=position loss.terminal=stop"
     dir=$OUT/seed$SEED/train_${model}_${kind}
     [ -f "$dir/summary.json" ] || timeout 1500 python examples/train.py model=$model $extra $common \
       collector.total_frames=$TRAIN exploration.annealing_frames=$train_anneal output_dir=$dir
-    if [ "$kind" = multi ]; then modes="gpi nogpi"; else modes="single"; fi
+    case $kind in multi) modes="gpi nogpi";; multistop) modes="gpistop nogpistop";; *) modes="single";; esac
     for mode in $modes; do
       tdir=$OUT/seed$SEED/transfer_${model}_${mode}
-      textra=""; [ "$mode" = nogpi ] && textra="transfer.gpi=false"
+      textra=""; case $mode in nogpi*) textra="transfer.gpi=false";; esac
       [ -f "$tdir/summary.json" ] || timeout 900 python examples/transfer.py $common $textra \
         transfer.checkpoint=$dir/checkpoint.pt collector.total_frames=$TRANSFER \
         exploration.annealing_frames=$transfer_anneal output_dir=$tdir
