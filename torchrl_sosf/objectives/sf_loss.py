@@ -103,7 +103,9 @@ class SecondOrderSFLoss(LossModule):
     (``psi(s, a) = phi(s') / (1 - gamma)``, ``Lambda(s, a) = phi phi^T / (1 -
     gamma)``): what the end of an episode is worth is then decided by each task's
     reward of ``s'``. For a task with reward 0 at its goal (Axes) the two give the
-    same ``Q_{k,k}``. ``None`` (default): ``"stop"`` for one policy,
+    same ``Q_{k,k}``. As ``s'`` is then occupied forever, its reward regression error
+    is weighted by ``1 / (1 - gamma)`` too (an error of the reward model at a
+    terminal state costs that much in ``Q``). ``None`` (default): ``"stop"`` for one policy,
     ``"absorbing"`` with ``num_policies`` (see docs/concepts.md, "Several tasks
     and GPI").
 
@@ -503,6 +505,10 @@ class SecondOrderSFLoss(LossModule):
         pred, err = _reward_regression(
             self.reward_model, phi_next, batch.reward, self.beta, self.loss_function, batch.task
         )
+        if self.terminal == "absorbing":
+            # a terminal s' is occupied forever: its reward counts 1 / (1 - gamma) times
+            ended = (batch.continuing == 0).squeeze(-1)
+            err = torch.where(ended, err / (1.0 - self.gamma), err)
         return pred, self._reduce(err, tensordict, batch)
 
     def _reconstruction_loss(self, phi, tensordict, batch: _Batch) -> torch.Tensor:
