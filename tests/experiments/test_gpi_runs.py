@@ -68,7 +68,7 @@ def test_multitask_train_run_shapes(trained):
     assert state["model"]["reward.o"].shape == (4, 8)  # one row per train goal
     assert state["model"]["encoder.0.weight"].shape == (8, 2)  # reads the (x, y) position
     assert state["config"]["model"]["num_policies"] == 4
-    assert state["config"]["loss"]["terminal"] is None  # absorbing, for several policies
+    assert state["config"]["loss"]["terminal"] == "stop"  # the default
 
 
 def test_multitask_train_resume_matches_uninterrupted_run(tmp_path, trained, monkeypatch):
@@ -137,7 +137,5 @@ def test_bad_multitask_configs():
         builders.make_model(cfg, builders.make_env(cfg.env, num_envs=2))
     cfg.model.num_policies, cfg.model.observation_key = None, "observation"
     cfg.loss.terminal = "never"
-    with pytest.raises(
-        ConfigError, match=r"loss.terminal must be one of \(None, 'stop', 'absorbing'\)"
-    ):
+    with pytest.raises(ConfigError, match=r"loss.terminal must be one of \('stop', 'absorbing'\)"):
         validate(cfg)

@@ -12,9 +12,9 @@ tabular. Two training tasks share the dynamics and differ in their rewards ``R_k
 
 for ``beta = 1`` and ``beta = 0``. The second part is the termination caveat: on a
 chain whose training tasks end at their own goals, ``terminal="stop"`` SFs carry
-those terminations into the new task (GPI walks to a training goal), the library's
-multi-task default ``terminal="absorbing"`` learns the closed form of the absorbing
-dynamics and GPI reaches the new goal.
+those terminations into the new task (GPI walks to a training goal), while
+``terminal="absorbing"`` learns the closed form of the absorbing (shared,
+non-terminating) dynamics and GPI reaches the new goal.
 """
 
 from __future__ import annotations
@@ -260,7 +260,7 @@ def chain_models():
 def test_absorbing_termination_closed_form_and_gpi_reaches_new_goal(chain_models):
     P, models = chain_models
     op = models["absorbing"]
-    assert SecondOrderSFLoss(op).terminal == "absorbing"  # the multi-task default
+    assert SecondOrderSFLoss(op).terminal == "stop"  # the default; absorbing is opted into
     starts = [s for s in range(CHAIN) if s not in (*GOALS, NEW_GOAL)]
     for k, goal in enumerate(GOALS):
         td = q_of_task(op, k, CHAIN)

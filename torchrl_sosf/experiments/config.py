@@ -416,7 +416,7 @@ class LossConfig:
 
     Examples:
         >>> LossConfig()
-        LossConfig(gamma=0.99, loss_function='l2', terminal=None)
+        LossConfig(gamma=0.99, loss_function='l2', terminal='stop')
         >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
         Traceback (most recent call last):
         ...
@@ -426,11 +426,11 @@ class LossConfig:
 
     gamma: float = setting(0.99, "discount", low=0, high=1, high_open=True)
     loss_function: str = setting("l2", "TD loss of every term", choices=LOSS_FUNCTIONS)
-    terminal: Optional[str] = setting(
-        None,
-        "terminal transitions: stop (the recursion ends) | absorbing (s' repeats forever, "
-        "the shared dynamics of GPI); None: stop, absorbing with model.num_policies",
-        choices=(None, *TERMINAL_MODES),
+    terminal: str = setting(
+        "stop",
+        "terminal transitions: stop (the recursion ends) | absorbing (s' repeats forever: "
+        "SFs of the shared, non-terminating dynamics, for GPI; docs/concepts.md)",
+        choices=TERMINAL_MODES,
     )
 
 
@@ -884,10 +884,13 @@ def check_resumable(saved_config: dict, cfg: Any, where: Any) -> None:
         torchrl_sosf.experiments.config.ConfigError: resume: seed is 1 but the checkpoint in
         runs/a was written with seed=0; use the same value, or another output_dir for a new run
     """
-    resumable = {path for path, spec in _settings(TrainConfig).items() if spec.resumable}
+    specs = _settings(TrainConfig)
+    resumable = {path for path, spec in specs.items() if spec.resumable}
     new = _flat(as_dict(cfg))
     old = _flat(saved_config)
     for key in sorted(set(new) | set(old)):
+        if key not in old and key in specs and new.get(key) == specs[key].default:
+            continue  # a field added since the checkpoint was written, at its default
         if key not in resumable and old.get(key) != new.get(key):
             raise ConfigError(
                 f"resume: {key} is {new.get(key)!r} but the checkpoint in {where} was written "
@@ -900,7 +903,7 @@ def as_dict(cfg: Any) -> dict:
 
     Examples:
         >>> as_dict(LossConfig())
-        {'gamma': 0.99, 'loss_function': 'l2', 'terminal': None}
+        {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop'}
         >>> d = as_dict(TrainConfig())
         >>> d["env"]["num_envs"], d["optim"]["lr"]
         (64, 0.001)

@@ -93,21 +93,20 @@ class SecondOrderSFLoss(LossModule):
     with ``a* = argmax_a Q_{k,k}(s', a)`` of the lagged networks, and the reward
     regression on row ``k``. The heads still run once for all policies.
 
-    **Terminal transitions** (``terminal``): ``"stop"`` ends the recursion at a
-    terminal ``s'`` (``psi(s, a) = phi(s')``): right for one task. With several
-    tasks whose episodes end at their own goals (Axes), ``psi_j`` would then carry
-    task ``j``'s termination into every other task's value, and GPI would rate
-    "reach goal j, after which nothing more is paid" as good for any task with
-    negative rewards. ``"absorbing"`` instead treats a terminal ``s'`` as a state
-    that repeats forever, on the dynamics shared by all tasks
-    (``psi(s, a) = phi(s') / (1 - gamma)``, ``Lambda(s, a) = phi phi^T / (1 -
-    gamma)``): what the end of an episode is worth is then decided by each task's
-    reward of ``s'``. For a task with reward 0 at its goal (Axes) the two give the
-    same ``Q_{k,k}``. As ``s'`` is then occupied forever, its reward regression error
-    is weighted by ``1 / (1 - gamma)`` too (an error of the reward model at a
-    terminal state costs that much in ``Q``). ``None`` (default): ``"stop"`` for one policy,
-    ``"absorbing"`` with ``num_policies`` (see docs/concepts.md, "Several tasks
-    and GPI").
+    **Terminal transitions** (``terminal``): ``"stop"`` (default) ends the
+    recursion at a terminal ``s'`` (``psi(s, a) = phi(s')``): right for one task, or
+    for terminations every task shares. With several tasks whose episodes end at
+    their own goals (Axes), ``psi_j`` then carries task ``j``'s termination into
+    every other task's value: GPI rates "reach goal ``j``, after which nothing more
+    is paid" as good for any task with negative rewards. ``"absorbing"`` learns the
+    SFs of the shared, non-terminating dynamics instead: a terminal ``s'`` repeats
+    forever (``psi(s, a) = phi(s') / (1 - gamma)``, ``Lambda(s, a) = phi phi^T / (1 -
+    gamma)``, and the reward regression error of that ``s'`` is weighted by ``1 / (1
+    - gamma)``), so what the end of an episode is worth is each task's reward of
+    ``s'``. Exact in the tabular case (for a task with reward 0 at its goal the two
+    give the same ``Q_{k,k}``), but with ``gamma = 0.99`` every error of the learned
+    reward and SFs at terminal states is multiplied by 100 (docs/concepts.md,
+    "Several tasks and GPI", has the measurements).
 
     Args:
         value_operator (SFValueOperator): the model.
@@ -126,8 +125,8 @@ class SecondOrderSFLoss(LossModule):
             ``psi_norm``). They cost about 10% of an update on small models; a
             training loop can switch the attribute on only for the updates it logs.
             Defaults to ``True``.
-        terminal (str, optional): ``"stop"`` or ``"absorbing"``, see above.
-            Defaults to ``None`` (by the operator: ``"stop"`` for one policy).
+        terminal (str): ``"stop"`` or ``"absorbing"``, see above. Defaults to
+            ``"stop"``.
 
     Examples:
         >>> import torch
@@ -209,14 +208,12 @@ class SecondOrderSFLoss(LossModule):
         loss_function: str = "l2",
         reduction: str = "mean",
         diagnostics: bool = True,
-        terminal: str | None = None,
+        terminal: str = "stop",
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
                 f"value_operator must be an SFValueOperator, got {type(value_operator).__name__}"
             )
-        if terminal is None:
-            terminal = "stop" if value_operator.num_policies is None else "absorbing"
         if terminal not in TERMINAL_MODES:
             raise ValueError(f"terminal must be one of {TERMINAL_MODES}, got {terminal!r}")
         gamma = float(gamma)

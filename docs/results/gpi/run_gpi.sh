@@ -12,9 +12,9 @@ train_anneal=$((TRAIN * 2 / 3)); transfer_anneal=$((TRANSFER * 4 / 5))
 for model in second_order linear; do
   for kind in multi multistop single; do
     # multi-task SFs read the agent's position alone (task-independent state, the goal
-    # comes from task_id); loss.terminal: absorbing (the default for several policies) or stop
+    # comes from task_id); loss.terminal: absorbing (SFs of the shared, non-terminating dynamics) or stop (the default)
     extra=""
-    [ "$kind" = multi ] && extra="model.num_policies=4 model.observation_key=position"
+    [ "$kind" = multi ] && extra="model.num_policies=4 model.observation_key=position loss.terminal=absorbing"
     [ "$kind" = multistop ] && extra="model.num_policies=4 model.observation_key=position loss.terminal=stop"
     dir=$OUT/seed$SEED/train_${model}_${kind}
     [ -f "$dir/summary.json" ] || timeout 1500 python examples/train.py model=$model $extra $common \
