@@ -84,6 +84,7 @@ nav:
       - Reacher table: results/reacher/results.md
       - Lambda (Figures 5 and 6): results/lambda/README.md
       - Doom: results/doom/README.md
+      - GPI (multi-task SFs): results/gpi/README.md
       - Benchmarks: benchmarks.md
   - API reference:
       - api/index.md
