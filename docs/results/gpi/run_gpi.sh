@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
 # GPI transfer on Axes-hard: multi-task (4 policies) vs single-policy models, second-order and
 # linear; transfer to the 4 test goals with GPI, without GPI (test goal 4+k acts with policy k),
-# and today's single-policy transfer. Multi-task SFs with loss.terminal=absorbing (the default
-# for several policies) and =stop. One run at a time.
+# and today's single-policy transfer. Multi-task SFs with loss.terminal=absorbing and =stop
+# (the default). One run at a time.
+#   [MODELS="second_order linear"] [KINDS="multi multistop single"] \
 #   bash docs/results/gpi/run_gpi.sh SEED OUT_DIR [TRAIN_FRAMES] [TRANSFER_FRAMES]
 set -euo pipefail
 SEED=${1:-0}; OUT=${2:-runs/gpi}; TRAIN=${3:-120000}; TRANSFER=${4:-50000}
 export OMP_NUM_THREADS=1
 common="logger.backend=none progress=false seed=$SEED"
 train_anneal=$((TRAIN * 2 / 3)); transfer_anneal=$((TRANSFER * 4 / 5))
-for model in second_order linear; do
-  for kind in multi multistop single; do
+for model in ${MODELS:-second_order linear}; do
+  for kind in ${KINDS:-multi multistop single}; do
     # multi-task SFs read the agent's position alone (task-independent state, the goal
     # comes from task_id); loss.terminal: absorbing (SFs of the shared, non-terminating dynamics) or stop (the default)
     extra=""
