@@ -31,7 +31,7 @@ from torchrl_sosf.envs.axes import GOAL_SETS, RANDOM_REGIONS, VARIANTS
 from torchrl_sosf.envs.options import OBSERVATION_NORMS
 from torchrl_sosf.modules.exploration import LAMBDA_NOISES
 from torchrl_sosf.modules.models import ACTIVATIONS
-from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS
+from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS, TERMINAL_MODES
 
 __all__ = [
     "ConfigError",
@@ -383,6 +383,17 @@ class ModelConfig:
     )
     num_hidden: int = setting(2, "hidden layers of the psi / Lambda pathways", low=0)
     rank: Optional[int] = setting(None, "inner dim f of A = L R^T (None: f = z)", low=1)
+    observation_key: str = setting(
+        "observation",
+        "the env entry the (MLP) model reads; e.g. 'position' on Axes: a task-independent "
+        "state for multi-task SFs and GPI (the goal then comes from task_id alone)",
+    )
+    num_policies: Optional[int] = setting(
+        None,
+        "multi-task SFs: one psi / Lambda head and reward row per training task (GPI "
+        "transfer; Axes: 4, task = goal); None: one policy for all tasks",
+        low=1,
+    )
     encoder_activation: str = setting("relu", "non-linearity on phi", choices=tuple(ACTIVATIONS))
     encoder_hidden_factor: int = setting(
         0,
@@ -405,7 +416,7 @@ class LossConfig:
 
     Examples:
         >>> LossConfig()
-        LossConfig(gamma=0.99, loss_function='l2')
+        LossConfig(gamma=0.99, loss_function='l2', terminal='stop')
         >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
         Traceback (most recent call last):
         ...
@@ -415,6 +426,12 @@ class LossConfig:
 
     gamma: float = setting(0.99, "discount", low=0, high=1, high_open=True)
     loss_function: str = setting("l2", "TD loss of every term", choices=LOSS_FUNCTIONS)
+    terminal: str = setting(
+        "stop",
+        "terminal transitions: stop (the recursion ends) | absorbing (s' repeats forever: "
+        "SFs of the shared, non-terminating dynamics, for GPI; docs/concepts.md)",
+        choices=TERMINAL_MODES,
+    )
 
 
 @dataclass
@@ -650,6 +667,11 @@ class TransferConfig:
     lr_factor: float = setting(
         2.0, "transfer learning rate = lr_factor * optim.lr", low=0, low_open=True
     )
+    gpi: bool = setting(
+        True,
+        "multi-task model: act with GPIPolicy over the training policies; false: the "
+        "ablation, new task t acts with policy t mod num_policies alone",
+    )
 
 
 @dataclass
@@ -884,10 +906,13 @@ def check_resumable(saved_config: dict, cfg: Any, where: Any) -> None:
         torchrl_sosf.experiments.config.ConfigError: resume: seed is 1 but the checkpoint in
         runs/a was written with seed=0; use the same value, or another output_dir for a new run
     """
-    resumable = {path for path, spec in _settings(TrainConfig).items() if spec.resumable}
+    specs = _settings(TrainConfig)
+    resumable = {path for path, spec in specs.items() if spec.resumable}
     new = _flat(as_dict(cfg))
     old = _flat(saved_config)
     for key in sorted(set(new) | set(old)):
+        if key not in old and key in specs and new.get(key) == specs[key].default:
+            continue  # a field added since the checkpoint was written, at its default
         if key not in resumable and old.get(key) != new.get(key):
             raise ConfigError(
                 f"resume: {key} is {new.get(key)!r} but the checkpoint in {where} was written "
@@ -900,7 +925,7 @@ def as_dict(cfg: Any) -> dict:
 
     Examples:
         >>> as_dict(LossConfig())
-        {'gamma': 0.99, 'loss_function': 'l2'}
+        {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop'}
         >>> d = as_dict(TrainConfig())
         >>> d["env"]["num_envs"], d["optim"]["lr"]
         (64, 0.001)
