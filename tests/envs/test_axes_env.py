@@ -402,7 +402,7 @@ def test_env_seed_is_decorrelated_from_torch_seed():
 # exact mean reward per step of the default geometry (benchmarks/bench_axes_env.py
 # --calibrate, probability mass propagated over the lattice), per goal set
 EXACT_DEFAULT = {
-    "random": {"train": -3.3773, "test": -3.4894},
+    "random": {"train": -3.3671, "test": -3.4789},  # arena 2 R (no walls: -3.3773 / -3.4894)
     "eps-greedy": {"train": -1.1530, "test": -1.3433},  # epsilon = 0.1
     "optimal": {"train": -1.0654, "test": -1.2692},
 }
@@ -443,7 +443,7 @@ def test_random_policy_calibration(goals, variant):
     env = AxesEnv(4096, variant, goals, seed=21)
     torch.manual_seed(21)
     score = _score(env, "random", episodes_per_env=4)  # 16384 episodes, SE ~ 0.006
-    # the paper's random score, on both goal sets (exact: -3.377 train, -3.489 test)
+    # the paper's random score, on both goal sets (exact: -3.367 train, -3.479 test)
     assert score == pytest.approx(PAPER_RANDOM, abs=0.07)
     assert score == pytest.approx(EXACT_DEFAULT["random"][goals], abs=0.025)
 
@@ -487,12 +487,16 @@ def _load_bench():
 
 
 def test_exact_calibration_of_the_defaults():
-    """The exact numbers of the docs (``bench_axes_env.py --calibrate``)."""
+    """The exact numbers of the docs (``bench_axes_env.py --calibrate``, no walls)."""
     bench = _load_bench()
-    env = AxesEnv()
-    for policy, by_goals in EXACT_DEFAULT.items():
+    env = AxesEnv(arena_scale=None)
+    unbounded = dict(EXACT_DEFAULT, random={"train": -3.3773, "test": -3.4894})
+    for policy, by_goals in unbounded.items():
         for goals, ids in (("train", env.train_goal_ids), ("test", env.test_goal_ids)):
             scores = [bench.exact_score(env, i, policy, 0.1) for i in ids.tolist()]
+            # the library's exact_score agrees with the benchmark's on the open lattice
+            ours = [axes_module.exact_score(env, policy, i) for i in ids.tolist()]
+            assert ours == pytest.approx(scores, abs=1e-6), (policy, goals)
             # the 4 goals of a set are symmetric
             assert max(scores) - min(scores) < 1e-5, (policy, goals, scores)
             assert sum(scores) / 4 == pytest.approx(by_goals[goals], abs=1e-4), (policy, goals)
@@ -506,6 +510,152 @@ def test_exact_calibration_of_the_defaults():
         )
 
 
+# ---------------------------------------------------------------- arena (walls)
+# exact mean reward per step (axes.exact_score) by arena_scale: random train / test,
+# eps=0.1-greedy train / test
+EXACT_ARENA = {
+    None: (-3.3773, -3.4894, -1.1530, -1.3433),
+    2.0: (-3.3671, -3.4789, -1.1530, -1.3433),
+    1.75: (-3.3520, -3.4636, -1.1530, -1.3433),
+    1.5: (-3.3201, -3.4316, -1.1530, -1.3433),
+    1.25: (-3.2605, -3.3726, -1.1529, -1.3433),
+}
+
+
+@pytest.mark.parametrize("scale", list(EXACT_ARENA))
+def test_exact_score_by_arena(scale):
+    rows = [
+        axes_module.exact_score(AxesEnv(goals=g, arena_scale=scale), p)
+        for p in ("random", "eps-greedy")
+        for g in ("train", "test")
+    ]
+    assert rows == pytest.approx(list(EXACT_ARENA[scale]), abs=1e-4)
+    # the default keeps the random policy within 0.1 of the paper's -3.43 on both sets
+    if scale in (None, AxesEnv.DEFAULT_ARENA_SCALE, 1.75):
+        assert all(abs(r - PAPER_RANDOM) < 0.1 for r in rows[:2])
+    if scale in (1.5, 1.25):  # too small a box moves the random policy too far
+        assert abs(rows[0] - PAPER_RANDOM) > 0.1
+
+
+@pytest.mark.parametrize("goals", ["train", "test"])
+def test_monte_carlo_matches_exact_score_in_the_arena(goals):
+    env = AxesEnv(4096, "easy", goals, arena_scale=1.25, seed=24)  # walls matter here
+    torch.manual_seed(24)
+    mc = _score(env, "random", episodes_per_env=4)
+    assert mc == pytest.approx(axes_module.exact_score(env, "random"), abs=0.02)
+    assert mc > axes_module.exact_score(AxesEnv(goals=goals, arena_scale=None), "random") + 0.08
+
+
+def test_default_arena_and_random_rollouts_stay_inside():
+    env = AxesEnv(512, "hard", seed=25)
+    assert env.arena_scale == 2.0
+    assert env.arena_half_width == pytest.approx(2 * env.goal_radius)  # 8 steps
+    torch.manual_seed(25)
+    r = env.rollout(200, break_when_any_done=False)
+    h = env.arena_half_width
+    assert r["next", "position"].abs().max() <= h + 1e-5
+    assert (r["next", "position"].abs() > h - 1e-5).any()  # the walls are reached
+    cells = r["next", "position"] / env.step_size
+    assert torch.allclose(cells, cells.round(), atol=1e-5)  # still on the lattice
+
+
+def test_move_into_the_wall_stays_at_the_wall():
+    env = AxesEnv(1, "hard", arena_scale=1.25, seed=26)  # walls at +-5 steps
+    s = env.step_size
+    td = env.reset(goal_id=1)  # goal (0, 4 steps)
+    td["position"] = torch.tensor([[0.0, 0.0]])
+    for _ in range(12):  # 12 moves right: the agent stops at x = 5 steps
+        td = env.step_mdp(step(env, td, one_hot(RIGHT, env)))
+    assert td["position"][0].tolist() == pytest.approx([5 * s, 0.0])
+    assert td["elapsed_steps"].item() == 12  # the blocked moves still count
+    out = step(env, td, one_hot(RIGHT, env))
+    assert torch.equal(out["next", "position"], td["position"])
+    # the reward is the distance from the wall cell (5, 0) to the goal (0, 4)
+    assert out["next", "reward"].item() == pytest.approx(-s * math.hypot(5, 4), abs=1e-5)
+    out = step(env, td, one_hot(UP, env))  # along the wall: moves
+    assert out["next", "position"][0].tolist() == pytest.approx([5 * s, s])
+    # unbounded: the same moves go on
+    free = AxesEnv(1, "hard", arena_scale=None, seed=26)
+    td = free.reset(goal_id=1)
+    for _ in range(12):
+        td = free.step_mdp(step(free, td, one_hot(RIGHT, free)))
+    assert td["position"][0, 0].item() > 10 * s
+
+
+def test_pinning_to_the_wall_does_not_pay():
+    """Standing at the wall cell nearest any goal scores below random-level play."""
+    for goals in ("train", "test"):
+        env = AxesEnv(goals=goals)
+        h = round(env.arena_half_width / env.step_size)
+        gx = env.goal_positions[env._goal_set, 0].abs().max().item() / env.step_size
+        per_step = -(h - round(gx)) * env.step_size  # best standing-still score at a wall
+        assert per_step < axes_module.exact_score(env, "eps-greedy") - 1.0
+
+
+# -------------------------------------------------------------- paper observation
+def test_paper_observation_is_the_eight_distances():
+    env = AxesEnv(64, "easy", observation="paper", seed=27)
+    assert env.observation_spec["observation"].shape == (64, 8)
+    ctx = AxesEnv(64, "easy", observation="contextual", seed=27)
+    td, tc = env.reset(), ctx.reset()
+    assert torch.equal(td["position"], tc["position"])  # same seed: same states
+    assert td["observation"].shape == (64, 8)
+    torch.testing.assert_close(td["observation"], tc["observation"][:, :8])
+    dist = (td["position"].unsqueeze(-2) - env.goal_positions).norm(dim=-1)
+    torch.testing.assert_close(td["observation"], dist)
+    out = env.rand_step(td)
+    active = out["next", "observation"].gather(-1, out["task_id"].unsqueeze(-1))
+    torch.testing.assert_close(out["next", "reward"], -active)
+    check_env_specs(env)
+
+
+def test_hard_observation_is_the_same_for_both_layouts():
+    a = AxesEnv(32, "hard", observation="paper", seed=28).reset()
+    b = AxesEnv(32, "hard", observation="contextual", seed=28).reset()
+    assert a["observation"].shape == (32, 4)
+    assert torch.equal(a["observation"], b["observation"])
+    assert AxesEnv().observation == "contextual"  # the default (docs/envs/axes.md)
+
+
+# ------------------------------------------------------------ bad step / reset input
+@pytest.mark.parametrize(
+    "action",
+    [[1, 1, 0, 0], [0, 0, 0, 0], [2, 0, 0, 0], [0.5, 0.5, 0.0, 0.0], [1, 0, 0, -1]],
+)
+def test_non_one_hot_action_raises(action):
+    env = AxesEnv(3, "easy", seed=29)
+    td = env.reset()
+    a = torch.tensor([[0, 0, 0, 1], [0, 0, 0, 1], action])
+    with pytest.raises(ValueError, match=r"action must be one-hot .*batch element 2"):
+        step(env, td, a)
+    for dtype in (torch.bool, torch.int64, torch.float32):  # valid one-hots of any dtype
+        step(env, td, one_hot(RIGHT, env).to(dtype))
+
+
+def test_reset_goal_id():
+    env = AxesEnv(4, "easy", seed=30)
+    td = env.reset(goal_id=6)  # a test goal on a train env
+    assert td["goal_id"].tolist() == [6] * 4 and td["task_id"].tolist() == [6] * 4
+    td = env.reset(goal_id=torch.tensor([0, 3, 4, 7]))
+    assert td["goal_id"].tolist() == [0, 3, 4, 7]
+    assert td["observation"][:, 8].tolist() == pytest.approx(
+        (td["position"] - env.goal_positions[td["goal_id"]]).norm(dim=-1).tolist()
+    )
+    for bad in (99, -1, 8, 1.5, torch.tensor([0.0, 1.0, 2.0, 3.0]), torch.tensor([0, 1, 2])):
+        with pytest.raises(ValueError, match=r"goal_id must be .* values in 0\.\.7"):
+            env.reset(goal_id=bad)
+    with pytest.raises(TypeError, match="unexpected keyword.*goal_id"):
+        env.reset(goal=3)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a CPU-only torch build")
+def test_unavailable_device_raises_value_error():
+    with pytest.raises(ValueError, match=r"device must be .* \['cpu'\], got 'cuda'"):
+        AxesEnv(device="cuda")
+    with pytest.raises(ValueError, match="device must be"):
+        AxesEnv(device="nonsense")
+
+
 # ---------------------------------------------------------------- half-random
 def _mismatch_by_region(env: AxesEnv, steps: int = 60):
     torch.manual_seed(31)
@@ -515,7 +665,11 @@ def _mismatch_by_region(env: AxesEnv, steps: int = 60):
     moved = r["next", "position"] - r["position"]
     mismatch = ~torch.isclose(moved, intended, atol=1e-4).all(-1)
     x = r["position"][..., 0]
-    return mismatch, x
+    # a chosen move into the arena's wall does not move the agent: leave those out
+    target = (r["position"] + intended).abs().amax(-1)
+    free = target < env.arena_half_width + 1e-4
+    assert free.float().mean() > 0.95
+    return mismatch[free], x[free]
 
 
 @pytest.mark.parametrize("prob", [0.0, 0.5, 1.0])
@@ -549,6 +703,16 @@ def test_deterministic_by_default():
         (dict(batch_size=2.5), "batch_size"),
         (dict(batch_size=True), "batch_size"),
         (dict(batch_size="4"), "batch_size"),
+        (dict(observation="foo"), "observation"),
+        (dict(observation=None), "observation"),
+        (dict(arena_scale=0), "arena_scale"),
+        (dict(arena_scale=-2.0), "arena_scale"),
+        (dict(arena_scale=0.5), "arena_scale"),  # does not contain the goals
+        (dict(arena_scale=1.1), "arena_scale"),  # 4.4 steps: off the lattice
+        (dict(arena_scale=float("nan")), "arena_scale"),
+        (dict(arena_scale="2"), "arena_scale"),
+        (dict(arena_scale=True), "arena_scale"),
+        (dict(test_goal_coord=6 * 0.66, arena_scale=1.25), "arena_scale"),  # c = 6 > 5
         (dict(goal_radius=-1.0), "goal_radius"),
         (dict(goal_radius=3.0), "goal_radius"),  # 4.55 steps of 0.66
         (dict(goal_radius=3.164), "goal_radius"),  # the former default: 4.79 steps

@@ -18,7 +18,7 @@ from torchrl.envs import EnvBase
 from torchrl_sosf._compat import new_tensordict
 from torchrl_sosf._validation import check_batch_size, check_choice, check_int, check_number
 
-__all__ = ["AxesEnv", "VARIANTS", "GOAL_SETS", "RANDOM_REGIONS"]
+__all__ = ["AxesEnv", "VARIANTS", "GOAL_SETS", "RANDOM_REGIONS", "OBSERVATIONS", "exact_score"]
 
 _BatchSize = int | Sequence[int] | torch.Size
 
@@ -26,6 +26,9 @@ _BatchSize = int | Sequence[int] | torch.Size
 VARIANTS: tuple[str, ...] = ("easy", "hard")
 GOAL_SETS: tuple[str, ...] = ("train", "test")
 RANDOM_REGIONS: tuple[str | None, ...] = (None, "x>0")  # half-random Axes (Section 4.5)
+# the observation layouts: the paper's (easy R^8) or ours with the active goal (easy R^13)
+OBSERVATIONS: tuple[str, ...] = ("contextual", "paper")
+DEFAULT_ARENA_SCALE: float = 2.0  # the box half-width, in units of goal_radius
 
 
 def _lattice_cells(name: str, value: float, step_size: float) -> int:
@@ -45,6 +48,61 @@ def _lattice_cells(name: str, value: float, step_size: float) -> int:
     return cells
 
 
+def _arena_cells(
+    arena_scale: float | None, radius_cells: int, diag_cells: int, step_size: float
+) -> int | None:
+    """Half-width of the arena in step units (``None``: unbounded); raises if it is bad."""
+    if arena_scale is None:
+        return None
+    allowed = (
+        "None (unbounded) or a number >= 1 such that arena_scale * goal_radius is a whole "
+        "multiple of step_size and contains every goal and the 3x3 start grid"
+    )
+    if not (
+        isinstance(arena_scale, (int, float))
+        and not isinstance(arena_scale, bool)
+        and math.isfinite(arena_scale)
+    ):
+        raise ValueError(f"arena_scale must be {allowed}, got {arena_scale!r}")
+    if arena_scale <= 0:
+        raise ValueError(f"arena_scale must be > 0: {allowed}, got {arena_scale!r}")
+    raw = arena_scale * radius_cells
+    cells = round(raw)
+    if abs(raw - cells) > 1e-6:
+        raise ValueError(
+            f"arena_scale must be {allowed}, got {arena_scale!r}: the half-width "
+            f"{arena_scale!r} * goal_radius = {raw:.6g} steps of {step_size} is not a whole "
+            f"number (e.g. {DEFAULT_ARENA_SCALE} or {1 + 1 / radius_cells:.6g})"
+        )
+    needed = max(radius_cells, diag_cells, 1)
+    if cells < needed:
+        raise ValueError(
+            f"arena_scale must be {allowed}, got {arena_scale!r}: the half-width "
+            f"({cells} steps) does not contain every goal and the start grid (needs >= "
+            f"{needed} steps, arena_scale >= {needed / radius_cells:.6g})"
+        )
+    return cells
+
+
+def _check_device(device) -> torch.device:
+    """``device`` as a ``torch.device`` this build of torch can allocate on."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ValueError(
+            f"device must be None or a valid torch.device (e.g. 'cpu', 'cuda'), got {device!r}"
+        ) from err
+    try:
+        torch.empty(0, device=dev)
+    except (RuntimeError, AssertionError) as err:
+        available = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+        raise ValueError(
+            f"device must be None or a device this torch build can use {available}, got "
+            f"{device!r} ({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})"
+        ) from err
+    return dev
+
+
 def _splitmix64(seed: int) -> int:
     mask = (1 << 64) - 1
     z = (seed + 0x9E3779B97F4A7C15) & mask
@@ -56,8 +114,12 @@ def _splitmix64(seed: int) -> int:
 class AxesEnv(EnvBase):
     """The Axes navigation task: walk on a 2-D lattice to one of 8 goals.
 
-    **Layout.** The agent lives on the infinite lattice ``step_size * Z^2``: there
-    are no walls. Eight goals are arranged around the origin (``goal_positions``,
+    **Layout.** The agent lives on the lattice ``step_size * Z^2`` inside the square
+    arena ``[-h, h]^2``, ``h = arena_scale * goal_radius`` (``env.arena_half_width``;
+    default ``2 R``, 8 steps; ``arena_scale=None``: no walls, the former infinite
+    lattice), like Metaworld's hand limits: a move that would leave the arena leaves
+    the agent at the wall (that coordinate is clamped, the step still counts).
+    Eight goals are arranged around the origin (``goal_positions``,
     shape ``[8, 2]``, with ``R = goal_radius`` and ``c = test_goal_coord``):
 
     ====  ==========  =====  =====================================
@@ -93,22 +155,25 @@ class AxesEnv(EnvBase):
     **Actions.** One-hot, ``OneHot(4)``, in the order of :attr:`ACTIONS`:
     ``("up", "down", "left", "right")`` with displacements, in step units,
     :attr:`ACTION_DISPLACEMENTS` = ``((0, 1), (0, -1), (-1, 0), (1, 0))``
-    (``env.action_displacements`` holds them in world units). Actions are not
-    validated at step time: an action must be one-hot (it is multiplied with the
-    displacement table, so an all-zero action does not move the agent).
+    (``env.action_displacements`` holds them in world units). Any dtype (bool,
+    int, float) is accepted, but each action must be exactly one-hot: anything
+    else (``[1, 1, 0, 0]``, all zeros, ``[2, 0, 0, 0]``) raises ``ValueError``.
 
-    **Observations** (``float32``), key ``"observation"``:
+    **Observations** (``float32``), key ``"observation"``, chosen by ``variant``
+    and ``observation`` (``"contextual"``, the default, or ``"paper"``):
 
-    * ``variant="easy"``: the Euclidean distances from the agent to all 8 goals in
-      goal-table order, then the distance to the active goal, then a one-hot of the
-      active goal's slot in its set (``goal_id % 4``), shape ``[*batch, 13]``. The
-      reward is *linear* in it, ``-observation[..., 8]``: the paper's "1-hot reward
-      vector". (The paper's easy state is the 8 distances alone, ``R^8``; these do
-      not say which goal is active, e.g. at the origin all train goals are equally
-      far, so no single policy or reward model could solve several goals from them.
-      Train goal ``k`` and test goal ``4 + k`` share slot ``k``.)
-    * ``variant="hard"``: agent ``(x, y)`` followed by the current goal ``(x, y)``,
-      shape ``[*batch, 4]``.
+    * ``variant="easy", observation="paper"``: the Euclidean distances from the
+      agent to all 8 goals in goal-table order, shape ``[*batch, 8]``: the paper's
+      ``R^8`` (Section 4.1). It does not say which goal is active (at the origin all
+      train goals are equally far), so a model has to read ``"task_id"``.
+    * ``variant="easy", observation="contextual"``: those 8 distances, then the
+      distance to the active goal, then a one-hot of the active goal's slot in its
+      set (``goal_id % 4``), shape ``[*batch, 13]``. The reward is *linear* in it,
+      ``-observation[..., 8]``: the paper's "1-hot reward vector", and a
+      single-task model sees which goal to walk to. Train goal ``k`` and test goal
+      ``4 + k`` share slot ``k``.
+    * ``variant="hard"`` (both ``observation`` values, as the paper's ``R^4``):
+      agent ``(x, y)`` followed by the current goal ``(x, y)``, shape ``[*batch, 4]``.
 
     Both variants also emit, for analysis, ``"position"`` (``[*batch, 2]``,
     ``float32``), ``"goal_id"`` (``[*batch]``, ``int64`` in ``0..7``),
@@ -116,7 +181,10 @@ class AxesEnv(EnvBase):
     multi-task policies condition on without reading it from the observation) and
     ``"elapsed_steps"`` (``[*batch, 1]``, ``int64``, steps taken in the episode).
     The environment is stateless in the TorchRL sense: ``position``, ``goal_id``
-    and ``elapsed_steps`` are the state (``env.state_spec``) and ``_step`` reads them from the input tensordict.
+    and ``elapsed_steps`` are the state (``env.state_spec``) and ``_step`` reads
+    them from the input tensordict. ``env.reset(goal_id=k)`` starts every
+    sub-environment (or, with a tensor broadcastable to the batch, each one) on
+    goal ``k`` of any set (``0..7``; anything else raises ``ValueError``).
 
     **Half-random Axes.** With ``random_region="x>0"``, an action taken while the
     agent's ``x > 0`` (strictly) is replaced, with probability ``random_prob``, by
@@ -228,6 +296,8 @@ class AxesEnv(EnvBase):
     VARIANTS: tuple[str, ...] = VARIANTS
     GOAL_SETS: tuple[str, ...] = GOAL_SETS
     RANDOM_REGIONS: tuple[str | None, ...] = RANDOM_REGIONS
+    OBSERVATIONS: tuple[str, ...] = OBSERVATIONS
+    DEFAULT_ARENA_SCALE: float = DEFAULT_ARENA_SCALE
     NUM_GOALS: int = 8
     GOALS_PER_SET: int = 4
 
@@ -254,9 +324,12 @@ class AxesEnv(EnvBase):
         seed: int | None = None,
         random_region: str | None = None,
         random_prob: float = 0.5,
+        observation: str = "contextual",
+        arena_scale: float | None = DEFAULT_ARENA_SCALE,
     ) -> None:
         batch_size = check_batch_size(batch_size)
         check_choice("variant", variant, self.VARIANTS)
+        check_choice("observation", observation, self.OBSERVATIONS)
         check_choice("goals", goals, self.GOAL_SETS)
         step_size = check_number("step_size", step_size)
         if step_size <= 0:
@@ -275,11 +348,9 @@ class AxesEnv(EnvBase):
                 raise ValueError(f"seed must be None or an int in [0, 2**64), got {seed!r}")
         check_choice("random_region", random_region, self.RANDOM_REGIONS)
         random_prob = check_number("random_prob", random_prob, minimum=0, maximum=1)
+        arena_cells = _arena_cells(arena_scale, radius_cells, diag_cells, step_size)
         if device is not None:
-            try:
-                device = torch.device(device)
-            except (RuntimeError, TypeError) as err:
-                raise ValueError(f"device must be a valid torch.device, got {device!r}") from err
+            device = _check_device(device)
 
         super().__init__(device=device, batch_size=batch_size)
         self.variant = variant
@@ -290,7 +361,15 @@ class AxesEnv(EnvBase):
         self.max_steps = max_steps
         self.random_region = random_region
         self.random_prob = random_prob
+        self.observation = observation
+        self.arena_scale = arena_scale
+        # half-width of the square arena [-h, h]^2 (world units); None: unbounded
+        self.arena_half_width: float | None = (
+            None if arena_cells is None else arena_cells * step_size
+        )
+        self._arena_cells = arena_cells
         self._hard = variant == "hard"
+        self._paper = observation == "paper"
         self._inv_step = 1.0 / step_size
         self._half_step = 0.5 * step_size
 
@@ -325,7 +404,12 @@ class AxesEnv(EnvBase):
     def _make_spec(self) -> None:
         bs = self.batch_size
         dev = self.device
-        obs_dim = 4 if self._hard else self.NUM_GOALS + 1 + self.GOALS_PER_SET
+        if self._hard:
+            obs_dim = 4
+        elif self._paper:
+            obs_dim = self.NUM_GOALS
+        else:
+            obs_dim = self.NUM_GOALS + 1 + self.GOALS_PER_SET
         state = {
             "position": Unbounded(shape=(*bs, 2), dtype=torch.float32, device=dev),
             "goal_id": Categorical(self.NUM_GOALS, shape=bs, dtype=torch.int64, device=dev),
@@ -380,6 +464,8 @@ class AxesEnv(EnvBase):
         dy = y - self._goal_y
         dist = dx.mul_(dx).addcmul_(dy, dy).sqrt_()
         active = dist.gather(-1, goal_id.unsqueeze(-1))
+        if self._paper:  # the paper's R^8: the 8 distances alone
+            return dist, active
         # which goal is active: slot goal_id % 4 in the goal's own set
         slot = self._slot_one_hot[goal_id]
         return torch.cat([dist, active, slot], dim=-1), active
@@ -388,9 +474,17 @@ class AxesEnv(EnvBase):
         # A fresh state is drawn for the whole batch; for a partial reset
         # (``"_reset"`` mask) ``EnvBase.reset`` keeps the entries that are not
         # reset from the input tensordict.
+        forced = kwargs.pop("goal_id", None)
+        if kwargs:
+            raise TypeError(
+                f"AxesEnv.reset got unexpected keyword(s) {sorted(kwargs)}; "
+                "the only one is goal_id (an int or int tensor of 0..7)"
+            )
         bs = self.batch_size
         rng, dev = self.rng, self.device
         goal_id = self._goal_set[torch.randint(0, 4, bs, generator=rng, device=dev)]
+        if forced is not None:
+            goal_id = self._parse_goal_id(forced)
         cells = torch.randint(-1, 2, (*bs, 2), generator=rng, device=dev)
         position = cells.to(torch.float32).mul_(self.step_size)
         obs, _ = self._observation(position, goal_id)
@@ -410,10 +504,47 @@ class AxesEnv(EnvBase):
             device=dev,
         )
 
+    def _parse_goal_id(self, goal_id) -> torch.Tensor:
+        """``goal_id`` (int or int tensor broadcastable to the batch) as an int64 tensor."""
+        msg = (
+            f"goal_id must be an int or an integer tensor broadcastable to batch_size="
+            f"{tuple(self.batch_size)}, with values in 0..{self.NUM_GOALS - 1} "
+            f"(train 0-3, test 4-7), got {goal_id!r}"
+        )
+        g = torch.as_tensor(goal_id)
+        if g.dtype.is_floating_point or g.dtype.is_complex or g.dtype == torch.bool:
+            raise ValueError(msg)
+        if ((g < 0) | (g >= self.NUM_GOALS)).any():
+            raise ValueError(msg)
+        try:
+            g = g.to(device=self.device, dtype=torch.int64).expand(self.batch_size)
+        except RuntimeError as err:
+            raise ValueError(msg) from err
+        return g.clone()
+
+    def _check_action(self, action: torch.Tensor) -> None:
+        """Raises unless every action is exactly one-hot over the 4 actions."""
+        if action.shape[-1:] != (4,):
+            raise ValueError(
+                f"action must be one-hot over the 4 actions {self.ACTIONS}, shape "
+                f"[*batch, 4], got shape {tuple(action.shape)}"
+            )
+        ones = action == 1
+        bad = ((action != 0) & ~ones).any(-1) | (ones.sum(-1) != 1)
+        if bad.any():
+            idx = tuple(int(i[0]) for i in bad.nonzero(as_tuple=True))
+            raise ValueError(
+                f"action must be one-hot over the 4 actions {self.ACTIONS} (exactly one "
+                f"entry 1, the others 0), got {action[idx].tolist()} (batch element "
+                f"{idx[0] if len(idx) == 1 else idx}); hint: "
+                "torch.nn.functional.one_hot(index, 4)"
+            )
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         position = tensordict.get("position")
         goal_id = tensordict.get("goal_id")
         action = tensordict.get("action")
+        self._check_action(action)
         if action.dtype != torch.float32:
             action = action.to(torch.float32)
         # one-hot @ table: the displacement (in step units) of the chosen action
@@ -427,6 +558,8 @@ class AxesEnv(EnvBase):
             disp = torch.where(flip.unsqueeze(-1), self._disp_cells[rand_idx], disp)
         # snap to the lattice: position = cells * step_size, exactly, at every step
         cells = torch.round(position * self._inv_step).add_(disp)
+        if self._arena_cells is not None:  # a move out of the arena stops at the wall
+            cells.clamp_(-self._arena_cells, self._arena_cells)
         position = cells.mul_(self.step_size)
         obs, dist = self._observation(position, goal_id)
         elapsed = tensordict.get("elapsed_steps") + 1
@@ -476,5 +609,89 @@ class AxesEnv(EnvBase):
             f"variant={self.variant!r}, goals={self.goals!r}, goal_radius={self.goal_radius:g}, "
             f"step_size={self.step_size:g}, test_goal_coord={self.test_goal_coord:g}, "
             f"max_steps={self.max_steps}, random_region={self.random_region!r}, "
-            f"random_prob={self.random_prob:g}, device={self.device})"
+            f"random_prob={self.random_prob:g}, observation={self.observation!r}, "
+            f"arena_scale={self.arena_scale!r}, device={self.device})"
         )
+
+
+CALIBRATION_POLICIES: tuple[str, ...] = ("random", "eps-greedy", "optimal")
+
+
+def exact_score(
+    env: AxesEnv, policy: str, goal_id: int | None = None, *, epsilon: float = 0.1
+) -> float:
+    """Exact mean reward per step (total reward / total steps) of a policy on ``env``.
+
+    Propagates the probability mass of the not-yet-terminated walker over the
+    lattice cells (start uniform on the 3x3 block, ``env.max_steps`` steps, moves
+    clamped at the arena's walls as in :meth:`AxesEnv._step`; an unbounded env uses a
+    window the walker cannot leave). ``policy`` is ``"random"`` (uniform),
+    ``"optimal"`` (:meth:`AxesEnv.optimal_action`) or ``"eps-greedy"`` (the optimal
+    action, replaced with probability ``epsilon`` by a uniform one). Deterministic
+    dynamics only (``random_region=None``).
+
+    Args:
+        env: the geometry (``step_size``, goals, ``max_steps``, arena) to score.
+        policy: one of ``"random"``, ``"eps-greedy"``, ``"optimal"``.
+        goal_id: one goal (``0..7``); ``None`` averages the 4 goals of ``env.goals``
+            (they are equally likely).
+        epsilon: the exploration rate of ``"eps-greedy"``.
+
+    Examples:
+        >>> env = AxesEnv()  # arena 2 R = 8 steps
+        >>> round(exact_score(env, "random"), 4), round(exact_score(env, "eps-greedy"), 4)
+        (-3.3671, -1.153)
+        >>> round(exact_score(AxesEnv(arena_scale=None), "random"), 4)  # no walls
+        -3.3773
+    """
+    check_choice("policy", policy, CALIBRATION_POLICIES)
+    if env.random_region is not None:
+        raise ValueError(
+            f"exact_score needs deterministic dynamics: random_region must be None, "
+            f"got {env.random_region!r}"
+        )
+    if goal_id is None:
+        ids = env._goal_set.tolist()
+        return sum(exact_score(env, policy, g, epsilon=epsilon) for g in ids) / len(ids)
+    s = env.step_size
+    gx, gy = (round(v / s) for v in env.goal_positions[goal_id].tolist())
+    if env._arena_cells is None:
+        w, walls = env.max_steps + 2 + max(abs(gx), abs(gy)), False
+    else:
+        w, walls = env._arena_cells, True
+    n = 2 * w + 1
+    cells = torch.stack(
+        torch.meshgrid(torch.arange(-w, w + 1), torch.arange(-w, w + 1), indexing="ij"), -1
+    )
+    xs = torch.arange(-w, w + 1, dtype=torch.float64)
+    dist = s * torch.sqrt((xs[:, None] - gx) ** 2 + (xs[None, :] - gy) ** 2)
+    if policy == "random":
+        pi = torch.full((n, n, 4), 0.25, dtype=torch.float64)
+    else:
+        position = cells.to(torch.float32).mul_(s)  # the env's float32 positions
+        state = new_tensordict(
+            {"position": position, "goal_id": torch.full((n, n), goal_id)}, batch_size=(n, n)
+        )
+        greedy = env.optimal_action(state).to(torch.float64)
+        eps = epsilon if policy == "eps-greedy" else 0.0
+        pi = (1.0 - eps) * greedy + eps / 4  # [n, n, 4]: up, down, left, right
+    p = torch.zeros(n, n, dtype=torch.float64)
+    p[w - 1 : w + 2, w - 1 : w + 2] = 1.0 / 9.0
+    total_r, total_n = 0.0, 0.0
+    for _ in range(env.max_steps):
+        total_n += p.sum().item()
+        m = p.unsqueeze(-1) * pi
+        q = torch.zeros_like(p)
+        q[:, 1:] += m[:, :-1, 0]  # up: y + 1
+        q[:, :-1] += m[:, 1:, 1]  # down: y - 1
+        q[:-1, :] += m[1:, :, 2]  # left: x - 1
+        q[1:, :] += m[:-1, :, 3]  # right: x + 1
+        if walls:  # a move into the wall stays put
+            q[:, -1] += m[:, -1, 0]
+            q[:, 0] += m[:, 0, 1]
+            q[0, :] += m[0, :, 2]
+            q[-1, :] += m[-1, :, 3]
+        total_r -= (q * dist).sum().item()
+        q[w + gx, w + gy] = 0.0  # terminated
+        p = q
+    return total_r / total_n

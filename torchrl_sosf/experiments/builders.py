@@ -84,6 +84,8 @@ def make_env(
                 "random_prob": cfg.random_prob,
             }
         )
+        if cfg.name == "axes":
+            extra = dict(extra, observation=cfg.observation, arena_scale=cfg.arena_scale)
         if cfg.name == "reacher":
             extra = {
                 "action_repeat": cfg.action_repeat,

@@ -27,7 +27,13 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, Optional
 
 from torchrl_sosf._validation import is_int, is_number
-from torchrl_sosf.envs.axes import GOAL_SETS, RANDOM_REGIONS, VARIANTS
+from torchrl_sosf.envs.axes import (
+    DEFAULT_ARENA_SCALE,
+    GOAL_SETS,
+    OBSERVATIONS,
+    RANDOM_REGIONS,
+    VARIANTS,
+)
 from torchrl_sosf.envs.options import OBSERVATION_NORMS
 from torchrl_sosf.modules.exploration import LAMBDA_NOISES
 from torchrl_sosf.modules.models import ACTIVATIONS
@@ -265,6 +271,18 @@ class EnvConfig:
     )
     random_prob: float = setting(
         0.5, "probability that an action in the random region is replaced", low=0, high=1
+    )
+    observation: str = setting(
+        "contextual",
+        "Axes observation layout: paper (easy R^8) or contextual (easy R^13); hard is R^4",
+        choices=OBSERVATIONS,
+        only_env="axes",
+    )
+    arena_scale: Optional[float] = setting(
+        DEFAULT_ARENA_SCALE,
+        "Axes arena half-width in units of goal_radius (walls; null: unbounded lattice)",
+        low=1,
+        only_env="axes",
     )
     # fault tolerance (torchrl_sosf.envs.RestartingEnv): rebuild a crashed / hung simulator
     max_restarts: int = setting(
