@@ -40,7 +40,7 @@ def test_table_has_every_cell_beside_the_paper(fast_reproduction):
     out, proc = fast_reproduction
     table = (out / "results.md").read_text()
     assert table in proc.stdout
-    scores = table.split("Parameters")[0]
+    scores = table.split("Goal-reached rate, training")[0]  # the first table
     rows = {
         line.split("|")[1].strip(): line for line in scores.splitlines() if line.startswith("| ")
     }
@@ -52,8 +52,17 @@ def test_table_has_every_cell_beside_the_paper(fast_reproduction):
         assert model in rows
         cells = [c.strip() for c in rows[model].split("|")[2:-1]]
         assert len(cells) == 4 and all("+-" in c for c in cells), rows[model]
+        # the goal-reached rate beside every score
+        assert all(", goal " in c and c.endswith("%") for c in cells), rows[model]
     assert "(-1.58)" in rows["Linear SF"] and "(-1.31)" in rows["Second-Order SF"]
     assert "Parameters" in table and "2,100" in table
+    for title in (
+        "Goal-reached rate, greedy evaluation",
+        "Return per episode, training",
+        "Return per episode, greedy evaluation",
+        "abs(Q) at the 9 start cells",
+    ):
+        assert title in table
 
 
 def test_curves_and_raw_metrics(fast_reproduction):
@@ -71,10 +80,16 @@ def test_curves_and_raw_metrics(fast_reproduction):
         cells = list(csv.DictReader(f))
     assert len(cells) == 24
     for cell in cells:
+        assert 0 <= float(cell["goal_reached"]) <= 1 and 0 <= float(cell["eval_goal_reached"]) <= 1
+        assert -25 * 30 < float(cell["episode_return"]) <= 0
         if cell["model"] != "random":
             run_dir = Path(cell["run_dir"])
             assert (run_dir / "config.yaml").is_file() and (run_dir / "summary.json").is_file()
             assert int(cell["num_parameters"]) > 0
+            assert float(cell["start_abs_q"]) >= 0  # measured for every trained cell
+            # the preset's paper observation: easy R^8, in every run's config
+            config = (run_dir / "config.yaml").read_text()
+            assert "observation: paper" in config and "arena_scale: 2.0" in config
     assert (out / "reproduce_config.json").is_file()
 
 

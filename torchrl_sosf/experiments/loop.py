@@ -415,6 +415,8 @@ def _transfer_source(cfg: TrainConfig) -> dict[str, Any] | None:
     config = trained["config"]
     cfg.model = ModelConfig(**config["model"])
     cfg.env.name, cfg.env.variant = config["env"]["name"], config["env"]["variant"]
+    # the model's input layout (Axes); checkpoints from before the option: contextual
+    cfg.env.observation = config["env"].get("observation", "contextual")
     return trained
 
 

@@ -8,7 +8,9 @@ on both goal sets. Writes, under ``output_dir``:
   beside the paper's figure in every cell, plus the parameter counts;
 * ``curves_<variant>_<phase>.png``: learning curves (mean line, std shading);
 * ``curves.csv``: the per-seed metrics the curves are drawn from;
-* ``cells.csv``: one row per (variant, model, phase, seed) with its score;
+* ``cells.csv``: one row per (variant, model, phase, seed): its score, goal-reached
+  rate and return per episode, for the eps-greedy training window and the greedy
+  evaluation, and (Axes) ``start_abs_q``, the mean ``max_a |Q|`` at the 3x3 start cells;
 * ``runs/<cell>/``: each run's resolved ``config.yaml``, ``summary.json``,
   ``metrics.csv`` and checkpoint, so any cell can be re-run alone with
   ``python examples/train.py --config-path <abs run dir> --config-name config``.
@@ -127,7 +129,7 @@ def _run_chain(args: tuple) -> list[dict[str, Any]]:
     cfg.progress = rc.progress
     cfg.progress_position = slot + 1
     result = run(cfg)
-    rows.append(_row(variant, model, "train", seed, result, rc.environment))
+    rows.append(_row(variant, model, "train", seed, result, rc.environment, cfg))
 
     transfer_dir = root / "runs" / f"{variant}_{model}_seed{seed}_transfer"
     tcfg = _base_config(rc, variant, model, seed, transfer_dir)
@@ -138,11 +140,29 @@ def _run_chain(args: tuple) -> list[dict[str, Any]]:
     tcfg.exploration.annealing_frames = rc.transfer_annealing_frames
     tcfg.progress = rc.progress
     tcfg.progress_position = slot + 1
-    rows.append(_row(variant, model, "transfer", seed, run(tcfg), rc.environment))
+    rows.append(_row(variant, model, "transfer", seed, run(tcfg), rc.environment, tcfg))
     return rows
 
 
-def _row(variant, model, phase, seed, result, env: str = "axes") -> dict[str, Any]:
+# the columns of cells.csv
+CELL_FIELDS = [
+    "variant",
+    "model",
+    "phase",
+    "seed",
+    "score",
+    "eval_score",
+    "goal_reached",  # eps-greedy training window: fraction of episodes ending at the goal
+    "eval_goal_reached",  # greedy evaluation
+    "episode_return",
+    "eval_episode_return",
+    "start_abs_q",  # Axes: mean over start cells and goals of max_a |Q| (nan: not measured)
+    "num_parameters",
+    "run_dir",
+]
+
+
+def _row(variant, model, phase, seed, result, env: str = "axes", cfg=None) -> dict[str, Any]:
     episodic = SCORES[env][1] == "episode_return"
     return {
         "variant": variant,
@@ -151,14 +171,49 @@ def _row(variant, model, phase, seed, result, env: str = "axes") -> dict[str, An
         "seed": seed,
         "score": getattr(result, SCORES[env][1]),
         "eval_score": result.eval_episode_return if episodic else result.eval_score,
+        "goal_reached": result.goal_reached,
+        "eval_goal_reached": result.eval_goal_reached,
+        "episode_return": result.episode_return,
+        "eval_episode_return": result.eval_episode_return,
+        "start_abs_q": start_abs_q(cfg, result.checkpoint) if cfg is not None else math.nan,
         "num_parameters": result.num_parameters,
         "run_dir": str(result.output_dir),
     }
 
 
+@torch.no_grad()
+def start_abs_q(cfg: TrainConfig, checkpoint: Path) -> float:
+    """Mean over the 9 start cells and the goals of ``cfg.env.goals`` of ``max_a |Q(s, a)|``.
+
+    Axes only (``nan`` elsewhere): the value scale a greedy policy sees where every
+    episode begins. A policy that reaches its goal in ``n`` steps has ``|Q|`` of order
+    ``n`` times the mean distance; one that never terminates about ``d / (1 - gamma)``.
+    """
+    if cfg.env.name != "axes":
+        return math.nan
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.checkpoint import load_checkpoint
+
+    env = builders.make_env(cfg.env, num_envs=1, seed=0)
+    model = builders.make_model(cfg, env)
+    model.load_state_dict(load_checkpoint(checkpoint)["model"])
+    goals = env.train_goal_ids if cfg.env.goals == "train" else env.test_goal_ids
+    cells = torch.tensor([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=torch.float32)
+    values = []
+    for g in goals.tolist():
+        td = env.reset(goal_id=g)
+        for c in cells:
+            td["position"] = (c * env.step_size).unsqueeze(0)
+            obs, _ = env._observation(td["position"], td["goal_id"])
+            td["observation"] = obs
+            values.append(model(td.clone())["action_value"].abs().max().item())
+    env.close()
+    return statistics.fmean(values)
+
+
 def _random_baseline(rc: ReproduceConfig, variant: str, goals: str, seed: int, root: Path):
-    """Uniform-random policy: its score over the whole rollout, and a curve of the
-    1000-step windows for the plots."""
+    """Uniform-random policy: its score over the whole rollout, a curve of the
+    1000-step windows for the plots, its goal-reached rate and return per episode."""
     from torchrl_sosf.experiments import builders
     from torchrl_sosf.experiments.episodes import EpisodeReturns
 
@@ -178,7 +233,9 @@ def _random_baseline(rc: ReproduceConfig, variant: str, goals: str, seed: int, r
         for i, chunk in enumerate(rollout.split(steps_per_batch, dim=1)):
             tracker.update(chunk)
             curve.append((min((i + 1) * per_batch, rollout.numel()), tracker.mean()))
-        return score.mean(), curve
+        return score.mean(), curve, score.goal_rate(), score.mean()
+    episodes = EpisodeReturns(window=rollout.numel())
+    episodes.update(rollout)
     rewards = rollout["next", "reward"].squeeze(-1).transpose(0, 1).reshape(-1)  # time-major
     # the policy is stationary, so average every step (random_steps x num_envs of them):
     # the last-1000-step window alone swings by +-0.3 between seeds
@@ -190,7 +247,7 @@ def _random_baseline(rc: ReproduceConfig, variant: str, goals: str, seed: int, r
         )
         for i in range(math.ceil(len(rewards) / per_batch))
     ]
-    return score, curve
+    return score, curve, episodes.goal_rate(), episodes.mean()
 
 
 def _read_curve(run_dir: str, column: str) -> list[tuple[int, float]]:
@@ -321,8 +378,7 @@ def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list
     return out
 
 
-def reproduce(rc: ReproduceConfig) -> Path:
-    """Runs every cell and writes the table, curves and raw metrics; returns the table path."""
+def _validate(rc: ReproduceConfig) -> None:
     if rc.environment not in PAPER:
         raise ConfigError(f"environment must be one of {tuple(PAPER)}, got {rc.environment!r}")
     for name, allowed in (("variants", VARIANTS), ("models", tuple(MODELS))):
@@ -331,16 +387,16 @@ def reproduce(rc: ReproduceConfig) -> Path:
             raise ConfigError(
                 f"{name} must be a non-empty list of {allowed}, got {getattr(rc, name)!r}"
             )
-    root = Path(rc.output_dir)
-    root.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
-    chains = [(v, m, s) for v in rc.variants for m in rc.models for s in rc.seeds]
+
+
+def _random_rows(rc: ReproduceConfig, root: Path) -> tuple[list[dict], dict]:
+    """The uniform-random baseline of every (variant, phase, seed): rows and curves."""
     rows: list[dict[str, Any]] = []
-    random_curves: dict[tuple[str, str], list] = {}
+    curves: dict[tuple[str, str], list] = {}
     for v in rc.variants:
         for phase, goals in (("train", "train"), ("transfer", "test")):
             for s in rc.seeds:
-                score, curve = _random_baseline(rc, v, goals, s, root)
+                score, curve, goal, ret = _random_baseline(rc, v, goals, s, root)
                 rows.append(
                     {
                         "variant": v,
@@ -349,12 +405,22 @@ def reproduce(rc: ReproduceConfig) -> Path:
                         "seed": s,
                         "score": score,
                         "eval_score": score,
+                        "goal_reached": goal,
+                        "eval_goal_reached": goal,
+                        "episode_return": ret,
+                        "eval_episode_return": ret,
+                        "start_abs_q": math.nan,
                         "num_parameters": 0,
                         "run_dir": "",
                     }
                 )
-                random_curves.setdefault((v, phase), []).append(curve)
+                curves.setdefault((v, phase), []).append(curve)
+    return rows, curves
 
+
+def _run_chains(rc: ReproduceConfig, root: Path) -> tuple[list[dict], int]:
+    """Every (variant, model, seed) train + transfer chain, ``rc.workers`` at a time."""
+    chains = [(v, m, s) for v in rc.variants for m in rc.models for s in rc.seeds]
     workers = max(1, min(rc.workers, len(chains)))
     overall = tqdm(
         total=len(chains),
@@ -364,6 +430,7 @@ def reproduce(rc: ReproduceConfig) -> Path:
         dynamic_ncols=True,
     )
     args = [(rc, v, m, s, i % workers, root) for i, (v, m, s) in enumerate(chains)]
+    rows: list[dict[str, Any]] = []
     if workers == 1:
         for a in args:
             rows += _run_chain(a)
@@ -375,22 +442,14 @@ def reproduce(rc: ReproduceConfig) -> Path:
                 rows += chain_rows
                 overall.update(1)
     overall.close()
-    elapsed = time.perf_counter() - start
+    return rows, workers
 
-    # -- raw results ---------------------------------------------------------------
-    fields = [
-        "variant",
-        "model",
-        "phase",
-        "seed",
-        "score",
-        "eval_score",
-        "num_parameters",
-        "run_dir",
-    ]
+
+def _write_cells_and_curves(rc: ReproduceConfig, root: Path, rows, random_curves) -> dict:
+    """``cells.csv`` and ``curves.csv``; the per-model curves of each (variant, phase)."""
     rows.sort(key=lambda r: (r["variant"], r["phase"], r["model"], r["seed"]))
     with open(root / "cells.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
+        w = csv.DictWriter(f, fieldnames=CELL_FIELDS)
         w.writeheader()
         w.writerows(rows)
     curves: dict[tuple[str, str], dict[str, list]] = defaultdict(lambda: defaultdict(list))
@@ -414,29 +473,51 @@ def reproduce(rc: ReproduceConfig) -> Path:
                 w.writerow(
                     [r["variant"], r["model"], r["phase"], r["seed"], frames, f"{value:.5f}"]
                 )
+    return curves
 
-    scores: dict[tuple[str, str, str], list[float]] = defaultdict(list)
-    params: dict[tuple[str, str], int] = {}
+
+def _by_cell(rows, key: str) -> dict[tuple[str, str, str], list[float]]:
+    out: dict[tuple[str, str, str], list[float]] = defaultdict(list)
     for r in rows:
-        scores[(r["variant"], r["phase"], r["model"])].append(r["score"])
-        if r["model"] != "random":
-            params[(r["variant"], r["model"])] = r["num_parameters"]
+        out[(r["variant"], r["phase"], r["model"])].append(r[key])
+    return out
 
-    # -- curves --------------------------------------------------------------------
-    for (v, phase), per_model in curves.items():
-        random_score = _mean_std(scores[(v, phase, "random")])[0]
-        _plot(per_model, v, phase, root / f"curves_{v}_{phase}.png", random_score, rc.environment)
 
-    # -- table ---------------------------------------------------------------------
+def _fmt_rate(values: list[float]) -> str:
+    """A goal-reached rate over seeds, in percent (``-`` if no episode ended)."""
+    values = [v for v in values if not math.isnan(v)]
+    if not values:
+        return "-"
+    mean, std = _mean_std(values)
+    return f"{100 * mean:.0f} +- {100 * std:.0f} %"
+
+
+def _fmt(values: list[float], digits: int = 2) -> str:
+    values = [v for v in values if not math.isnan(v)]
+    if not values:
+        return "-"
+    mean, std = _mean_std(values)
+    return f"{mean:.{digits}f} +- {std:.{digits}f}"
+
+
+def _table_lines(rc: ReproduceConfig, rows, elapsed: float, workers: int) -> list[str]:
+    """``results.md``: the score table beside the paper, the success metrics, checks."""
+    env = rc.environment
+    scores = _by_cell(rows, "score")
+    goal = _by_cell(rows, "goal_reached")
     cols = [(v, p) for v in rc.variants for p in ("train", "transfer")]
-    lines = [
-        f"# {ENV_LABELS[rc.environment]}: reproduction of Figure 3",
-        "",
-        f"{SCORES[rc.environment][2]}, mean +- std over seeds "
-        f"{rc.seeds}; paper's figure in brackets.",
-        "",
+    header = [
         "| Model | " + " | ".join(f"{v.capitalize()} {p}" for v, p in cols) + " |",
         "|---|" + "---|" * len(cols),
+    ]
+    lines = [
+        f"# {ENV_LABELS[env]}: reproduction of Figure 3",
+        "",
+        f"{SCORES[env][2]} (the paper's metric), mean +- std over seeds {rc.seeds}; "
+        "paper's figure in brackets; then, in the same cell, the goal-reached rate of the "
+        "same training episodes (eps-greedy; Random: its whole rollout).",
+        "",
+        *header,
     ]
     for model in ["random", *rc.models]:
         cells = []
@@ -445,15 +526,31 @@ def reproduce(rc: ReproduceConfig) -> Path:
             if not vals:
                 cells.append("-")
                 continue
-            mean, std = _mean_std(vals)
-            cells.append(f"{mean:.2f} +- {std:.2f} ({PAPER[rc.environment][(v, p)][model]:.2f})")
+            paper = PAPER[env][(v, p)][model]
+            cells.append(f"{_fmt(vals)} ({paper:.2f}), goal {_fmt_rate(goal[(v, p, model)])}")
         lines.append(f"| {MODEL_LABELS[model]} | " + " | ".join(cells) + " |")
+    metrics = [
+        ("Goal-reached rate, training (eps-greedy, last 1000 steps)", "goal_reached", True),
+        ("Goal-reached rate, greedy evaluation", "eval_goal_reached", True),
+        ("Return per episode, training (eps-greedy, last 1000 steps)", "episode_return", False),
+        ("Return per episode, greedy evaluation", "eval_episode_return", False),
+        ("Reward per step, greedy evaluation", "eval_score", False),
+        ("Mean max_a abs(Q) at the 9 start cells (over the goals)", "start_abs_q", False),
+    ]
+    for title, key, rate in metrics:
+        by = _by_cell(rows, key)
+        lines += ["", f"{title}:", "", *header]
+        for model in ["random", *rc.models]:
+            fmt = _fmt_rate if rate else _fmt
+            cells = [fmt(by.get((v, p, model), [])) for v, p in cols]
+            lines.append(f"| {MODEL_LABELS[model]} | " + " | ".join(cells) + " |")
+    params = {(r["variant"], r["model"]): r["num_parameters"] for r in rows}
     lines += [
         "",
-        f"Parameters (ours; the paper reports {PAPER_PARAMETERS[rc.environment][1]:,} second-order "
-        f"and {PAPER_PARAMETERS[rc.environment][0]:,} linear):",
+        f"Parameters (ours; the paper reports {PAPER_PARAMETERS[env][1]:,} second-order "
+        f"and {PAPER_PARAMETERS[env][0]:,} linear):",
         "",
-        "| Model | " + " | ".join(f"{ENV_LABELS[rc.environment]}-{v}" for v in rc.variants) + " |",
+        "| Model | " + " | ".join(f"{ENV_LABELS[env]}-{v}" for v in rc.variants) + " |",
         "|---|" + "---|" * len(rc.variants),
     ]
     for model in rc.models:
@@ -462,7 +559,7 @@ def reproduce(rc: ReproduceConfig) -> Path:
             + " | ".join(f"{params.get((v, model), 0):,}" for v in rc.variants)
             + " |"
         )
-    lines += _checks(scores, elapsed, rc.environment)
+    lines += _checks(scores, elapsed, env)
     lines += [
         "",
         f"Wall time: {elapsed / 60:.1f} min with {workers} worker(s); "
@@ -471,7 +568,25 @@ def reproduce(rc: ReproduceConfig) -> Path:
         "Curves: " + ", ".join(f"[{v} {p}](curves_{v}_{p}.png)" for v, p in cols),
         "",
     ]
+    return lines
+
+
+def reproduce(rc: ReproduceConfig) -> Path:
+    """Runs every cell and writes the table, curves and raw metrics; returns the table path."""
+    _validate(rc)
+    root = Path(rc.output_dir)
+    root.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    rows, random_curves = _random_rows(rc, root)
+    chain_rows, workers = _run_chains(rc, root)
+    rows += chain_rows
+    elapsed = time.perf_counter() - start
+    curves = _write_cells_and_curves(rc, root, rows, random_curves)
+    scores = _by_cell(rows, "score")
+    for (v, phase), per_model in curves.items():
+        random_score = _mean_std(scores[(v, phase, "random")])[0]
+        _plot(per_model, v, phase, root / f"curves_{v}_{phase}.png", random_score, rc.environment)
     table = root / "results.md"
-    table.write_text("\n".join(lines))
+    table.write_text("\n".join(_table_lines(rc, rows, elapsed, workers)))
     (root / "reproduce_config.json").write_text(json.dumps(as_dict(rc), indent=2))
     return table

@@ -12,3 +12,4 @@ overrides:
   optim.updates_per_batch: 4
   eval.interval_frames: 4096
   eval.steps: 30
+  env.observation: paper  # as preset=full

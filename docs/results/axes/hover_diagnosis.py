@@ -1,0 +1,187 @@
+"""Why does the single-head z = 8 Second-Order SF hover in the Axes-easy start block?
+
+Trains one model (``torchrl_sosf.experiments.run``, the defaults plus the dotted
+overrides given on the command line), then, on the trained checkpoint:
+
+* greedy trajectories from every start cell and goal: goal-reached rate, steps, the
+  largest ``|coordinate|`` reached (in steps), how often a move hits the wall;
+* Q per action at the start cells (the model) against the *true* Q of the learned
+  greedy policy: take ``a``, then follow the greedy policy, discounted with the loss's
+  gamma, until the goal (the time limit is not observed, so the TD fixed point ignores
+  it: a 600-step horizon, gamma^600 = 0.0024), and the same with the 25-step limit (what an episode pays);
+* the action the model prefers at each start cell vs. the optimal action.
+
+    OMP_NUM_THREADS=1 python docs/results/axes/hover_diagnosis.py --out /tmp/h0 \\
+        env.variant=easy seed=0 collector.total_frames=300000
+
+Prints one JSON line of the figures (also written to ``<out>/diagnosis.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+from torchrl_sosf.envs import AxesEnv
+from torchrl_sosf.experiments import builders
+from torchrl_sosf.experiments.checkpoint import load_checkpoint
+from torchrl_sosf.experiments.config import TrainConfig
+from torchrl_sosf.experiments.loop import run
+
+START = [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)]
+
+
+def _config(out: Path, overrides: list[str]) -> TrainConfig:
+    cfg = OmegaConf.structured(TrainConfig)
+    cfg.env.variant = "easy"
+    cfg.logger.backend = "none"
+    cfg.progress = False
+    cfg.output_dir = str(out)
+    cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(overrides))
+    return OmegaConf.to_object(cfg)
+
+
+def _state(env: AxesEnv, cells: torch.Tensor, goal):
+    td = env.reset(goal_id=goal)
+    td["position"] = cells.to(torch.float32) * env.step_size
+    td["observation"] = env._observation(td["position"], td["goal_id"])[0]
+    return td
+
+
+@torch.no_grad()
+def _greedy_return(model, env: AxesEnv, cells, goal, first_action, gamma, horizon):
+    """Discounted return of ``first_action`` then the greedy policy, ``horizon`` steps."""
+    td = _state(env, cells, goal)
+    total = torch.zeros(len(cells))
+    alive = torch.ones(len(cells), dtype=torch.bool)
+    for t in range(horizon):
+        if t == 0:
+            action = torch.nn.functional.one_hot(first_action, 4).to(torch.int64)
+        else:
+            action = model(td.clone())["action"]
+        td["action"] = action
+        td = env.step(td)
+        r = td["next", "reward"].squeeze(-1)
+        total += torch.where(alive, gamma**t * r, 0.0)
+        alive &= ~td["next", "terminated"].squeeze(-1)
+        td = env.step_mdp(td)
+        td["elapsed_steps"].zero_()  # no time limit
+        if not alive.any():
+            break
+    return total
+
+
+@torch.no_grad()
+def diagnose(cfg: TrainConfig, checkpoint: Path, horizon: int = 600) -> dict:
+    env = builders.make_env(cfg.env, num_envs=len(START), seed=0)
+    # one batch for every (goal, first action, start cell) of the true-Q rollouts
+    qenv = builders.make_env(cfg.env, num_envs=4 * 4 * len(START), seed=0)
+    model = builders.make_model(cfg, env)
+    model.load_state_dict(load_checkpoint(checkpoint)["model"])
+    gamma = cfg.loss.gamma
+    cells = torch.tensor(START)
+    goals = env.train_goal_ids if cfg.env.goals == "train" else env.test_goal_ids
+    out: dict = {"per_goal": {}}
+    reached, steps, max_coord, wall, q_err, q_model, q_true, q_ep, agree = ([] for _ in range(9))
+    # true Q: [goal, action, cell], one batched rollout each
+    n_g = len(goals)
+    all_cells = cells.repeat(n_g * 4, 1)
+    all_goals = goals.repeat_interleave(4 * len(START))
+    all_first = torch.arange(4).repeat_interleave(len(START)).repeat(n_g)
+
+    def by_goal(values):
+        v = values.reshape(n_g, 4, len(START)).transpose(1, 2)  # [goal, cell, action]
+        return {g: v[i] for i, g in enumerate(goals.tolist())}
+
+    q_args = (model, qenv, all_cells, all_goals, all_first, gamma)
+    true_q = by_goal(_greedy_return(*q_args, horizon))
+    true_q_episode = by_goal(_greedy_return(*q_args, env.max_steps))
+    for g in goals.tolist():
+        # greedy trajectories, 25 steps
+        td = _state(env, cells, g)
+        alive = torch.ones(len(START), dtype=torch.bool)
+        n = torch.zeros(len(START))
+        far = td["position"].abs().amax(-1) / env.step_size
+        hits = 0
+        goal_hit = torch.zeros(len(START), dtype=torch.bool)
+        for _ in range(env.max_steps):
+            td["action"] = model(td.clone())["action"]
+            intended = td["position"] + td["action"].float() @ env.action_displacements
+            td = env.step(td)
+            moved = td["next", "position"]
+            hits += int(((intended - moved).abs().amax(-1) > 1e-4)[alive].sum())
+            far = torch.where(alive, torch.maximum(far, moved.abs().amax(-1) / env.step_size), far)
+            n += alive.float()
+            goal_hit |= alive & td["next", "terminated"].squeeze(-1)
+            alive &= ~td["next", "done"].squeeze(-1)
+            td = env.step_mdp(td)
+            if not alive.any():
+                break
+        reached += goal_hit.float().tolist()
+        steps += n.tolist()
+        max_coord += far.tolist()
+        wall.append(hits / n.sum().item())
+        # Q per action at the start cells vs the true Q of the greedy policy
+        qm = model(_state(env, cells, g))["action_value"]  # [9, 4]
+        qt, qe = true_q[g], true_q_episode[g]
+        best = env.optimal_action(_state(env, cells, g)).long().argmax(-1)
+        agree += (qm.argmax(-1) == best).float().tolist()
+        q_err += (qm - qt).abs().mean(-1).tolist()
+        q_model += qm.mean(-1).tolist()
+        q_true += qt.mean(-1).tolist()
+        q_ep += qe.mean(-1).tolist()
+        out["per_goal"][g] = {
+            "goal_reached": goal_hit.float().mean().item(),
+            "model_q_origin": [round(v, 2) for v in qm[4].tolist()],
+            "true_q_origin": [round(v, 2) for v in qt[4].tolist()],
+            "greedy_action_origin": AxesEnv.ACTIONS[int(qm[4].argmax())],
+            "optimal_action_origin": AxesEnv.ACTIONS[int(best[4])],
+        }
+    m = statistics.fmean
+    out.update(
+        goal_reached=m(reached),
+        mean_steps=m(steps),
+        mean_max_coord_steps=m(max_coord),
+        wall_hit_rate=m(wall),
+        optimal_action_agreement=m(agree),
+        mean_model_q=m(q_model),
+        mean_true_q_no_limit=m(q_true),
+        mean_true_q_25_steps=m(q_ep),
+        mean_abs_q_error_vs_true=m(q_err),
+    )
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--skip-train", action="store_true", help="diagnose <out> as it is")
+    parser.add_argument("overrides", nargs="*")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    out = Path(args.out)
+    cfg = _config(out, args.overrides)
+    if not args.skip_train:
+        result = run(cfg)
+        train = {
+            "score": result.score,
+            "goal_reached_train": result.goal_reached,
+            "eval_score": result.eval_score,
+            "eval_goal_reached": result.eval_goal_reached,
+        }
+    else:
+        train = json.loads((out / "summary.json").read_text())
+    report = {"overrides": args.overrides, "train": train, **diagnose(cfg, out / "checkpoint.pt")}
+    (out / "diagnosis.json").write_text(json.dumps(report, indent=2))
+    print(json.dumps({k: v for k, v in report.items() if k != "per_goal"}))
+    for g, v in report["per_goal"].items():
+        print(g, json.dumps(v))
+
+
+if __name__ == "__main__":
+    main()
