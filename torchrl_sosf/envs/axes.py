@@ -192,10 +192,10 @@ class AxesEnv(EnvBase):
     chosen one with probability ``3/4 * random_prob``). Elsewhere, and with the
     default ``random_region=None``, the dynamics are deterministic.
 
-    **Calibration** (defaults, ``max_steps=25``). Mean reward per step = total
-    reward / total steps over complete episodes; "exact" propagates the
-    probability mass of the walker over the lattice, "Monte-Carlo" runs 65,536
-    episodes through the env (``python benchmarks/bench_axes_env.py --calibrate``).
+    **Calibration** (defaults, ``max_steps=25``, arena ``2 R``). Mean reward per
+    step = total reward / total steps over complete episodes; "exact" propagates
+    the probability mass of the walker over the lattice (:func:`exact_score`),
+    "Monte-Carlo" runs 65,536 episodes through the env (seed 0).
     "epsilon-greedy" is :meth:`optimal_action` with each action replaced, with
     probability 0.1, by a uniformly random one: how the paper's trained agents
     are measured.
@@ -203,8 +203,8 @@ class AxesEnv(EnvBase):
     ======================  =====  =======  ===========
     policy                  goals  exact    Monte-Carlo
     ======================  =====  =======  ===========
-    uniform random          train  -3.3773  -3.3750
-    uniform random          test   -3.4894  -3.4834
+    uniform random          train  -3.3671  -3.3650
+    uniform random          test   -3.4789  -3.4731
     epsilon=0.1 greedy      train  -1.1530  -1.1512
     epsilon=0.1 greedy      test   -1.3433  -1.3412
     optimal (greedy)        train  -1.0654  -1.0640
@@ -212,7 +212,11 @@ class AxesEnv(EnvBase):
     ======================  =====  =======  ===========
 
     The paper reports about -3.43 for the random policy and about -1.28 to -1.31
-    for trained (epsilon=0.1) agents, on both goal sets. For a fixed lattice every
+    for trained (epsilon=0.1) agents, on both goal sets. The walls move only the
+    random row (no walls: -3.3773 / -3.4894; ``arena_scale=1.5``: -3.320 on the
+    train goals, off -3.43 by more than 0.1), and standing still against a wall,
+    at least 4 steps from every goal, scores -2.64 per step or worse, so a policy
+    cannot score by pinning itself to a wall. For a fixed lattice every
     score is proportional to ``step_size``. This lattice (``R = 4``, ``c = 3``
     steps) puts the random policy within 0.06 of -3.43 on *both* goal sets
     (``s = 0.66`` nearly centres them), and of the lattices that do so it keeps the
@@ -225,8 +229,8 @@ class AxesEnv(EnvBase):
     lower than on the train goals because a diagonal goal takes 6 moves for a
     distance of 4.24 steps; no return-maximising epsilon=0.1 agent beats the
     epsilon=0.1 greedy row (checked by dynamic programming), so the paper's
-    test-goal figure is 0.03 to 0.06 out of reach. The observation variant does
-    not change any of these numbers. See ``docs/envs/axes.md`` for the full
+    test-goal figure is 0.03 to 0.06 out of reach. Neither the variant nor the
+    ``observation`` layout changes any of these numbers. See ``docs/envs/axes.md`` for the full
     comparison.
 
     Args:
@@ -256,6 +260,15 @@ class AxesEnv(EnvBase):
         random_region (str, optional): ``None`` (deterministic) or ``"x>0"``.
         random_prob (float): probability in ``[0, 1]`` that an action in the random
             region is replaced by a uniformly random one. Defaults to ``0.5``.
+        observation (str): ``"contextual"`` (easy ``R^13``: the 8 distances, the
+            active one and the goal's slot) or ``"paper"`` (easy ``R^8``, the 8
+            distances alone, Section 4.1). The hard observation is ``R^4`` in both.
+            Defaults to ``"contextual"`` (a single-task model must see which goal is
+            active; see ``docs/envs/axes.md``).
+        arena_scale (float, optional): half-width of the square arena in units of
+            ``goal_radius``; ``arena_scale * goal_radius`` must be a whole multiple
+            of ``step_size`` that contains every goal (``>= 1`` with the default
+            geometry). ``None``: no walls. Defaults to ``2.0`` (8 steps).
 
     Examples:
         >>> import torch
@@ -281,6 +294,12 @@ class AxesEnv(EnvBase):
         torch.Size([4, 60])
         >>> AxesEnv(variant="hard").reset()["observation"].shape
         torch.Size([4])
+        >>> paper = AxesEnv(batch_size=2, variant="easy", observation="paper", seed=0)
+        >>> td = paper.reset(goal_id=torch.tensor([0, 5]))  # R^8, the task in task_id
+        >>> td["observation"].shape, td["task_id"].tolist()
+        (torch.Size([2, 8]), [0, 5])
+        >>> env.arena_half_width == 2 * env.goal_radius  # walls at +-8 steps
+        True
 
     The optimal (shortest-path) policy reaches its goal, where the reward is 0:
 
