@@ -175,14 +175,14 @@ def _row(variant, model, phase, seed, result, env: str = "axes", cfg=None) -> di
         "eval_goal_reached": result.eval_goal_reached,
         "episode_return": result.episode_return,
         "eval_episode_return": result.eval_episode_return,
-        "start_abs_q": start_abs_q(cfg, result.checkpoint) if cfg is not None else math.nan,
+        "start_abs_q": _start_abs_q(cfg, result.checkpoint) if cfg is not None else math.nan,
         "num_parameters": result.num_parameters,
         "run_dir": str(result.output_dir),
     }
 
 
 @torch.no_grad()
-def start_abs_q(cfg: TrainConfig, checkpoint: Path) -> float:
+def _start_abs_q(cfg: TrainConfig, checkpoint: Path) -> float:
     """Mean over the 9 start cells and the goals of ``cfg.env.goals`` of ``max_a |Q(s, a)|``.
 
     Axes only (``nan`` elsewhere): the value scale a greedy policy sees where every

@@ -9,7 +9,10 @@ overrides given on the command line), then, on the trained checkpoint:
   greedy policy: take ``a``, then follow the greedy policy, discounted with the loss's
   gamma, until the goal (the time limit is not observed, so the TD fixed point ignores
   it: a 600-step horizon, gamma^600 = 0.0024), and the same with the 25-step limit (what an episode pays);
-* the action the model prefers at each start cell vs. the optimal action.
+* the action the model prefers at each start cell vs. the optimal action;
+* over the whole 17 x 17 arena, by region (start block, 1-2 steps from the goal, all
+  cells): the reward model's error ``|r_hat(s) - r(s)|``, how often the greedy action
+  is optimal, the spread of Q over the actions and ``max_a Q``.
 
     OMP_NUM_THREADS=1 python docs/results/axes/hover_diagnosis.py --out /tmp/h0 \\
         env.variant=easy seed=0 collector.total_frames=300000
@@ -142,6 +145,7 @@ def diagnose(cfg: TrainConfig, checkpoint: Path, horizon: int = 600) -> dict:
             "greedy_action_origin": AxesEnv.ACTIONS[int(qm[4].argmax())],
             "optimal_action_origin": AxesEnv.ACTIONS[int(best[4])],
         }
+    out["by_region"] = _regions(cfg, model)
     m = statistics.fmean
     out.update(
         goal_reached=m(reached),
@@ -155,6 +159,37 @@ def diagnose(cfg: TrainConfig, checkpoint: Path, horizon: int = 600) -> dict:
         mean_abs_q_error_vs_true=m(q_err),
     )
     return out
+
+
+@torch.no_grad()
+def _regions(cfg: TrainConfig, model, w: int = 8) -> dict:
+    axis = torch.arange(-w, w + 1)
+    cells = torch.stack(torch.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)
+    env = builders.make_env(cfg.env, num_envs=len(cells), seed=0)
+    goals = env.train_goal_ids if cfg.env.goals == "train" else env.test_goal_ids
+    acc: dict = {}
+    for g in goals.tolist():
+        td = _state(env, cells, g)
+        true_r = -(td["position"] - env.goal_positions[g]).norm(dim=-1)
+        pred_r = model.reward(model.features(td["observation"]), cfg.model.beta)
+        q = model(td.clone())["action_value"]
+        opt = env.optimal_action(td).long().argmax(-1)
+        manhattan = (cells - (env.goal_positions[g] / env.step_size).round()).abs().sum(-1)
+        regions = {
+            "start_block": cells.abs().amax(-1) <= 1,
+            "1-2_steps_from_goal": (manhattan > 0) & (manhattan <= 2),
+            "all_cells": manhattan >= 0,
+        }
+        for name, m in regions.items():
+            row = acc.setdefault(name, {k: [] for k in ("reward_err", "greedy_opt", "spread", "q")})
+            row["reward_err"].append((pred_r - true_r)[m].abs().mean().item())
+            row["greedy_opt"].append((q.argmax(-1) == opt)[m].float().mean().item())
+            row["spread"].append((q.amax(-1) - q.amin(-1))[m].mean().item())
+            row["q"].append(q.amax(-1)[m].mean().item())
+    return {
+        name: {k: round(statistics.fmean(v), 4) for k, v in row.items()}
+        for name, row in acc.items()
+    }
 
 
 def main() -> None:
@@ -178,7 +213,9 @@ def main() -> None:
         train = json.loads((out / "summary.json").read_text())
     report = {"overrides": args.overrides, "train": train, **diagnose(cfg, out / "checkpoint.pt")}
     (out / "diagnosis.json").write_text(json.dumps(report, indent=2))
-    print(json.dumps({k: v for k, v in report.items() if k != "per_goal"}))
+    print(json.dumps({k: v for k, v in report.items() if k not in ("per_goal", "by_region")}))
+    for name, row in report["by_region"].items():
+        print(name, json.dumps(row))
     for g, v in report["per_goal"].items():
         print(g, json.dumps(v))
 
