@@ -26,7 +26,9 @@ def _rollout(cfg: EnvConfig, steps: int = 40):
     moved = r["next", "position"] - r["position"]
     flipped = ~torch.isclose(moved, intended, atol=1e-4).all(-1)
     column = torch.round(r["position"][..., 0] / env.step_size).long()
-    return env, flipped, column
+    # a chosen move into the arena's wall does not move the agent: leave those out
+    free = (r["position"] + intended).abs().amax(-1) < env.arena_half_width + 1e-4
+    return env, flipped[free], column[free]
 
 
 @pytest.mark.parametrize("prob", [0.5, 0.2])
