@@ -74,7 +74,7 @@ def test_multitask_train_run_shapes(trained):
 def test_multitask_train_resume_matches_uninterrupted_run(tmp_path, trained, monkeypatch):
     _dies_after(monkeypatch, 5)  # dies at frame 640; the checkpoint is at 512
     with pytest.raises(KeyboardInterrupt):
-        run(_cfg(tmp_path, resume=True))
+        run(_cfg(tmp_path))  # a new run; the second call resumes it
     monkeypatch.undo()
     got = run(_cfg(tmp_path, resume=True))
     assert got.score == trained.score and got.eval_score == trained.eval_score
@@ -101,7 +101,7 @@ def test_transfer_adds_test_rows_acts_with_gpi_and_resumes(tmp_path, trained, mo
 
     _dies_after(monkeypatch, 4)
     with pytest.raises(KeyboardInterrupt):
-        run(_cfg(tmp_path / "run", resume=True, **overrides))
+        run(_cfg(tmp_path / "run", **overrides))  # a new run; the second call resumes it
     monkeypatch.undo()
     got = run(_cfg(tmp_path / "run", resume=True, **overrides))
     assert got.score == ref.score and got.eval_score == ref.eval_score
