@@ -100,7 +100,7 @@ def _crash_and_resume(tmp_path: Path, monkeypatch, backend: str) -> None:
 
     monkeypatch.setattr(builders, "make_replay_buffer", dies_at_batch_7)
     with pytest.raises(KeyboardInterrupt):
-        run(_cfg(tmp_path / "run", backend, resume=True))
+        run(_cfg(tmp_path / "run", backend))  # a new run; the second call resumes it
     saved = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
     assert saved["frames"] == 256 and saved["updates"] == 2 * 3
     before = _rows(tmp_path / "run" / "metrics.csv")
