@@ -6,6 +6,8 @@
   frames of 84x84, i.e. a ``(12, 84, 84)`` float observation).
 * :class:`DoomStackEnv`: the same observation built inside the env (no TorchRL
   transforms, 1.6-2x the steps/s; ``make_doom_env(fast=True)``).
+* :class:`DoomBatchEnv`: several ``DoomStackEnv`` games stepped in one ``_step``
+  (batch size ``[num_envs]``; TorchRL's per-step cost paid once for all games).
 * :func:`generate_four_rooms_wad`, :func:`four_rooms_layout`: the scenario generator.
 * :class:`TorchResize`: a torchvision-free resize transform.
 * :mod:`~torchrl_sosf.envs.doom.wad`: WAD checks before ViZDoom sees a file (header,
@@ -14,6 +16,7 @@
   group, dies with its parent, scratch files out of the working directory).
 """
 
+from torchrl_sosf.envs.doom.batched import DoomBatchEnv
 from torchrl_sosf.envs.doom.env import ACTIONS, DoomEnv
 from torchrl_sosf.envs.doom.factory import make_doom_env
 from torchrl_sosf.envs.doom.scenario import (
@@ -35,6 +38,7 @@ __all__ = [
     "ACTIONS",
     "DoomEnv",
     "DoomStackEnv",
+    "DoomBatchEnv",
     "make_doom_env",
     "TorchResize",
     "GOAL_CLASS",

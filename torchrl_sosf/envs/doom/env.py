@@ -761,6 +761,10 @@ class DoomEnv(EnvBase):
                 index = action.tolist().index(1)  # bool, int or float one-hot
             except ValueError:
                 index = int(action.float().argmax())
+        return self._play(index)
+
+    def _play(self, index: int):
+        """Plays action number ``index``: ``(frame, variables, reward, terminated)``."""
         game = self.game
         if self._ep["over"]:
             raise RuntimeError("step() after the episode ended: call reset() first")

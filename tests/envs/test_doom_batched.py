@@ -1,0 +1,146 @@
+"""DoomBatchEnv: several ViZDoom games in one env, against separate DoomStackEnv games."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+pytest.importorskip("vizdoom", reason="needs the doom extra")
+
+from torchrl.envs import EnvBase  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+from torchrl_sosf.envs.doom import DoomBatchEnv, DoomStackEnv  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path_factory.getbasetemp() / "doom"))
+
+
+def _goal_in_front(game) -> None:
+    """Puts game's agent in room 0 facing a fresh goal 60 units ahead: its next step
+    forward reaches the goal (+50, terminated)."""
+    cx, cy = game.layout.rooms[0].rect.center
+    game.place_agent(cx, cy, angle=0.0)
+    game.place_goal(cx + 60, cy)
+
+
+def _run(games, actions, goal_at: dict[int, int], step):
+    """Steps ``games`` (a list of the games behind ``step``) through ``actions``
+    ``(T, N)``; before step ``t`` of ``goal_at = {t: i}`` game ``i`` gets the goal."""
+    out = []
+    for t in range(actions.shape[0]):
+        if t in goal_at:
+            _goal_in_front(games[goal_at[t]])
+        out.append(step(t))
+    return torch.stack(out)
+
+
+@pytest.mark.parametrize(
+    "dtype, mode", [(torch.uint8, "bilinear"), (torch.float32, "bilinear"), (torch.uint8, "nearest")]
+)
+def test_batch_equals_separate_games(dtype, mode):
+    """A seeded rollout of DoomBatchEnv(3) equals 3 DoomStackEnv(seed + i) rollouts bit for
+    bit: truncations (max_steps 9), a goal in game 1 at step 5 and in game 2 at step 14
+    (so the games reset at different steps: partial "_reset" masks), random actions."""
+    n, seed, T = 3, 11, 24
+    kw = dict(max_steps=9, pixels_dtype=dtype, resize_mode=mode)
+    g = torch.Generator().manual_seed(0)
+    idx = torch.multinomial(torch.tensor([4.0, 1, 1, 1]), T * n, True, generator=g).view(T, n)
+    goal_at = {4: 1, 13: 2}
+    for t, i in goal_at.items():  # two steps forward into the goal (the second reaches it)
+        idx[t : t + 2, i] = 0
+    actions = torch.nn.functional.one_hot(idx, 4).bool()
+    batch = DoomBatchEnv(n, seed=seed, **kw)
+    singles = [DoomStackEnv(seed=seed + i, **kw) for i in range(n)]
+    try:
+        for name in ("full_observation_spec", "full_state_spec", "full_action_spec"):
+            assert getattr(batch, name) == getattr(singles[0], name).expand(n), name
+        td_b = batch.reset()
+        tds = [s.reset() for s in singles]
+        assert torch.equal(td_b["pixels"], torch.stack([t["pixels"] for t in tds]))
+
+        def step_batch(t):
+            nonlocal td_b
+            td_b["action"] = actions[t]
+            full, td_b = batch.step_and_maybe_reset(td_b)
+            return full.clone()
+
+        def step_singles(t):
+            fulls = []
+            for i, s in enumerate(singles):
+                tds[i]["action"] = actions[t, i]
+                full, tds[i] = s.step_and_maybe_reset(tds[i])
+                fulls.append(full.clone())
+            return torch.stack(fulls)
+
+        a = _run(batch.games, actions, goal_at, step_batch).transpose(0, 1)  # [N, T]
+        b = _run(singles, actions, goal_at, step_singles).transpose(0, 1)
+        assert set(a.keys(True, True)) == set(b.keys(True, True))
+        for key in b.keys(True, True):
+            assert a[key].dtype == b[key].dtype, key
+            assert torch.equal(a[key], b[key]), key  # bit for bit
+        term = a["next", "terminated"].squeeze(-1)
+        # the goals ended game 1 and game 2 at different steps; game 0 only truncated
+        assert term[1, 5] and term[2, 14] and term.sum() == 2
+        assert a["next", "episode_reward"][1, 5].item() > 49
+        assert a["next", "truncated"][0].sum() == T // 9
+        assert torch.unique(a["next", "pixels"]).numel() > 20  # real images
+    finally:
+        batch.close()
+        for s in singles:
+            s.close()
+
+
+def test_batch_specs_seed_collector_and_reset_mask():
+    from torchrl.collectors import Collector
+
+    env = DoomBatchEnv(2, seed=3, max_steps=4, pixels_dtype=torch.uint8)
+    try:
+        check_env_specs(env)
+        # set_seed(s) re-seeds game i with s + i: the same spawns as a fresh env
+        env.set_seed(3)
+        first = env.reset()["position"]
+        env.set_seed(3)
+        assert torch.equal(env.reset()["position"], first)
+        assert not torch.equal(first[0], first[1])  # each game its own seed
+        # a partial reset starts a new episode only where "_reset" is set
+        td = env.reset()
+        td["action"] = torch.nn.functional.one_hot(torch.tensor([0, 0]), 4).bool()
+        td = env.step(td)["next"]
+        td["_reset"] = torch.tensor([[False], [True]])
+        out = env.reset(td)
+        assert out["step_count"].squeeze(-1).tolist() == [1, 0]
+        # a stock TorchRL collector: 2 games x 6 steps, truncated at 4, then reset
+        collector = Collector(env, None, frames_per_batch=12, total_frames=12)
+        data = next(iter(collector))
+        assert data.batch_size == (2, 6)
+        assert data["next", "step_count"].squeeze(-1).tolist()[0] == [1, 2, 3, 4, 1, 2]
+        collector.shutdown(close_env=False)
+    finally:
+        env.close()
+
+
+def test_batch_proc_data_is_noop_and_errors():
+    env = DoomBatchEnv(2, seed=5, reward_sum=False)
+    try:
+        outs = [env._reset(None)]
+        td = outs[0].clone()
+        td["action"] = torch.nn.functional.one_hot(torch.tensor([1, 2]), 4).bool()
+        outs.append(env._step(td))
+        for out in outs:
+            ref = out.clone()
+            EnvBase._complete_done(env.full_done_spec, ref)
+            assert set(ref.keys()) == set(out.keys()) and (ref == out).all()
+        with pytest.raises(KeyError, match="step_count"):
+            env._step(td.exclude("step_count"))
+    finally:
+        env.close()
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="num_envs must be an int >= 1"):
+            DoomBatchEnv(bad)
+    with pytest.raises(ValueError, match="max_steps"):
+        DoomBatchEnv(2, max_steps=0)

@@ -1,0 +1,255 @@
+"""``DoomBatchEnv``: several ViZDoom games stepped in one ``EnvBase._step``.
+
+TorchRL's per-step machinery (``EnvBase.step``, ``step_mdp``, ``maybe_reset``, the
+TensorDict of the output) costs about as much as one engine step, whatever the batch
+size. A :class:`~torchrl.envs.SerialEnv` of ``N`` games pays it ``N + 1`` times per
+step; this env pays it once: its ``_step`` plays the ``N`` games one after the other,
+resizes their ``N`` frames in one kernel call and writes one batched TensorDict.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+
+from torchrl_sosf._compat import new_tensordict
+from torchrl_sosf.envs.complete_output import CompleteOutputMixin
+from torchrl_sosf.envs.doom.stacked import DoomStackEnv
+
+__all__ = ["DoomBatchEnv"]
+
+
+class DoomBatchEnv(CompleteOutputMixin, EnvBase):
+    """``num_envs`` :class:`DoomStackEnv` games as one env of batch size ``[num_envs]``.
+
+    Game ``i`` is a ``DoomStackEnv(scenario, seed=seed + i, **kwargs)``: the same
+    observations (``"pixels"``, ``"position"``), reward, done flags, ``"step_count"``
+    and ``"episode_reward"`` as that env, stacked along a leading batch dimension
+    (tested: a seeded rollout equals ``num_envs`` separate ``DoomStackEnv`` rollouts
+    bit for bit, resets included). The specs are game 0's, expanded to the batch.
+
+    A step plays every game's action (``make_action``), then resizes the ``num_envs``
+    new frames in one call of the kernel ``DoomStackEnv`` uses (bilinear +
+    antialias; other ``resize_mode`` values resize each game with its own env) and
+    writes one TensorDict. The frame stacks live in one buffer of
+    ``num_envs x 2 * frame_stack`` slots (the scheme of ``DoomStackEnv``, with one
+    slot pointer for all games), so the observation is one copy per step.
+
+    Resets follow TorchRL's batched contract: ``reset()`` starts a new episode in
+    every game; ``reset(td)`` with a ``"_reset"`` mask of shape ``[num_envs, 1]``
+    only in the games it marks (what ``step_and_maybe_reset``, ``rollout`` and the
+    collectors send when some games end). The entries of the games not reset are
+    ignored by TorchRL (``_update_during_reset`` keeps their current values).
+
+    A ``step`` on a game whose episode is over raises ``RuntimeError`` (as
+    ``DoomEnv``). ``close()`` closes every game.
+
+    Args:
+        num_envs (int): games in the batch, >= 1.
+        scenario: see :class:`~torchrl_sosf.envs.doom.DoomEnv`.
+
+    Keyword Args:
+        seed (int, optional): game ``i`` is seeded with ``seed + i``; ``set_seed(s)``
+            re-seeds game ``i`` with ``s + i``. Default: drawn from torch's RNG.
+        device: device of the outputs (the games run on the CPU). Default ``"cpu"``.
+        **kwargs: the other :class:`DoomStackEnv` arguments (``max_steps``,
+            ``frame_stack``, ``size``, ``pixels_dtype``, ...), the same for every game.
+
+    Examples:
+        >>> import torch
+        >>> env = DoomBatchEnv(2, seed=0, max_steps=5, pixels_dtype=torch.uint8)
+        >>> env.batch_size, env.reset()["pixels"].shape
+        (torch.Size([2]), torch.Size([2, 12, 84, 84]))
+        >>> td = env.rollout(6, break_when_any_done=False)  # truncated at 5, then reset
+        >>> td["next", "step_count"].squeeze(-1).tolist()
+        [[1, 2, 3, 4, 5, 1], [1, 2, 3, 4, 5, 1]]
+        >>> env.close()
+    """
+
+    batch_locked = True
+    _has_frame_skip = True
+
+    def __init__(
+        self,
+        num_envs: int,
+        scenario="four_rooms",
+        *,
+        seed: int | None = None,
+        device: torch.device | str = "cpu",
+        **kwargs,
+    ):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1; got {num_envs!r}")
+        if "device" in kwargs:  # pragma: no cover - caught by the signature
+            raise ValueError("device is the batch's, not the games'")
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item()) % (2**62)
+        games: list[DoomStackEnv] = []
+        try:
+            for i in range(num_envs):
+                games.append(DoomStackEnv(scenario, seed=seed + i, **kwargs))
+        except BaseException:
+            for g in games:
+                g.close()
+            raise
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.__dict__["games"] = games  # a plain list: kept out of EnvBase's attributes
+        g = games[0]
+        self.num_envs = num_envs
+        self.max_steps, self.frame_stack = g.max_steps, g.frame_stack
+        self.pixels_dtype, self.reward_sum = g.pixels_dtype, g.reward_sum
+        self.return_position = g.return_position
+        self.categorical_action_encoding = g.categorical_action_encoding
+        shape = self.batch_size
+        self.full_observation_spec = g.full_observation_spec.expand(shape).clone().to(device)
+        self.full_action_spec = g.full_action_spec.expand(shape).clone().to(device)
+        self.full_reward_spec = g.full_reward_spec.expand(shape).clone().to(device)
+        self.full_done_spec = g.full_done_spec.expand(shape).clone().to(device)
+        self.full_state_spec = g.full_state_spec.expand(shape).clone().to(device)
+        r = g._resize
+        n = g.frame_stack
+        self._hw = (r.h, r.w)
+        # the raw frames of the batch (channels last, as ViZDoom gives them) ...
+        self._raw = torch.zeros(num_envs, g.height, g.width, 3, dtype=torch.uint8)
+        self._raw_np = self._raw.numpy()
+        # ... their resized copies, and the stacks: 2 * frame_stack slots per game
+        self._small = torch.zeros(num_envs, 3, r.h, r.w, dtype=torch.uint8)
+        self._frames = torch.zeros(num_envs, 2 * n, 3, r.h, r.w, dtype=torch.uint8)
+        self._slot = [0]  # newest frame's slot, the same for every game
+        self._position = np.zeros((num_envs, 3), dtype=np.float32)
+        self.set_seed(seed)
+
+    # ---- frames ----------------------------------------------------------------
+    def _resize_into(self, index: list[int]) -> torch.Tensor:
+        """Resizes the raw frames of the games ``index``: ``uint8 (len(index), 3, h, w)``."""
+        g = self.games[0]
+        if g._direct:  # DoomStackEnv's kernel, on the same channels-last views, batched
+            src = self._raw if len(index) == self.num_envs else self._raw[index]
+            out = self._small if len(index) == self.num_envs else self._small[: len(index)]
+            torch.ops.aten._upsample_bilinear2d_aa.out(
+                src.permute(0, 3, 1, 2), list(self._hw), False, None, None, out=out
+            )
+            return out
+        # other modes: each game's own resize (its DoomStackEnv path), frame by frame
+        out = self._small[: len(index)]
+        for j, i in enumerate(index):
+            game = self.games[i]
+            game._push(self._raw_np[i], fill=True)
+            out[j].copy_(game._frames[0])
+        return out
+
+    def _window(self) -> torch.Tensor:
+        """Every game's stack, oldest frame first: ``(num_envs, 3 * frame_stack, h, w)``."""
+        n, k = self.frame_stack, self._slot[0]
+        window = self._frames[:, k + 1 : k + 1 + n].reshape(self.num_envs, -1, *self._hw)
+        if self.pixels_dtype == torch.uint8:
+            return window.clone(memory_format=torch.contiguous_format)
+        return window.div(255)
+
+    def _finish(self, out: dict) -> TensorDictBase:
+        td = new_tensordict(out, batch_size=self.batch_size, device=torch.device("cpu"))
+        if self.device.type != "cpu":
+            td = td.to(self.device, non_blocking=True)
+        return td
+
+    # ---- reset / step ------------------------------------------------------------
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None:
+            index = list(range(self.num_envs))
+        else:
+            index = mask.reshape(self.num_envs, -1).any(-1).nonzero().squeeze(-1).tolist()
+        for i in index:
+            frame, variables = self.games[i]._new_episode()
+            self._raw_np[i] = frame
+            self._position[i] = variables[:3]
+        if index:
+            small = self._resize_into(index)
+            sel = torch.as_tensor(index)
+            self._frames[sel] = small.unsqueeze(1).expand(-1, 2 * self.frame_stack, -1, -1, -1)
+        b = self.num_envs
+        count = None if tensordict is None else tensordict.get("step_count", None)
+        count = torch.zeros(b, 1, dtype=torch.int64) if count is None else count.cpu().clone()
+        count[index] = 0
+        out = {"pixels": self._window()}
+        if self.return_position:
+            out["position"] = torch.from_numpy(self._position.copy())
+        false = torch.zeros(b, 1, dtype=torch.bool)
+        out.update(done=false, terminated=false.clone(), truncated=false.clone())
+        out["step_count"] = count
+        if self.reward_sum:
+            total = None if tensordict is None else tensordict.get("episode_reward", None)
+            total = torch.zeros(b, 1) if total is None else total.cpu().clone()
+            total[index] = 0.0
+            out["episode_reward"] = total
+        return self._finish(out)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        if self.categorical_action_encoding:
+            indices = action.reshape(self.num_envs).tolist()
+        else:
+            indices = [_one_hot_index(row) for row in action.tolist()]
+        count = tensordict.get("step_count", None)
+        if count is None:  # as DoomStackEnv
+            raise KeyError("DoomBatchEnv.step needs 'step_count' in its input (see state_spec)")
+        b = self.num_envs
+        rewards = np.empty((b, 1), dtype=np.float32)
+        terminated = np.empty((b, 1), dtype=np.bool_)
+        for i, game in enumerate(self.games):
+            frame, variables, reward, term = game._play(int(indices[i]))
+            self._raw_np[i] = frame
+            self._position[i] = variables[:3]
+            rewards[i, 0] = reward
+            terminated[i, 0] = term
+        small = self._resize_into(list(range(b)))
+        n = self.frame_stack
+        k = (self._slot[0] + 1) % n
+        self._slot[0] = k
+        self._frames[:, k].copy_(small)
+        self._frames[:, k + n].copy_(small)
+        out = {"pixels": self._window()}
+        if self.return_position:
+            out["position"] = torch.from_numpy(self._position.copy())
+        count = count.cpu() + 1
+        truncated = count >= self.max_steps
+        term = torch.from_numpy(terminated)
+        reward = torch.from_numpy(rewards)
+        out.update(reward=reward, done=term | truncated, terminated=term, truncated=truncated)
+        out["step_count"] = count
+        if self.reward_sum:
+            total = tensordict.get("episode_reward", None)
+            total = torch.zeros(b, 1) if total is None else total.cpu()
+            out["episode_reward"] = total + reward  # float32 + float32, as RewardSum
+        return self._finish(out)
+
+    # ---- seeding, closing ------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item()) % (2**62)
+        for i, game in enumerate(self.games):
+            game._set_seed(seed + i)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        errors = []
+        for game in self.__dict__.get("games", ()):
+            try:
+                game.close(raise_if_closed=False)
+            except Exception as err:  # close the others anyway
+                errors.append(err)
+        super().close(raise_if_closed=raise_if_closed)
+        if errors:
+            raise errors[0]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(num_envs={self.num_envs}, game={self.games[0]!r})"
+
+
+def _one_hot_index(row: list) -> int:
+    """The action of a one-hot row, as :class:`DoomEnv` reads it (first 1, else argmax)."""
+    try:
+        return row.index(1)
+    except ValueError:
+        return int(np.argmax(row))
