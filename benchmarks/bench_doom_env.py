@@ -2,8 +2,9 @@
 
 Usage::
 
-    python benchmarks/bench_doom_env.py                 # 2000 steps x 3 rounds
+    python benchmarks/bench_doom_env.py                 # both parts: one game, then 8 games
     python benchmarks/bench_doom_env.py --cpu 0         # pin the process (and ViZDoom) to CPU 0
+    python benchmarks/bench_doom_env.py --only batch --num-envs 8 --batch-steps 400 --repeats 5
 
 Every variant plays the same generated four-room map at the same resolution
 (160x120 RGB, action repeat 5, random actions) and the variants take turns, round
@@ -23,6 +24,23 @@ after round (A/B/A/B), so a noisy shared machine hits them alike:
 * the last, with ``resize_mode="nearest"`` (a gather instead of the bilinear
   kernel), gives another image: it is there to show what the resize costs.
 
+**Batched part** (``--num-envs N`` games, ``--only batch`` runs it alone): agent
+steps/s (``N`` x steps / wall time) of
+
+* ``raw N games, same task``: a plain loop over the ``N`` games of the batched env,
+  ``make_action`` + ``get_state().screen_buffer`` each, and at an episode end the
+  task's own new episode (random agent and goal spawns, ``DoomEnv._new_episode``, no
+  TorchRL); each round starts from freshly spawned episodes. The baseline: the
+  engines render the same kind of scenes as in the env (an agent in a room, the goal
+  item somewhere) and do the same resets;
+* ``raw N games, map start``: the same loop started with ``new_episode()`` only (the
+  map's own player start, no goal item, as the one-game ``raw`` above); it renders
+  cheaper scenes, so it is faster than the task itself;
+* ``DoomBatchEnv(N, pixels_dtype=torch.uint8)``: ``step_and_maybe_reset`` in a loop,
+  observations ``(N, 12, 84, 84)``;
+* ``SerialEnv(N, DoomStackEnv)``: TorchRL's own batching of ``N`` one-game envs (what
+  ``env.num_envs > 1`` built before ``DoomBatchEnv``).
+
 Reported: steps/s (best and median round), the ratio to ``raw`` (of the best rounds,
 and the median of the per-round ratios), CPU time per step of this process and of the
 ViZDoom process (from /proc), which is less sensitive to other load than wall time,
@@ -32,6 +50,7 @@ and the load average before and after.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import sys
@@ -65,9 +84,141 @@ def main(argv=None) -> int:
     parser.add_argument("--resolution", default="160x120")
     parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU (with ViZDoom)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--num-envs", type=int, default=8, help="games of the batched part")
+    parser.add_argument("--batch-steps", type=int, default=300, help="batched steps per round")
+    parser.add_argument("--only", choices=("all", "single", "batch"), default="all")
     args = parser.parse_args(argv)
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})  # ViZDoom's process inherits it
+    if args.only in ("all", "single"):
+        single(args)
+    if args.only in ("all", "batch"):
+        batch(args)
+    return 0
+
+
+def _table(rates: dict, cpu: dict, raw_name: str, unit: str = "steps/s") -> None:
+    raw_best = max(rates[raw_name])
+
+    def paired(name):  # median over rounds of (variant / raw of the same round)
+        return statistics.median(a / b for a, b in zip(rates[name], rates[raw_name]))
+
+    print(
+        f"| variant | {unit} best | {unit} median | vs raw (best) | vs raw (per round) "
+        "| per-round ratios | python CPU us/step |"
+    )
+    print("|---|---:|---:|---:|---:|---|---:|")
+    for name in rates:
+        py = statistics.median(cpu[name])
+        rounds = " ".join(f"{a / b:.2f}" for a, b in zip(rates[name], rates[raw_name]))
+        print(
+            f"| {name} | {max(rates[name]):,.0f} | {statistics.median(rates[name]):,.0f} | "
+            f"{max(rates[name]) / raw_best:.2f}x | {paired(name):.2f}x | {rounds} | {py:.0f} |"
+        )
+
+
+def batch(args) -> None:
+    """The batched part: N raw games in a loop against DoomBatchEnv(N) and SerialEnv(N)."""
+    import numpy as np
+    import torch
+    import torch.nn.functional as F
+    from torchrl.envs import SerialEnv
+
+    from torchrl_sosf.envs.doom import DoomBatchEnv, DoomStackEnv
+
+    torch.set_num_threads(1)
+    n, steps = args.num_envs, args.batch_steps
+    w, h = (int(v) for v in args.resolution.lower().split("x"))
+    kw = dict(screen_resolution=(w, h), pixels_dtype=torch.uint8)
+    load_before = os.getloadavg()
+    env = DoomBatchEnv(n, seed=args.seed, **kw)
+    serial = SerialEnv(
+        n,
+        [functools.partial(DoomStackEnv, seed=args.seed + 100 + i, **kw) for i in range(n)],
+    )
+    serial.reset()
+    games = env.games
+    buttons = games[0]._actions
+    rng = np.random.default_rng(args.seed)
+    idx = rng.integers(0, 4, size=(steps, n))
+    one_hot = F.one_hot(torch.as_tensor(idx), 4).bool()
+
+    def raw(task: bool):
+        def prepare():
+            for g in games:
+                g._new_episode() if task else g.game.new_episode()
+
+        def run():
+            for k in range(steps):
+                for i, g in enumerate(games):
+                    game = g.game
+                    game.make_action(buttons[idx[k, i]], 5)
+                    if game.is_episode_finished():
+                        g._new_episode() if task else game.new_episode()
+                    game.get_state().screen_buffer  # noqa: B018
+
+        return prepare, run
+
+    def loop(e):
+        state = {}
+
+        def prepare():
+            state["td"] = e.reset()
+
+        def run():
+            td = state["td"]
+            for k in range(steps):
+                td.set("action", one_hot[k])
+                _, td = e.step_and_maybe_reset(td)
+
+        return prepare, run
+
+    variants = {
+        f"raw {n} games, same task (baseline)": raw(True),
+        f"raw {n} games, map start": raw(False),
+        f"DoomBatchEnv({n}, pixels_dtype=torch.uint8)": loop(env),
+        f"SerialEnv({n}, DoomStackEnv(pixels_dtype=torch.uint8))": loop(serial),
+    }
+    for prepare, run in variants.values():  # warm-up
+        prepare()
+        run()
+    rates = {name: [] for name in variants}
+    cpu = {name: [] for name in variants}
+    loads = []
+    for _ in range(args.repeats):
+        for name, (prepare, run) in variants.items():
+            prepare()
+            c0, t0 = time.process_time(), time.perf_counter()
+            run()
+            dt = time.perf_counter() - t0
+            cpu[name].append((time.process_time() - c0) / (n * steps) * 1e6)
+            rates[name].append(n * steps / dt)
+        loads.append(os.getloadavg()[0])
+    load_after = os.getloadavg()
+    print(
+        f"Doom batched env benchmark: {n} games, {args.resolution} RGB, action repeat 5, "
+        f"{steps} batched steps ({n * steps} agent steps) x {args.repeats} rounds, torch "
+        f"threads 1, cpu pin {args.cpu}, {os.cpu_count()} CPUs, load average (1, 5, 15 min) "
+        f"before {load_before[0]:.1f} {load_before[1]:.1f} {load_before[2]:.1f}, after "
+        f"{load_after[0]:.1f} {load_after[1]:.1f} {load_after[2]:.1f}; 1-min load after each "
+        f"round: {' '.join(f'{v:.1f}' for v in loads)}"
+    )
+    print()
+    _table(rates, cpu, next(iter(rates)), unit="agent steps/s")
+    print()
+    base = next(iter(rates))
+    name = list(rates)[2]
+    med = statistics.median(a / b for a, b in zip(rates[name], rates[base]))
+    print(
+        f"{name} / {base}: {med:.2f}x (median of the per-round ratios); "
+        f"target >= 0.7x: {'met' if med >= 0.7 else 'NOT met'}"
+    )
+    env.close()
+    serial.close()
+
+
+def single(args) -> None:
+    """The one-game part: raw make_action against DoomEnv and the two pixel pipelines."""
 
     import numpy as np
     import torch
@@ -194,7 +345,6 @@ def main(argv=None) -> int:
         )
     for env in (base, full, fullu, fast, fastu, near):
         env.close()
-    return 0
 
 
 if __name__ == "__main__":

@@ -40,7 +40,8 @@ def _run(games, actions, goal_at: dict[int, int], step):
 
 
 @pytest.mark.parametrize(
-    "dtype, mode", [(torch.uint8, "bilinear"), (torch.float32, "bilinear"), (torch.uint8, "nearest")]
+    "dtype, mode",
+    [(torch.uint8, "bilinear"), (torch.float32, "bilinear"), (torch.uint8, "nearest")],
 )
 def test_batch_equals_separate_games(dtype, mode):
     """A seeded rollout of DoomBatchEnv(3) equals 3 DoomStackEnv(seed + i) rollouts bit for

@@ -123,3 +123,23 @@ def test_bench_doom_learner_runs(tmp_path):
         tmp_path=tmp_path,
     )
     assert "| cpu | second_order z=32 z_factor=2 | 369,772 | 32 | joint |" in out
+
+
+def test_builder_batches_games_in_one_env(monkeypatch, tmp_path):
+    """env.num_envs > 1: one DoomBatchEnv (game i seeded seed + i) inside a RestartingEnv."""
+    from torchrl_sosf.envs import RestartingEnv
+    from torchrl_sosf.envs.doom import DoomBatchEnv, DoomStackEnv
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.config import EnvConfig
+
+    monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
+    env = builders.make_env(EnvConfig(name="doom", num_envs=2, max_steps=7), seed=3)
+    single = DoomStackEnv(seed=4, max_steps=7, pixels_dtype=torch.uint8)
+    try:
+        assert isinstance(env, RestartingEnv) and isinstance(env.base_env, DoomBatchEnv)
+        assert env.batch_size == (2,) and env.base_env.max_steps == 7
+        # game 1 of the batch is the one-game env seeded seed + 1
+        assert torch.equal(env.reset()["pixels"][1], single.reset()["pixels"])
+    finally:
+        env.close()
+        single.close()

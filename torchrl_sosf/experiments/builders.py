@@ -130,16 +130,19 @@ def _restarting(cfg: EnvConfig, factory) -> EnvBase:
 def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> EnvBase:
     """``make_doom_env`` (uint8 pixels ``(12, 84, 84)``, ``max_steps`` per episode).
 
-    One env is returned as is; ``num_envs > 1`` copies run in a ``SerialEnv`` (or a
-    ``ParallelEnv`` with ``cfg.parallel``), each with its own seed ``seed + i``.
+    One env is returned as is; ``num_envs > 1`` games run in one
+    :class:`~torchrl_sosf.envs.doom.DoomBatchEnv` (stepped one after the other in one
+    ``_step``: the same observations, TorchRL's per-step cost paid once), or in a
+    ``ParallelEnv`` (one process per game) with ``cfg.parallel``; game ``i`` is seeded
+    ``seed + i``. A crashed game restarts the batch (``RestartingEnv``).
     The pixels stay ``uint8``: the pixel encoder divides by 255 and the replay
     buffer's :class:`PixelReplayTransform` converts sampled batches to float.
     """
     import functools
 
-    from torchrl.envs import ParallelEnv, SerialEnv
+    from torchrl.envs import ParallelEnv
 
-    from torchrl_sosf.envs.doom import make_doom_env
+    from torchrl_sosf.envs.doom import DoomBatchEnv, make_doom_env
 
     regions = cfg.spawn_regions
     scenario = dict(  # the scenario options (docs/envs/doom.md, "Bring your own map")
@@ -172,9 +175,19 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
 
     if num_envs == 1:
         return factory(0, device)()
-    # the games run on CPU; the batched env moves their outputs to `device`
-    batched = ParallelEnv if cfg.parallel else SerialEnv
-    return batched(num_envs, [factory(i, None) for i in range(num_envs)], device=device)
+    if not cfg.parallel:  # the games run on CPU; the env moves their outputs to `device`
+        batch = functools.partial(
+            DoomBatchEnv,
+            num_envs,
+            cfg.scenario,
+            **scenario,
+            max_steps=cfg.max_steps,
+            pixels_dtype=torch.uint8,
+            seed=seed,
+            **({} if device is None else {"device": device}),
+        )
+        return _restarting(cfg, batch)
+    return ParallelEnv(num_envs, [factory(i, None) for i in range(num_envs)], device=device)
 
 
 def _observation_dim(env: EnvBase, key: str = "observation") -> int:

@@ -264,7 +264,7 @@ class EnvConfig:
     num_envs: int = setting(64, "batch size of the (natively batched) env", low=1)
     max_steps: int = setting(25, "episode time limit (Axes: 25, Reacher: 150)", low=1)
     parallel: bool = setting(
-        False, "doom with num_envs > 1: ParallelEnv (one process each) instead of SerialEnv"
+        False, "doom with num_envs > 1: ParallelEnv (one process each) instead of DoomBatchEnv"
     )
     random_region: Optional[str] = setting(
         None, "Axes only: the half-random region (Section 4.5)", choices=RANDOM_REGIONS
