@@ -5,13 +5,19 @@ Usage::
     python benchmarks/bench_doom_learner.py                          # both presets, CPU, 1 thread
     python benchmarks/bench_doom_learner.py --presets cpu --updates 20
     python benchmarks/bench_doom_learner.py --presets paper --device cuda --batch-size 32
+    python benchmarks/bench_doom_learner.py --presets cpu --rounds 5 \
+        --variants "" "model.channels_last=true" "model.reconstruction=false"
 
 Each preset's config is composed as ``train_doom.py`` composes it (``preset=...``
 plus any ``--override``), so the model, loss, optimiser and batch size are the
 preset's. A replay buffer (the loop's, with ``PixelReplayTransform``) is filled with
 ``--frames`` real frames from the preset's env and a random policy; then the loop's
-update runs (sample -> ``SecondOrderSFLoss`` -> backward -> grad clipping -> Adam ->
-target update), ``--warmup`` times untimed and ``--updates`` times timed.
+update runs (the loop's :class:`~torchrl_sosf.experiments.update.Updater`: sample ->
+``SecondOrderSFLoss`` -> backward -> grad clipping -> Adam -> target update),
+``--warmup`` times untimed (``torch.compile`` compiles there) and ``--updates`` times
+timed per round. ``--variants`` compares override groups side by side (each with its
+own model, same seed and data); the variants take turns round after round, and each
+is reported against the first variant of the same round.
 Reported: updates/s, seconds per update, and parameter count. Sampling is
 included (it is part of an update in the loop); collection is not.
 """
@@ -41,13 +47,16 @@ def compose(preset: str, overrides: list[str]):
     return to_config(cfg)
 
 
-def bench(preset: str, args) -> dict:
+def setup(preset: str, variant: str, args) -> dict:
+    """The preset's model, loss, optimisers and a filled replay buffer; ``variant`` is a
+    space-separated list of extra Hydra overrides (``""``: the preset as it is)."""
     import torch
 
     from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.update import Updater
     from torchrl_sosf.modules import count_parameters
 
-    overrides = [f"device={args.device}", "env.num_envs=1", *args.override]
+    overrides = [f"device={args.device}", "env.num_envs=1", *args.override, *variant.split()]
     if args.batch_size is not None:
         overrides.append(f"optim.batch_size={args.batch_size}")
     cfg = compose(preset, overrides)
@@ -57,89 +66,103 @@ def bench(preset: str, args) -> dict:
     env = builders.make_env(cfg.env, seed=0)
     model = builders.make_model(cfg, env).to(device)
     loss = builders.make_loss(cfg, model)
-    optimizers = builders.make_optimizers(cfg, loss, cfg.optim.lr)
-    target_updater = builders.make_target_updater(cfg, loss)
-    groups = loss.parameter_groups()
-    group_losses = {name: loss.GROUP_LOSSES.get(name) for name in optimizers}
-    clip_groups = {
-        name: list(groups.values()) if name == "all" else [groups[name]] for name in optimizers
-    }
+    # the loop's own update (examples/train_doom.py -> experiments.loop.run)
+    update = Updater(
+        loss,
+        builders.make_optimizers(cfg, loss, cfg.optim.lr),
+        max_grad_norm=cfg.optim.max_grad_norm,
+        target_updater=builders.make_target_updater(cfg, loss),
+        compile=cfg.optim.compile,
+    )
     policy, _ = builders.make_exploration(cfg, model)
     with torch.no_grad():
         data = env.rollout(args.frames, policy, break_when_any_done=False)
     env.close()
     buffer = builders.make_replay_buffer(cfg)
-    buffer.extend(data)
-
-    updates = 0
-
-    def update():
-        nonlocal updates
-        batch = buffer.sample().to(device)
-        loss.diagnostics = False
-        out = loss(batch)
-        name = list(optimizers)[updates % len(optimizers)]
-        keys = group_losses[name] or [k for k in out.keys() if k.startswith("loss_")]
-        total = sum(out[k] for k in keys if k in out.keys())
-        optim = optimizers[name]
-        optim.zero_grad(set_to_none=True)
-        total.backward()
-        if cfg.optim.max_grad_norm is not None:
-            for params in clip_groups[name]:
-                torch.nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
-        optim.step()
-        target_updater.step()
-        updates += 1
-        return total
-
-    for _ in range(args.warmup):
-        update()
+    buffer.extend(data.exclude(*[k for k in model.out_keys if k != "action"]))
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
-    sync()
+    state = {"updates": 0}
+
+    def run(n: int) -> float:
+        sync()
+        t0 = time.perf_counter()
+        for _ in range(n):
+            update(buffer.sample().to(device), step=state["updates"])
+            state["updates"] += 1
+        sync()
+        return time.perf_counter() - t0
+
     t0 = time.perf_counter()
-    for _ in range(args.updates):
-        update()
-    sync()
-    dt = time.perf_counter() - t0
+    run(args.warmup)  # torch.compile compiles here
     return {
         "preset": preset,
+        "variant": variant or "as is",
         "model": f"{cfg.model.name} z={cfg.model.feature_dim} z_factor={cfg.model.z_factor}",
         "parameters": count_parameters(model),
         "batch": cfg.optim.batch_size,
         "scheme": cfg.optim.update_scheme,
-        "updates/s": args.updates / dt,
-        "s/update": dt / args.updates,
+        "warmup_s": time.perf_counter() - t0,
+        "run": run,
+        "rates": [],
     }
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--presets", nargs="+", default=["cpu", "paper"])
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        default=[""],
+        help="override groups compared side by side ('' = the preset as is), e.g. "
+        "'' 'model.channels_last=true' 'optim.compile=true'",
+    )
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--batch-size", type=int, default=None, help="default: the preset's")
     parser.add_argument("--frames", type=int, default=256, help="frames in the replay buffer")
     parser.add_argument("--warmup", type=int, default=2)
-    parser.add_argument("--updates", type=int, default=10)
+    parser.add_argument("--updates", type=int, default=10, help="timed updates per round")
+    parser.add_argument("--rounds", type=int, default=1, help="rounds (variants take turns)")
     parser.add_argument("--override", nargs="*", default=[], help="extra Hydra overrides")
     args = parser.parse_args(argv)
+
+    import statistics
 
     import torch
 
     torch.set_num_threads(args.threads)
-    rows = [bench(p, args) for p in args.presets]
+    load_before = os.getloadavg()
+    rows = [setup(p, v, args) for p in args.presets for v in args.variants]
+    loads = []
+    for _ in range(args.rounds):  # A/B/A/B: other load hits every variant alike
+        for r in rows:
+            r["rates"].append(args.updates / r["run"](args.updates))
+        loads.append(os.getloadavg()[0])
+    load_after = os.getloadavg()
     print(
         f"Doom learner benchmark: device {args.device}, torch threads {args.threads}, "
-        f"{args.warmup} warm-up + {args.updates} timed updates, {os.cpu_count()} CPUs, "
-        f"load average {os.getloadavg()[0]:.1f}"
+        f"{args.warmup} warm-up + {args.updates} timed updates x {args.rounds} rounds, "
+        f"{os.cpu_count()} CPUs, load average (1, 5, 15 min) before {load_before[0]:.1f} "
+        f"{load_before[1]:.1f} {load_before[2]:.1f}, after {load_after[0]:.1f} "
+        f"{load_after[1]:.1f} {load_after[2]:.1f}; 1-min load after each round: "
+        f"{' '.join(f'{v:.1f}' for v in loads)}"
     )
     print()
-    print("| preset | model | parameters | batch | updates | updates/s | s/update |")
-    print("|---|---|---:|---:|---|---:|---:|")
+    print(
+        "| preset | model | parameters | batch | updates | variant | updates/s (median) "
+        "| updates/s (best) | s/update | vs first variant (per round) | warm-up s |"
+    )
+    print("|---|---|---:|---:|---|---|---:|---:|---:|---|---:|")
     for r in rows:
+        base = next(b for b in rows if b["preset"] == r["preset"])
+        ratios = [a / b for a, b in zip(r["rates"], base["rates"])]
+        med = statistics.median(r["rates"])
         print(
             f"| {r['preset']} | {r['model']} | {r['parameters']:,} | {r['batch']} | "
-            f"{r['scheme']} | {r['updates/s']:.2f} | {r['s/update']:.3f} |"
+            f"{r['scheme']} | {r['variant']} | {med:.2f} | {max(r['rates']):.2f} | "
+            f"{1 / med:.3f} | {statistics.median(ratios):.2f}x "
+            f"({' '.join(f'{x:.2f}' for x in ratios)}) | {r['warmup_s']:.1f} |"
         )
     return 0
 

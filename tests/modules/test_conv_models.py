@@ -270,3 +270,36 @@ def test_pixel_replay_transform_in_a_replay_buffer():
     assert "my_psi" in t.drop_keys and "psi" not in t.drop_keys
     # a missing pixel key is skipped, as before
     assert t(TensorDict({"x": torch.zeros(2)}, [2]))["x"].shape == (2,)
+
+
+@pytest.mark.parametrize("preset", ["second_order", "linear"])
+def test_channels_last_equals_default_to_rounding(preset):
+    """channels_last=True: the same parameters give the same losses and gradients as the
+    default layout, to float rounding (oneDNN sums in another order), and its conv
+    weights and activations are channels-last."""
+    torch.manual_seed(0)
+    ops = [
+        make_sf_conv(OBS, 4, preset=preset, feature_dim=8, z_factor=1, channels_last=cl)
+        for cl in (False, True)
+    ]
+    ops[1].load_state_dict(ops[0].state_dict())
+    assert ops[1].encoder.conv[0].weight.is_contiguous(memory_format=torch.channels_last)
+    assert not ops[0].encoder.conv[0].weight.is_contiguous(memory_format=torch.channels_last)
+    batch = PixelReplayTransform()(_pixel_batch(dtype=torch.uint8))
+    outs, grads = [], []
+    for op in ops:
+        out = SecondOrderSFLoss(op, gamma=0.99)(batch.clone())
+        losses = [k for k in out.keys() if k.startswith("loss_")]
+        sum(out[k] for k in losses).backward()
+        outs.append(torch.stack([out[k] for k in sorted(losses)]))
+        grads.append({n: p.grad.clone() for n, p in op.named_parameters() if p.grad is not None})
+    torch.testing.assert_close(outs[1], outs[0], rtol=1e-4, atol=1e-6)
+    assert grads[0].keys() == grads[1].keys()
+    for name in grads[0]:
+        torch.testing.assert_close(grads[1][name], grads[0][name], rtol=1e-3, atol=1e-5)
+    # a pixel batch in the default layout goes in unchanged; the output shape is the same
+    x = batch["pixels"][:2]
+    assert ops[1].encoder(x).shape == ops[0].encoder(x).shape == (2, 8)
+    assert ops[1].decoder(ops[1].encoder(x)).shape == (2, *OBS)
+    with pytest.raises(ValueError, match="channels_last must be True or False"):
+        make_sf_conv(OBS, 4, channels_last="yes")

@@ -269,6 +269,7 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
             _num_actions(env),
             preset=preset,
             in_keys=("pixels",),
+            channels_last=m.channels_last,
             **shared,
             **strides,
         )

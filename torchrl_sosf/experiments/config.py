@@ -426,6 +426,11 @@ class ModelConfig:
         "reading of Appendix D.3 that matches the paper's 343M parameters)",
         choices=("dqn", "one"),
     )
+    channels_last: bool = setting(
+        False,
+        "pixel (Doom) model: convolutions in the channels-last memory format (faster on "
+        "CPU; equal to float rounding, not bit for bit)",
+    )
 
 
 @dataclass

@@ -100,6 +100,12 @@ def to_float_pixels(x: torch.Tensor) -> torch.Tensor:
 _CHW = "(channels, height, width)"  # how the messages name an observation shape
 
 
+def _check_bool(name: str, value) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be True or False; got {value!r}")
+    return value
+
+
 def _conv_out(size: int, kernel: int, stride: int, padding: int = 0) -> int:
     return (size + 2 * padding - kernel) // stride + 1
 
@@ -113,6 +119,11 @@ class PixelEncoder(nn.Module):
         layers: ``(out_channels, kernel)`` per convolution (Appendix D.3).
         strides: one stride per convolution.
         activation: applied to ``phi`` (``"relu"``, ``"tanh"``, ``"elu"``, ``"none"``).
+        channels_last: run the convolutions in the channels-last memory format
+            (weights and activations; the input is permuted while still ``uint8``).
+            The same maths, faster oneDNN kernels on CPU (~1.2-1.6x for the first
+            layer), but another summation order: equal to the default to float
+            rounding (~1e-6), not bit for bit. Default ``False``.
 
     Any number of leading batch dimensions is accepted; ``uint8`` input is divided by
     255. A wrong trailing shape raises a ``ValueError`` naming both shapes.
@@ -133,6 +144,7 @@ class PixelEncoder(nn.Module):
         layers: Sequence[tuple[int, int]],
         strides: Sequence[int],
         activation: str | None = "relu",
+        channels_last: bool = False,
     ) -> None:
         super().__init__()
         self.observation_shape = check_ints(
@@ -140,6 +152,7 @@ class PixelEncoder(nn.Module):
         )
         z = check_int("feature_dim (z)", feature_dim, 1)
         strides = check_ints("strides", strides, len(layers), broadcast=True)
+        self.channels_last = _check_bool("channels_last", channels_last)
         channels, h, w = self.observation_shape
         convs: list[nn.Module] = []
         for i, ((out_ch, kernel), stride) in enumerate(zip(layers, strides)):
@@ -152,6 +165,8 @@ class PixelEncoder(nn.Module):
             convs += [nn.Conv2d(channels, out_ch, kernel, stride), nn.ReLU()]
             channels, h, w = out_ch, h_next, w_next
         self.conv = nn.Sequential(*convs)
+        if self.channels_last:
+            self.conv.to(memory_format=torch.channels_last)
         self.conv_output_shape = (channels, h, w)
         self.fc = nn.Linear(channels * h * w, z)
         act = _activation(activation, "encoder_activation")
@@ -164,8 +179,10 @@ class PixelEncoder(nn.Module):
                 f"got {tuple(pixels.shape)}"
             )
         lead = pixels.shape[:-3]
-        x = to_float_pixels(pixels).reshape(-1, *self.observation_shape)
-        x = self.conv(x).flatten(1)
+        x = pixels.reshape(-1, *self.observation_shape)
+        if self.channels_last:  # permuted while still uint8 (4x fewer bytes to move)
+            x = x.contiguous(memory_format=torch.channels_last)
+        x = self.conv(to_float_pixels(x)).flatten(1)
         return self.activation(self.fc(x)).reshape(*lead, -1)
 
 
@@ -184,6 +201,8 @@ class PixelDecoder(nn.Module):
             ``out_channels`` is replaced by ``C``.
         strides: one per layer.
         padding: one per layer.
+        channels_last: run the transposed convolutions channels-last (see
+            :class:`PixelEncoder`). Default ``False``.
 
     Examples:
         >>> dec = PixelDecoder((12, 84, 84), 32, in_channels=32, layers=((16, 4), (3, 8)),
@@ -203,8 +222,10 @@ class PixelDecoder(nn.Module):
         layers: Sequence[tuple[int, int]],
         strides: Sequence[int],
         padding: Sequence[int] | int = 0,
+        channels_last: bool = False,
     ) -> None:
         super().__init__()
+        self.channels_last = _check_bool("channels_last", channels_last)
         self.observation_shape = check_ints(
             "observation_shape", observation_shape, 3, minimum=1, what=_CHW
         )
@@ -247,10 +268,14 @@ class PixelDecoder(nn.Module):
                 blocks.append(nn.ReLU())
             channels = out
         self.deconv = nn.Sequential(nn.ReLU(), *blocks)
+        if self.channels_last:
+            self.deconv.to(memory_format=torch.channels_last)
 
     def forward(self, phi: torch.Tensor) -> torch.Tensor:
         lead = phi.shape[:-1]
         x = self.fc(phi).reshape(-1, *self.seed_shape)
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         x = self.deconv(x)
         if tuple(x.shape[-3:]) != self.observation_shape:  # pragma: no cover - solved above
             raise RuntimeError(
@@ -277,6 +302,7 @@ def make_sf_conv(
     reconstruction: bool = True,
     in_keys: Sequence[NestedKey] = ("pixels",),
     action_space: str = "one-hot",
+    channels_last: bool = False,
 ) -> SFValueOperator:
     """The paper's pixel SF model for Doom (Appendix D.3).
 
@@ -302,6 +328,9 @@ def make_sf_conv(
             strides; ``1`` everywhere is the stride-free reading of the appendix).
         reconstruction: build the decoder.
         in_keys: the pixel key (default ``("pixels",)``).
+        channels_last: the encoder and decoder convolutions in the channels-last
+            memory format (faster on CPU, equal to float rounding; see
+            :class:`PixelEncoder`). Default ``False``.
 
     Examples:
         >>> op = make_sf_conv(feature_dim=16, z_factor=1)
@@ -325,6 +354,7 @@ def make_sf_conv(
         layers=p["encoder"],
         strides=p["encoder_strides"] if strides is None else strides,
         activation=encoder_activation,
+        channels_last=channels_last,
     )
     decoder = None
     if reconstruction:
@@ -335,6 +365,7 @@ def make_sf_conv(
             layers=p["decoder"],
             strides=p["decoder_strides"] if decoder_strides is None else decoder_strides,
             padding=p["decoder_padding"] if decoder_padding is None else decoder_padding,
+            channels_last=channels_last,
         )
     return sf_operator_from_encoder(
         encoder,
