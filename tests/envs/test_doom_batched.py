@@ -145,3 +145,42 @@ def test_batch_proc_data_is_noop_and_errors():
             DoomBatchEnv(bad)
     with pytest.raises(ValueError, match="max_steps"):
         DoomBatchEnv(2, max_steps=0)
+
+
+def test_max_goal_distance_limits_spawns_and_keeps_the_default_stream():
+    import math
+
+    from torchrl_sosf.envs.doom import DoomEnv
+
+    near, ref, free = (DoomEnv(seed=7, **kw) for kw in ({"max_goal_distance": 180.0}, {}, {}))
+    try:
+        dists, ref_spawns = [], []
+        for _ in range(6):
+            near.reset()
+            dists.append(math.dist(near.agent_start[:2], near.goal_position))
+            ref.reset()
+            ref_spawns.append(ref.goal_position)
+        assert all(128.0 <= d <= 180.0 + 1e-6 for d in dists)
+        # without a limit the goal lands anywhere (here: farther than 180 at least once)
+        far = []
+        for _ in range(6):
+            free.reset()
+            far.append(math.dist(free.agent_start[:2], free.goal_position))
+        assert max(far) > 180.0
+        # the limit lifted: the same RNG stream as an env that never had one
+        ref2 = DoomEnv(seed=7, max_goal_distance=300.0)
+        ref2.set_max_goal_distance(None)
+        try:
+            spawns = []
+            for _ in range(6):
+                ref2.reset()
+                spawns.append(ref2.goal_position)
+            assert spawns == ref_spawns
+        finally:
+            ref2.close()
+        for bad in (100.0, -1, float("inf"), "near", True):
+            with pytest.raises(ValueError, match="max_goal_distance must be None"):
+                near.set_max_goal_distance(bad)
+    finally:
+        for e in (near, ref, free):
+            e.close()

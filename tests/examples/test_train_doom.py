@@ -143,3 +143,39 @@ def test_builder_batches_games_in_one_env(monkeypatch, tmp_path):
     finally:
         env.close()
         single.close()
+
+
+def test_spawn_curriculum_config_and_builder(monkeypatch, tmp_path):
+    """env.goal_distance_start / goal_distance_frames: validated, and applied to the
+    training env's games by builders.apply_spawn_curriculum as frames go by."""
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig, validate
+
+    def cfg(**env):
+        return TrainConfig(env=EnvConfig(name="doom", num_envs=1, max_steps=7, **env))
+
+    validate(cfg(goal_distance_start=200.0, goal_distance_frames=1000))
+    for env, field in (
+        ({"goal_distance_frames": 5}, "env.goal_distance_frames must be 0 unless"),
+        ({"goal_distance_start": 200.0}, "env.goal_distance_frames must be >= 1"),
+        ({"goal_distance_start": 50.0, "goal_distance_frames": 9}, "env.min_goal_distance"),
+        (
+            {"goal_distance_start": 200.0, "goal_distance_frames": 9, "parallel": True},
+            "collector.backend",
+        ),
+    ):
+        with pytest.raises(ConfigError, match=field):
+            validate(cfg(**env))
+    monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
+    c = EnvConfig(name="doom", num_envs=2, max_steps=7, goal_distance_start=200.0)
+    c.goal_distance_frames = 1000
+    env = builders.make_env(c, seed=0)
+    try:
+        assert builders.apply_spawn_curriculum(c, env, 0) == 200.0
+        assert env.base_env.max_goal_distance == 200.0
+        mid = builders.apply_spawn_curriculum(c, env, 500)
+        assert 200.0 < mid < 1400.0 and env.base_env.games[1].max_goal_distance == mid
+        assert builders.apply_spawn_curriculum(c, env, 1000) is None
+        assert env.base_env.max_goal_distance is None
+    finally:
+        env.close()

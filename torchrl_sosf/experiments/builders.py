@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -188,6 +189,45 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
         )
         return _restarting(cfg, batch)
     return ParallelEnv(num_envs, [factory(i, None) for i in range(num_envs)], device=device)
+
+
+def spawn_curriculum_limit(cfg: EnvConfig, frames: int, full: float) -> float | None:
+    """The goal's spawn-distance limit at ``frames`` (``None``: no limit).
+
+    ``env.goal_distance_start`` at frame 0, growing linearly to ``full`` (the map's
+    largest spawn distance) at ``env.goal_distance_frames``; from there on, and without
+    a curriculum, ``None``.
+
+    Examples:
+        >>> cfg = EnvConfig(name="doom", goal_distance_start=200.0, goal_distance_frames=1000)
+        >>> [spawn_curriculum_limit(cfg, f, full=1200.0) for f in (0, 500, 1000)]
+        [200.0, 700.0, None]
+        >>> spawn_curriculum_limit(EnvConfig(name="doom"), 0, full=1200.0) is None
+        True
+    """
+    start, span = cfg.goal_distance_start, cfg.goal_distance_frames
+    if start is None or frames >= span or start >= full:
+        return None
+    return start + (full - start) * frames / span
+
+
+def apply_spawn_curriculum(cfg: EnvConfig, env: EnvBase | None, frames: int) -> float | None:
+    """Sets the Doom training env's goal spawn limit for ``frames`` (see
+    :func:`spawn_curriculum_limit`); a no-op without a curriculum. Returns the limit.
+
+    Examples:
+        >>> apply_spawn_curriculum(EnvConfig(), None, 0) is None  # Axes: nothing to do
+        True
+    """
+    if cfg.name != "doom" or cfg.goal_distance_start is None or env is None:
+        return None
+    game = getattr(env, "base_env", env)  # inside a RestartingEnv (a new one after a restart)
+    regions = (game.games[0] if hasattr(game, "games") else game).spawn_regions
+    corners = [(x, y) for r in regions for x in (r.x0, r.x1) for y in (r.y0, r.y1)]
+    full = max(math.dist(a, b) for a in corners for b in corners)
+    limit = spawn_curriculum_limit(cfg, frames, full)
+    game.set_max_goal_distance(limit)
+    return limit
 
 
 def _observation_dim(env: EnvBase, key: str = "observation") -> int:

@@ -343,6 +343,23 @@ class EnvConfig:
     goal_item_radius: float = setting(
         20.0, "Doom goal item radius (map units)", low=0, low_open=True, only_env="doom"
     )
+    # Doom spawn curriculum (builders.apply_spawn_curriculum; training env only, not eval)
+    goal_distance_start: Optional[float] = setting(
+        None,
+        "Doom spawn curriculum: the goal spawns at most this far (map units) from the agent "
+        "at frame 0, a limit that grows linearly to the whole map over goal_distance_frames "
+        "(null: no curriculum, the paper's spawns)",
+        low=0,
+        low_open=True,
+        only_env="doom",
+    )
+    goal_distance_frames: int = setting(
+        0,
+        "Doom spawn curriculum: frames until the goal may spawn anywhere again (with "
+        "goal_distance_start)",
+        low=0,
+        only_env="doom",
+    )
     min_goal_distance: float = setting(
         128.0, "Doom: least agent-goal distance at spawn (map units)", low=0, only_env="doom"
     )
@@ -870,6 +887,20 @@ def validate(cfg: Any) -> None:
         )
     backend = _get(cfg, "collector.backend")
     workers = _get(cfg, "collector.num_workers")
+    if _get(cfg, "env.goal_distance_start") is None:
+        if _get(cfg, "env.goal_distance_frames") != 0:
+            fail("env.goal_distance_frames", "0 unless env.goal_distance_start is set")
+    else:
+        if _get(cfg, "env.goal_distance_frames") < 1:
+            fail("env.goal_distance_frames", ">= 1 with env.goal_distance_start (the curriculum)")
+        if _get(cfg, "env.goal_distance_start") < _get(cfg, "env.min_goal_distance"):
+            fail("env.goal_distance_start", ">= env.min_goal_distance")
+        if backend != "single" or _get(cfg, "env.parallel"):
+            fail(
+                "env.goal_distance_start",
+                "null with collector.backend != 'single' or env.parallel=true (the "
+                "curriculum sets the training env in this process)",
+            )
     if backend != "single":
         if _get(cfg, "env.num_envs") % workers:
             fail(

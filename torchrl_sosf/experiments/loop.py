@@ -323,6 +323,8 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
     # a resumed run collects only what is left (rounded up to whole batches)
     remaining = cfg.collector.total_frames - (saved["frames"] if saved is not None else 0)
     collector = None
+    # Doom spawn curriculum (env.goal_distance_start): the limit at the run's frame count
+    builders.apply_spawn_curriculum(cfg.env, env, saved["frames"] if saved is not None else 0)
     if remaining > 0:
         collector = builders.make_collector(
             cfg, env, policy, total_frames=remaining, device=device, seed=cfg.seed
@@ -381,6 +383,7 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
                     data = data.reshape(-1, data.shape[-1])
                 n = data.numel()
                 state.frames += n
+                builders.apply_spawn_curriculum(cfg.env, env, state.frames)
                 anneal(explore, n)
                 _extend(buffer, data.exclude(*recomputed), state)
                 logged: dict[str, float] = {}

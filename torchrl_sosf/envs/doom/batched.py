@@ -225,6 +225,17 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
             out["episode_reward"] = total + reward  # float32 + float32, as RewardSum
         return self._finish(out)
 
+    # ---- the spawn curriculum ------------------------------------------------------------
+    @property
+    def max_goal_distance(self) -> float | None:
+        """The goal's largest spawn distance from the agent (``None``: no limit)."""
+        return self.games[0].max_goal_distance
+
+    def set_max_goal_distance(self, distance: float | None) -> None:
+        """:meth:`DoomEnv.set_max_goal_distance` of every game (from each one's next reset)."""
+        for game in self.games:
+            game.set_max_goal_distance(distance)
+
     # ---- seeding, closing ------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
         if seed is None:

@@ -168,6 +168,9 @@ class DoomEnv(EnvBase):
             puts it ``2 * radius + 16`` units in front of the player. Default 20.
         min_goal_distance (float): least distance between the agent's and the goal's
             spawn points. Default 128.
+        max_goal_distance (float, optional): largest distance between them (a spawn
+            curriculum starts small and grows it, see :meth:`set_max_goal_distance`);
+            ``None``: no limit, the paper's spawns. Default ``None``.
         remove_map_pickups (bool): with ``goal_spawn="random"``, play a copy of the
             map without its own pickups (every ``Inventory`` thing: ammo, health,
             armour, keys, weapons), so that only the summoned item can be the goal.
@@ -216,6 +219,7 @@ class DoomEnv(EnvBase):
         goal_item: str = GOAL_CLASS,
         goal_item_radius: float = 20.0,
         min_goal_distance: float = 128.0,
+        max_goal_distance: float | None = None,
         remove_map_pickups: bool = False,
         layout: FourRoomsLayout | None = None,
         cache_dir: str | os.PathLike | None = None,
@@ -244,6 +248,8 @@ class DoomEnv(EnvBase):
             raise ValueError(f"doom_skill must be one of 1, 2, 3, 4, 5; got {doom_skill!r}")
         self._init_spawns(builtin, layout, spawn_regions, agent_spawn, goal_spawn)
         self._init_goal_item(goal_item, goal_item_radius, min_goal_distance)
+        self.max_goal_distance: float | None = None
+        self.set_max_goal_distance(max_goal_distance)
         self.return_position = bool(return_position)
         self.categorical_action_encoding = bool(categorical_action_encoding)
         self._init_engine_options(remove_map_pickups, engine_timeout)
@@ -355,6 +361,31 @@ class DoomEnv(EnvBase):
                 raise ValueError(f"{name} must be a number >= 0; got {value!r}")
         self.goal_item_radius = float(goal_item_radius)
         self.min_goal_distance = float(min_goal_distance)
+
+    def set_max_goal_distance(self, distance: float | None) -> None:
+        """Limits the goal's spawn to ``distance`` map units from the agent's (``None``: no
+        limit); applies from the next reset. A spawn curriculum calls it as training goes.
+
+        Examples:
+            >>> env = DoomEnv(seed=0, max_goal_distance=200.0)
+            >>> _ = env.reset()
+            >>> import math
+            >>> 128 <= math.dist(env.agent_start[:2], env.goal_position) <= 200
+            True
+            >>> env.set_max_goal_distance(None)  # the paper's spawns again
+            >>> env.close()
+        """
+        if distance is not None and (
+            isinstance(distance, bool)
+            or not isinstance(distance, (int, float))
+            or not math.isfinite(distance)
+            or distance < self.min_goal_distance
+        ):
+            raise ValueError(
+                f"max_goal_distance must be None (no limit) or a number >= min_goal_distance "
+                f"({self.min_goal_distance}); got {distance!r}"
+            )
+        self.max_goal_distance = None if distance is None else float(distance)
 
     def _init_engine_options(self, remove_map_pickups, engine_timeout) -> None:
         """Sets ``remove_map_pickups`` and ``engine_timeout``."""
@@ -607,14 +638,19 @@ class DoomEnv(EnvBase):
             x, y = self._sample_point()
             agent = (x, y, float(self._rng.uniform(0.0, 360.0)))
         if self.goal_spawn == "random":
-            for _ in range(1000):
+            far = self.max_goal_distance
+            for _ in range(1000 if far is None else 100_000):
                 goal = self._sample_point()
-                if agent is None or math.dist(goal, agent[:2]) >= self.min_goal_distance:
+                if agent is None:
+                    break
+                d = math.dist(goal, agent[:2])
+                if d >= self.min_goal_distance and (far is None or d <= far):
                     break
             else:
                 raise RuntimeError(
-                    "could not place the goal min_goal_distance away from the agent; "
-                    "lower min_goal_distance or enlarge spawn_regions"
+                    "could not place the goal between min_goal_distance and max_goal_distance "
+                    "of the agent; lower min_goal_distance, raise max_goal_distance or "
+                    "enlarge spawn_regions"
                 )
         return agent, goal
 
