@@ -12,9 +12,12 @@ buffer that stores uint8 pixels and samples float ones. The parameter count is
 printed at start. Configs: examples/configs/train_doom.yaml, env/doom.yaml,
 model/doom_*.yaml; the two presets are defined below.
 
-* ``cpu``: small enough to learn something on a laptop CPU in about an hour
-  (z = 32, 150k frames, one update per 8 frames, a 10k-transition buffer of uint8
-  pixels, ~1.7 GB). Its numbers are ours, not the paper's.
+* ``cpu``: designed to learn on a 2-core laptop CPU in about 90 minutes: z = 32,
+  channels-last convolutions, 4 games in one ``DoomBatchEnv``, 200k frames, 12 updates
+  per 64 frames, a 15k-transition buffer of uint8 pixels (~2.5 GB), 300-step episodes
+  and a spawn curriculum (the goal near the agent first, anywhere from 120k frames on;
+  the greedy evaluation always plays the full task). Its numbers are ours, not the
+  paper's (docs/envs/doom.md, "The cpu preset").
 * ``paper``: the paper's sizes (z = 256 / 512, Appendix D.3), epsilon annealed over
   250k frames, target update every 25k frames, ``device: auto``; meant for a GPU.
   The paper gives no frame budget, batch size or buffer size for Doom; those below
@@ -29,18 +32,35 @@ from torchrl_sosf.experiments.cli import run_from_cli
 from torchrl_sosf.experiments.config import register_configs
 
 PRESETS = {
+    # Designed for a 2-core laptop CPU, ~90 min (docs/envs/doom.md, "The cpu preset").
+    # Our numbers, not the paper's; what differs from the paper and why is listed there.
     "cpu": {
         "defaults": [{"override /model": "doom_cpu_second_order"}, "_self_"],
         "device": "cpu",
-        "env": {"num_envs": 1, "max_steps": 500},
-        "collector": {"total_frames": 150_000, "frames_per_batch": 64, "init_random_frames": 5_000},
-        "optim": {"lr": 2.5e-4, "batch_size": 32, "updates_per_batch": 8, "update_scheme": "joint"},
-        "target": {"kind": "hard", "period_frames": 10_000},
-        "exploration": {"eps_init": 1.0, "eps_end": 0.1, "annealing_frames": 75_000},
-        "buffer": {"size": 10_000},
-        "eval": {"interval_frames": 25_000, "num_envs": 1, "steps": 500},
+        # 4 games in one DoomBatchEnv; 300-step episodes (more restarts, more spawns seen)
+        "env": {
+            "num_envs": 4,
+            "max_steps": 300,
+            # spawn curriculum: the goal within 192 units of the agent at first, anywhere
+            # on the map from 120k frames on (the last 80k frames: the paper's spawns)
+            "goal_distance_start": 192.0,
+            "goal_distance_frames": 120_000,
+        },
+        "model": {"channels_last": True},  # ~1.2-1.5x faster convolutions on CPU
+        "collector": {"total_frames": 200_000, "frames_per_batch": 64, "init_random_frames": 5_000},
+        "optim": {
+            "lr": 2.5e-4,
+            "batch_size": 32,
+            "updates_per_batch": 12,
+            "update_scheme": "joint",
+        },
+        "target": {"kind": "hard", "period_frames": 5_000},
+        "exploration": {"eps_init": 1.0, "eps_end": 0.05, "annealing_frames": 100_000},
+        "buffer": {"size": 15_000},
+        # greedy evaluation on the full task (no curriculum): 4 games x 600 steps
+        "eval": {"interval_frames": 20_000, "num_envs": 4, "steps": 600},
         "metric_window": 5_000,
-        "checkpoint_interval_frames": 25_000,
+        "checkpoint_interval_frames": 20_000,
     },
     "paper": {
         "defaults": [{"override /model": "doom_second_order"}, "_self_"],

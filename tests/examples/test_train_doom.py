@@ -29,7 +29,7 @@ TINY = [
 
 def test_train_doom_cpu_preset(tmp_path, train_doom):
     out = tmp_path / "run"
-    # two games in a SerialEnv
+    # two games in one DoomBatchEnv
     proc = train_doom("preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}", timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "369,772 parameters" in proc.stdout  # z = 32 second-order conv model, printed at start
@@ -43,6 +43,34 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
     ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
     assert ckpt["model"]["encoder.conv.0.weight"].shape == (16, 12, 8, 8)  # 12 input channels
     assert ckpt["config"]["buffer"]["size"] == 512
+
+
+def test_cpu_preset_is_the_documented_design():
+    """preset=cpu: 4 games, the spawn curriculum, channels-last convolutions, the paper's
+    reward; the `paper` preset keeps the paper's spawns (no curriculum)."""
+    sys.path.insert(0, str(ROOT / "examples"))
+    import train_doom
+
+    cpu, paper = train_doom.PRESETS["cpu"], train_doom.PRESETS["paper"]
+    assert cpu["env"]["num_envs"] == 4 and cpu["model"]["channels_last"] is True
+    assert cpu["env"]["goal_distance_start"] == 192.0
+    assert cpu["env"]["goal_distance_frames"] < cpu["collector"]["total_frames"]
+    assert "goal_distance_start" not in paper["env"] and "model" not in paper
+
+
+def test_train_doom_resumes_in_chunks(tmp_path, train_doom):
+    """A run in two chunks: the second continues the first with resume=true (the way
+    the 90-minute cpu run can be split), curriculum on."""
+    out = tmp_path / "run"
+    common = ["preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}"]
+    first = train_doom(*common, "collector.total_frames=192", timeout=120)
+    assert first.returncode == 0, first.stderr[-3000:]
+    second = train_doom(*common, "collector.total_frames=256", "resume=true", timeout=120)
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert "resumed from" in second.stdout and "at frame 192" in second.stdout
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [int(r["frames"]) for r in rows] == [64, 128, 192, 256]
+    assert int(rows[-1]["updates"]) == 2
 
 
 def test_train_doom_linear_model_choice(tmp_path, train_doom):
