@@ -13,7 +13,7 @@ printed at start. Configs: examples/configs/train_doom.yaml, env/doom.yaml,
 model/doom_*.yaml; the two presets are defined below.
 
 * ``cpu``: designed to learn on a 2-core laptop CPU in about 90 minutes: z = 32,
-  channels-last convolutions, 4 games in one ``DoomBatchEnv``, 200k frames, 12 updates
+  4 games in one ``DoomBatchEnv``, 200k frames, 12 updates
   per 64 frames, a 15k-transition buffer of uint8 pixels (~2.5 GB), 300-step episodes
   and a spawn curriculum (the goal near the agent first, anywhere from 120k frames on;
   the greedy evaluation always plays the full task). Its numbers are ours, not the
@@ -46,7 +46,6 @@ PRESETS = {
             "goal_distance_start": 192.0,
             "goal_distance_frames": 120_000,
         },
-        "model": {"channels_last": True},  # ~1.2-1.5x faster convolutions on CPU
         "collector": {"total_frames": 200_000, "frames_per_batch": 64, "init_random_frames": 5_000},
         "optim": {
             "lr": 2.5e-4,

@@ -46,13 +46,13 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
 
 
 def test_cpu_preset_is_the_documented_design():
-    """preset=cpu: 4 games, the spawn curriculum, channels-last convolutions, the paper's
-    reward; the `paper` preset keeps the paper's spawns (no curriculum)."""
+    """preset=cpu: 4 games and the spawn curriculum; the `paper` preset keeps the
+    paper's spawns (no curriculum)."""
     sys.path.insert(0, str(ROOT / "examples"))
     import train_doom
 
     cpu, paper = train_doom.PRESETS["cpu"], train_doom.PRESETS["paper"]
-    assert cpu["env"]["num_envs"] == 4 and cpu["model"]["channels_last"] is True
+    assert cpu["env"]["num_envs"] == 4
     assert cpu["env"]["goal_distance_start"] == 192.0
     assert cpu["env"]["goal_distance_frames"] < cpu["collector"]["total_frames"]
     assert "goal_distance_start" not in paper["env"] and "model" not in paper
