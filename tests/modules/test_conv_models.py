@@ -303,3 +303,29 @@ def test_channels_last_equals_default_to_rounding(preset):
     assert ops[1].decoder(ops[1].encoder(x)).shape == (2, *OBS)
     with pytest.raises(ValueError, match="channels_last must be True or False"):
         make_sf_conv(OBS, 4, channels_last="yes")
+
+
+def test_reconstruct_newest_frame():
+    """reconstruct="newest": a 3-channel decoder whose target is the newest frame (the last
+    3 channels), written by PixelReplayTransform(newest_key=...); loss_reconstruction is
+    the mean squared error against that frame (computed here by hand)."""
+    torch.manual_seed(0)
+    op = make_sf_conv(OBS, 4, preset="second_order", feature_dim=8, reconstruct="newest")
+    assert op.decoder.observation_shape == (3, 84, 84)
+    assert op.decoder.deconv[-1].out_channels == 3
+    stack = make_sf_conv(OBS, 4, preset="second_order", feature_dim=8)
+    assert parameter_breakdown(op)["decoder"] < parameter_breakdown(stack)["decoder"]
+    t = PixelReplayTransform(newest_key="pixels_newest")
+    batch = t(_pixel_batch(dtype=torch.uint8))
+    assert torch.equal(batch["pixels_newest"], batch["pixels"][:, 9:12])
+    loss = SecondOrderSFLoss(op, gamma=0.99)
+    loss.set_keys(reconstruction_target="pixels_newest")
+    out = loss(batch.clone())
+    with torch.no_grad():
+        expected = (op.decoder(op.encoder(batch["pixels"])) - batch["pixels"][:, 9:]).pow(2).mean()
+    torch.testing.assert_close(out["loss_reconstruction"].detach(), expected)
+    out["loss_reconstruction"].backward()
+    assert op.decoder.deconv[-1].weight.grad is not None
+    assert "pixels_newest" not in PixelReplayTransform()(_pixel_batch()).keys()
+    with pytest.raises(ValueError, match="reconstruct"):
+        make_sf_conv(OBS, 4, reconstruct="last")

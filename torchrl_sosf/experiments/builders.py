@@ -191,6 +191,10 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
     return ParallelEnv(num_envs, [factory(i, None) for i in range(num_envs)], device=device)
 
 
+NEWEST_FRAME_KEY = "pixels_newest"
+"""The reconstruction target of ``model.reconstruct=newest`` (written on sampling)."""
+
+
 def spawn_curriculum_limit(cfg: EnvConfig, frames: int, full: float) -> float | None:
     """The goal's spawn-distance limit at ``frames`` (``None``: no limit).
 
@@ -310,6 +314,7 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
             preset=preset,
             in_keys=("pixels",),
             channels_last=m.channels_last,
+            reconstruct=m.reconstruct,
             **shared,
             **strides,
         )
@@ -388,12 +393,16 @@ def make_loss(
             init_noise=cfg.transfer.init_noise,
             num_new_tasks=new_rows,
         )
-    return SecondOrderSFLoss(
+    loss = SecondOrderSFLoss(
         model,
         gamma=cfg.loss.gamma,
         loss_function=cfg.loss.loss_function,
         terminal=cfg.loss.terminal,
     )
+    if cfg.env.name == "doom" and cfg.model.reconstruct == "newest":
+        # the decoder outputs the newest frame: PixelReplayTransform writes it
+        loss.set_keys(reconstruction_target=NEWEST_FRAME_KEY)
+    return loss
 
 
 def make_actor(cfg: TrainConfig, model: SFValueOperator):
@@ -634,7 +643,8 @@ def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer
     # Uniform sampling: torchrl 0.14.1's C++ extension (needed by PrioritizedSampler)
     # does not load next to torch 2.13.
     # Doom: store uint8 pixels without the policy outputs, sample float pixels
-    transform = PixelReplayTransform() if cfg.env.name == "doom" else None
+    newest = NEWEST_FRAME_KEY if cfg.model.reconstruct == "newest" else None
+    transform = PixelReplayTransform(newest_key=newest) if cfg.env.name == "doom" else None
     return TensorDictReplayBuffer(
         storage=LazyTensorStorage(cfg.buffer.size, device=device),
         batch_size=cfg.optim.batch_size,

@@ -443,6 +443,12 @@ class ModelConfig:
         "reading of Appendix D.3 that matches the paper's 343M parameters)",
         choices=("dqn", "one"),
     )
+    reconstruct: str = setting(
+        "stack",
+        "pixel (Doom) model: the decoder reconstructs the whole frame stack, or only its "
+        "newest frame (3 channels, as the paper's decoder; ~4x cheaper last layer)",
+        choices=("stack", "newest"),
+    )
     channels_last: bool = setting(
         False,
         "pixel (Doom) model: convolutions in the channels-last memory format (faster on "

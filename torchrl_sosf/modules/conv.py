@@ -48,6 +48,8 @@ from torchrl_sosf.modules.value_operator import SFValueOperator
 
 __all__ = [
     "CONV_PRESETS",
+    "FRAME_CHANNELS",
+    "RECONSTRUCT",
     "PixelEncoder",
     "PixelDecoder",
     "PixelReplayTransform",
@@ -55,6 +57,12 @@ __all__ = [
     "parameter_breakdown",
     "to_float_pixels",
 ]
+
+RECONSTRUCT = ("stack", "newest")
+"""What the decoder reconstructs: the whole frame stack, or its newest frame."""
+
+FRAME_CHANNELS = 3
+"""Channels of one frame (RGB); the newest frame is the last ``FRAME_CHANNELS`` of a stack."""
 
 # Appendix D.3: (out_channels, kernel) of each layer; the input channels chain.
 CONV_PRESETS: dict[str, dict] = {
@@ -203,6 +211,8 @@ class PixelDecoder(nn.Module):
         padding: one per layer.
         channels_last: run the transposed convolutions channels-last (see
             :class:`PixelEncoder`). Default ``False``.
+        out_channels: channels of the output (``None``: ``C``, the whole stack; ``3``:
+            one RGB frame, as the paper's last decoder layer). Default ``None``.
 
     Examples:
         >>> dec = PixelDecoder((12, 84, 84), 32, in_channels=32, layers=((16, 4), (3, 8)),
@@ -223,12 +233,17 @@ class PixelDecoder(nn.Module):
         strides: Sequence[int],
         padding: Sequence[int] | int = 0,
         channels_last: bool = False,
+        out_channels: int | None = None,
     ) -> None:
         super().__init__()
         self.channels_last = _check_bool("channels_last", channels_last)
-        self.observation_shape = check_ints(
+        observation_shape = check_ints(
             "observation_shape", observation_shape, 3, minimum=1, what=_CHW
         )
+        if out_channels is not None:  # e.g. 3: the newest RGB frame of the stack
+            out_channels = check_int("decoder out_channels", out_channels, 1)
+            observation_shape = (out_channels, *observation_shape[1:])
+        self.observation_shape = observation_shape
         z = check_int("feature_dim (z)", feature_dim, 1)
         in_channels = check_int("decoder in_channels", in_channels, 1)
         n = len(layers)
@@ -303,6 +318,7 @@ def make_sf_conv(
     in_keys: Sequence[NestedKey] = ("pixels",),
     action_space: str = "one-hot",
     channels_last: bool = False,
+    reconstruct: str = "stack",
 ) -> SFValueOperator:
     """The paper's pixel SF model for Doom (Appendix D.3).
 
@@ -329,8 +345,13 @@ def make_sf_conv(
         reconstruction: build the decoder.
         in_keys: the pixel key (default ``("pixels",)``).
         channels_last: the encoder and decoder convolutions in the channels-last
-            memory format (faster on CPU, equal to float rounding; see
-            :class:`PixelEncoder`). Default ``False``.
+            memory format (equal to float rounding; see :class:`PixelEncoder`).
+            Default ``False``.
+        reconstruct: what the decoder outputs: ``"stack"`` (all ``C`` channels, the
+            model's input; default) or ``"newest"`` (the newest RGB frame, the last 3
+            channels, as the paper's decoder with 3 outputs; its target is
+            ``PixelReplayTransform(newest_key=...)``'s entry, set as the loss's
+            ``reconstruction_target``).
 
     Examples:
         >>> op = make_sf_conv(feature_dim=16, z_factor=1)
@@ -356,6 +377,7 @@ def make_sf_conv(
         activation=encoder_activation,
         channels_last=channels_last,
     )
+    check_choice("reconstruct", reconstruct, RECONSTRUCT)
     decoder = None
     if reconstruction:
         decoder = PixelDecoder(
@@ -366,6 +388,7 @@ def make_sf_conv(
             strides=p["decoder_strides"] if decoder_strides is None else decoder_strides,
             padding=p["decoder_padding"] if decoder_padding is None else decoder_padding,
             channels_last=channels_last,
+            out_channels=FRAME_CHANNELS if reconstruct == "newest" else None,
         )
     return sf_operator_from_encoder(
         encoder,
@@ -427,6 +450,10 @@ class PixelReplayTransform(Transform):
             ``keys.recomputable()``.
         keys (SFKeys, optional): the policy's keys, e.g. ``model.keys``, from which
             the default ``drop_keys`` come. Defaults to ``SFKeys()``.
+        newest_key (NestedKey, optional): on ``sample``, also write the newest frame of
+            the first pixel entry (its last 3 channels, float) under this key: the
+            reconstruction target of ``make_sf_conv(reconstruct="newest")``. Defaults
+            to ``None`` (nothing written).
 
     Examples:
         >>> from tensordict import TensorDict
@@ -446,6 +473,7 @@ class PixelReplayTransform(Transform):
         drop_keys: Sequence[NestedKey] | None = None,
         *,
         keys: SFKeys | None = None,
+        newest_key: NestedKey | None = None,
     ):
         keys_ = [pixel_keys] if isinstance(pixel_keys, str) else list(pixel_keys)
         pixels = keys_ + [("next", k) if isinstance(k, str) else ("next", *k) for k in keys_]
@@ -454,6 +482,14 @@ class PixelReplayTransform(Transform):
         self.pixel_keys = pixels
         default = (SFKeys() if keys is None else keys).recomputable()
         self.drop_keys = list(default if drop_keys is None else drop_keys)
+        self.newest_key = newest_key
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = super().forward(tensordict)
+        if self.newest_key is not None:
+            pixels = tensordict.get(self.pixel_keys[0])
+            tensordict.set(self.newest_key, pixels[..., -FRAME_CHANNELS:, :, :])
+        return tensordict
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         return tensordict.exclude(*self.drop_keys)
