@@ -12,8 +12,8 @@ buffer that stores uint8 pixels and samples float ones. The parameter count is
 printed at start. Configs: examples/configs/train_doom.yaml, env/doom.yaml,
 model/doom_*.yaml; the two presets are defined below.
 
-* ``cpu``: designed to learn on a 2-core laptop CPU in about 90 minutes: z = 32,
-  4 games in one ``DoomBatchEnv``, 200k frames, 12 updates
+* ``cpu``: designed to learn on a 2-core laptop CPU in about 90 minutes: z = 32, a
+  decoder of the newest frame (the paper's 3 outputs), 4 games in one ``DoomBatchEnv``, 200k frames, 12 updates
   per 64 frames, a 15k-transition buffer of uint8 pixels (~2.5 GB), 300-step episodes
   and a spawn curriculum (the goal near the agent first, anywhere from 120k frames on;
   the greedy evaluation always plays the full task). Its numbers are ours, not the
@@ -46,6 +46,8 @@ PRESETS = {
             "goal_distance_start": 192.0,
             "goal_distance_frames": 120_000,
         },
+        # the decoder reconstructs the newest frame (3 channels, as the paper's): 1.3x updates/s
+        "model": {"reconstruct": "newest"},
         "collector": {"total_frames": 200_000, "frames_per_batch": 64, "init_random_frames": 5_000},
         "optim": {
             "lr": 2.5e-4,

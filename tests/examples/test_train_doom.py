@@ -32,7 +32,8 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
     # two games in one DoomBatchEnv
     proc = train_doom("preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}", timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "369,772 parameters" in proc.stdout  # z = 32 second-order conv model, printed at start
+    # z = 32 second-order conv model with a 3-channel decoder (the newest frame), printed at start
+    assert "360,547 parameters" in proc.stdout
     for name in ("metrics.csv", "checkpoint.pt", "summary.json", "config.yaml"):
         assert (out / name).is_file(), name
     rows = list(csv.DictReader(open(out / "metrics.csv")))
@@ -46,13 +47,13 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
 
 
 def test_cpu_preset_is_the_documented_design():
-    """preset=cpu: 4 games and the spawn curriculum; the `paper` preset keeps the
-    paper's spawns (no curriculum)."""
+    """preset=cpu: 4 games, the spawn curriculum, the newest-frame decoder; the `paper`
+    preset keeps the paper's spawns (no curriculum) and its model as it was."""
     sys.path.insert(0, str(ROOT / "examples"))
     import train_doom
 
     cpu, paper = train_doom.PRESETS["cpu"], train_doom.PRESETS["paper"]
-    assert cpu["env"]["num_envs"] == 4
+    assert cpu["env"]["num_envs"] == 4 and cpu["model"]["reconstruct"] == "newest"
     assert cpu["env"]["goal_distance_start"] == 192.0
     assert cpu["env"]["goal_distance_frames"] < cpu["collector"]["total_frames"]
     assert "goal_distance_start" not in paper["env"] and "model" not in paper
@@ -150,7 +151,7 @@ def test_bench_doom_learner_runs(tmp_path):
         "1",
         tmp_path=tmp_path,
     )
-    assert "| cpu | second_order z=32 z_factor=2 | 369,772 | 32 | joint |" in out
+    assert "| cpu | second_order z=32 z_factor=2 | 360,547 | 32 | joint |" in out
 
 
 def test_builder_batches_games_in_one_env(monkeypatch, tmp_path):

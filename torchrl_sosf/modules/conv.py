@@ -174,7 +174,7 @@ class PixelEncoder(nn.Module):
             channels, h, w = out_ch, h_next, w_next
         self.conv = nn.Sequential(*convs)
         if self.channels_last:
-            self.conv.to(memory_format=torch.channels_last)
+            self.conv.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.conv_output_shape = (channels, h, w)
         self.fc = nn.Linear(channels * h * w, z)
         act = _activation(activation, "encoder_activation")
@@ -284,7 +284,7 @@ class PixelDecoder(nn.Module):
             channels = out
         self.deconv = nn.Sequential(nn.ReLU(), *blocks)
         if self.channels_last:
-            self.deconv.to(memory_format=torch.channels_last)
+            self.deconv.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
 
     def forward(self, phi: torch.Tensor) -> torch.Tensor:
         lead = phi.shape[:-1]
