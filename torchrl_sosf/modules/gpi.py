@@ -195,8 +195,9 @@ class GPIPolicy(TensorDictModuleBase):
     def policy_values(
         self, psi: torch.Tensor, packed_lambda: torch.Tensor | None, task: torch.Tensor
     ) -> torch.Tensor:
-        """``Q_i(s, a)`` [..., P, A] of every policy under each sample's reward row."""
-        return self.reward.value(psi, packed_lambda, self.beta, task=task)
+        """``Q_i(s, a)`` [..., P, A] of every policy under each sample's reward row
+        (:meth:`SFValueOperator.policy_values` with this module's reward)."""
+        return self.operator.policy_values(psi, packed_lambda, task, reward=self.reward)
 
     def gpi_values(
         self, psi: torch.Tensor, packed_lambda: torch.Tensor | None, task: torch.Tensor
@@ -212,20 +213,14 @@ class GPIPolicy(TensorDictModuleBase):
         return values, policy.unsqueeze(-1).expand_as(values)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        op, k = self.operator, self.keys
         task = self.read_task(tensordict)
-        phi = op.features(*(tensordict.get(key) for key in op.observation_keys))
-        psi = op.successor_features(phi)
-        tensordict.set(k.phi, phi)
-        tensordict.set(k.psi, psi)
-        packed_lambda = None
-        if self.beta != 0:
-            packed_lambda = op.second_moments(phi)
-            tensordict.set(k.lambda_, packed_lambda)
-        values, index = self.gpi_values(psi, packed_lambda, task)
-        tensordict.set(k.action_value, values)
-        tensordict.set(self.gpi_index_key, index)
-        return self.qvalue(tensordict)
+
+        def values(psi: torch.Tensor, packed_lambda: torch.Tensor | None) -> torch.Tensor:
+            best, index = self.gpi_values(psi, packed_lambda, task)
+            tensordict.set(self.gpi_index_key, index)
+            return best
+
+        return self.operator.evaluate(tensordict, values, keys=self.keys, selector=self.qvalue)
 
     def extra_repr(self) -> str:
         ablation = (

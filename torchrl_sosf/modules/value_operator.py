@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from tensordict import TensorDictBase
@@ -407,9 +407,68 @@ class SFValueOperator(TensorDictModuleBase):
             what="policies" if num == self.num_policies else "reward rows",
         )
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        k = self.keys
-        task = None if self.num_policies is None else self.read_task(tensordict)
+    def policy_values(
+        self,
+        psi: torch.Tensor,
+        packed_lambda: torch.Tensor | None,
+        task: torch.Tensor,
+        *,
+        reward: SecondOrderReward | None = None,
+        beta: float | None = None,
+    ) -> torch.Tensor:
+        """``Q_i(s, a) = psi_i^T o_t + beta tr(A_t Lambda_i)`` [..., P, A] of *every* policy.
+
+        ``psi`` [..., P, A, z] and ``packed_lambda`` [..., P, A, z(z+1)/2] (``None``
+        when ``beta == 0``) as written by a multi-policy operator; ``t = task``
+        (int64 [...]) is each sample's row of ``reward`` (default: the operator's).
+        :class:`~torchrl_sosf.modules.GPIPolicy` takes the maximum over ``i``.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl_sosf.modules import make_sf_mlp
+            >>> op = make_sf_mlp(4, num_actions=3, feature_dim=5, num_policies=2)
+            >>> task = torch.tensor([0, 1])
+            >>> td = op(TensorDict({"observation": torch.randn(2, 4), "task_id": task}, [2]))
+            >>> q = op.policy_values(td["psi"], td["lambda"], task)
+            >>> q.shape  # [batch, P, A]
+            torch.Size([2, 2, 3])
+            >>> bool(torch.allclose(q[1, 1], td["action_value"][1]))  # Q_{1,1}: the operator's
+            True
+        """
+        reward = self.reward if reward is None else reward
+        return reward.value(psi, packed_lambda, self.beta if beta is None else beta, task=task)
+
+    def evaluate(
+        self,
+        tensordict: TensorDictBase,
+        values: Callable[[torch.Tensor, torch.Tensor | None], torch.Tensor],
+        *,
+        keys: SFKeys | None = None,
+        selector: GreedyQValueModule | None = None,
+    ) -> TensorDictBase:
+        """Writes ``phi``, ``psi`` (and ``lambda``), ``action_value = values(psi,
+        lambda)`` and the greedy action into ``tensordict``.
+
+        The one forward pass of the operator and of
+        :class:`~torchrl_sosf.modules.GPIPolicy`: the observations are read at
+        ``in_keys``, the entries written at ``keys`` (default: the operator's), and
+        ``selector`` (default: the operator's ``GreedyQValueModule``) turns
+        ``action_value`` [..., A] into ``action`` and ``chosen_action_value``.
+        ``lambda`` is computed (and passed to ``values``) only when ``beta != 0``,
+        ``None`` otherwise.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl_sosf.modules import make_sf_mlp
+            >>> op = make_sf_mlp(4, num_actions=3, feature_dim=5)
+            >>> td = TensorDict({"observation": torch.randn(6, 4)}, [6])
+            >>> td = op.evaluate(td, lambda psi, lam: op.action_values(psi, lam))
+            >>> bool(torch.equal(td["action_value"], op(td.clone())["action_value"]))
+            True
+        """
+        k = self.keys if keys is None else keys
         phi = self.features(*(tensordict.get(key) for key in self.observation_keys))
         psi = self.successor_features(phi)
         tensordict.set(k.phi, phi)
@@ -418,5 +477,11 @@ class SFValueOperator(TensorDictModuleBase):
         if self.beta != 0:
             packed_lambda = self.second_moments(phi)
             tensordict.set(k.lambda_, packed_lambda)
-        tensordict.set(k.action_value, self.action_values(psi, packed_lambda, task=task))
-        return self.qvalue(tensordict)
+        tensordict.set(k.action_value, values(psi, packed_lambda))
+        return (self.qvalue if selector is None else selector)(tensordict)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        task = None if self.num_policies is None else self.read_task(tensordict)
+        return self.evaluate(
+            tensordict, lambda psi, packed_lambda: self.action_values(psi, packed_lambda, task=task)
+        )
