@@ -106,8 +106,11 @@ class SecondOrderSFLoss(LossModule):
     - gamma)``), so what the end of an episode is worth is each task's reward of
     ``s'``. Exact in the tabular case (for a task with reward 0 at its goal the two
     give the same ``Q_{k,k}``), but with ``gamma = 0.99`` every error of the learned
-    reward and SFs at terminal states is multiplied by 100 (docs/concepts.md,
-    "Several tasks and GPI", has the measurements).
+    reward and SFs at terminal states is multiplied by 100. For GPI to goals no
+    training policy visits, use ``"absorbing"`` with a short horizon (``gamma=0.5``
+    on Axes): with ``gamma = 0.99`` GPI avoids every training goal and reaches no
+    test goal either (docs/concepts.md, "Several tasks and GPI", has the exact and
+    the learned measurements).
 
     Args:
         value_operator (SFValueOperator): the model.
