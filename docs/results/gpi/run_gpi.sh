@@ -7,6 +7,7 @@
 #   multiabs   multi-task SFs, loss.terminal=absorbing, gamma $GPI_GAMMA (0.5) -> gpiabs, nogpiabs
 #   multi      multi-task SFs, loss.terminal=absorbing, gamma 0.99             -> gpi, nogpi
 #   single     today's single-policy model and transfer                        -> single
+#   singleshort  the same with gamma $GPI_GAMMA (the horizon alone, a control)   -> singleshort
 #   [MODELS="second_order linear"] [KINDS="multistop multiabs single"] [GPI_GAMMA=0.5] \
 #   bash docs/results/gpi/run_gpi.sh SEED OUT_DIR [TRAIN_FRAMES] [TRANSFER_FRAMES]
 set -euo pipefail
@@ -24,7 +25,8 @@ for model in ${MODELS:-second_order linear}; do
       multiabs) extra="$multi loss.terminal=absorbing loss.gamma=${GPI_GAMMA:-0.5}"; modes="gpiabs nogpiabs";;
       multi) extra="$multi loss.terminal=absorbing"; modes="gpi nogpi";;
       single) extra=""; modes="single";;
-      *) echo "unknown kind $kind (multistop | multiabs | multi | single)" >&2; exit 2;;
+      singleshort) extra="loss.gamma=${GPI_GAMMA:-0.5}"; modes="singleshort";;
+      *) echo "unknown kind $kind (multistop | multiabs | multi | single | singleshort)" >&2; exit 2;;
     esac
     dir=$OUT/seed$SEED/train_${model}_${kind}
     [ -f "$dir/summary.json" ] || timeout 1500 python examples/train.py model=$model $extra $common \

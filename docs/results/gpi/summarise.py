@@ -25,6 +25,7 @@ MODES = [
     ("gpi", "multi-task, absorbing, gamma 0.99, GPI"),
     ("nogpi", "multi-task, absorbing, gamma 0.99, no GPI"),
     ("single", "single policy, gamma 0.99 (today's transfer)"),
+    ("singleshort", "single policy, gamma 0.5 (today's transfer)"),
 ]
 MODELS = ("second_order", "linear")
 KINDS = [
@@ -32,6 +33,7 @@ KINDS = [
     ("multiabs", "multi-task, absorbing, gamma 0.5"),
     ("multi", "multi-task, absorbing, gamma 0.99"),
     ("single", "single policy, gamma 0.99"),
+    ("singleshort", "single policy, gamma 0.5"),
 ]
 FIELDS = [
     ("eval_reward_per_step", "greedy reward/step"),
