@@ -23,9 +23,12 @@ over complete episodes) of three policies on train and test goals: uniform
 random, epsilon-greedy (``env.optimal_action`` with each action replaced, with
 probability ``--epsilon`` = 0.1, by a uniform random one: how trained agents are
 measured) and optimal (greedy shortest-path). Each is measured by Monte-Carlo
-through the env and exactly (probability mass propagated over the lattice; the
-random and optimal rows are independent of the env code, the epsilon-greedy row
-reads the greedy action of every lattice cell from ``env.optimal_action``).
+through the env and exactly, by :func:`torchrl_sosf.envs.axes.exact_score`
+(probability mass propagated over the lattice, with the arena's walls; the random
+row is independent of the env's stepping code, the epsilon-greedy and optimal rows
+read the greedy action of every lattice cell from ``env.optimal_action``).
+``--arena-scale`` (default: the env's, 2) calibrates another box, ``--arena-scale none``
+the open lattice.
 """
 
 from __future__ import annotations
@@ -34,10 +37,10 @@ import argparse
 import time
 
 import torch
-from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from torchrl_sosf.envs import AxesEnv
+from torchrl_sosf.envs.axes import CALIBRATION_POLICIES, exact_score
 
 
 def _random_actions(env: AxesEnv, steps: int, seed: int = 0) -> torch.Tensor:
@@ -93,7 +96,7 @@ def bench_raw_step(env: AxesEnv, steps: int) -> float:
 
 
 # ----------------------------------------------------------------- calibration
-POLICIES = ("random", "eps-greedy", "optimal")
+POLICIES = CALIBRATION_POLICIES  # ("random", "eps-greedy", "optimal")
 
 
 def _policy_label(policy: str, epsilon: float) -> str:
@@ -139,105 +142,6 @@ def measure_score(env: AxesEnv, policy: str, steps: int, epsilon: float = 0.1) -
     return (total_r.sum() / total_n.sum()).item(), int(alive.numel())
 
 
-def _lattice(env: AxesEnv, goal_id: int):
-    s = env.step_size
-    goal = [round(v / s) for v in env.goal_positions[goal_id].tolist()]
-    w = env.max_steps + 2 + max(abs(goal[0]), abs(goal[1]))
-    xs = torch.arange(-w, w + 1, dtype=torch.float64)
-    gx, gy = goal
-    dist = s * torch.sqrt((xs[:, None] - gx) ** 2 + (xs[None, :] - gy) ** 2)
-    p = torch.zeros(2 * w + 1, 2 * w + 1, dtype=torch.float64)
-    p[w - 1 : w + 2, w - 1 : w + 2] = 1.0 / 9.0
-    return w, gx, gy, dist, p
-
-
-def exact_random_score(env: AxesEnv, goal_id: int) -> float:
-    """Exact mean reward per step of the uniform random policy for one goal.
-
-    Propagates the probability mass of the not-yet-terminated walker over the
-    lattice (start uniform on the 3x3 block), for ``env.max_steps`` steps.
-    """
-    w, gx, gy, dist, p = _lattice(env, goal_id)
-    total_r, total_n = 0.0, 0.0
-    for _ in range(env.max_steps):
-        total_n += p.sum().item()
-        q = torch.zeros_like(p)
-        q[1:, :] += p[:-1, :] / 4
-        q[:-1, :] += p[1:, :] / 4
-        q[:, 1:] += p[:, :-1] / 4
-        q[:, :-1] += p[:, 1:] / 4
-        total_r -= (q * dist).sum().item()
-        q[w + gx, w + gy] = 0.0  # terminated
-        p = q
-    return total_r / total_n
-
-
-def exact_epsilon_greedy_score(env: AxesEnv, goal_id: int, epsilon: float) -> float:
-    """Exact mean reward per step of the epsilon-greedy policy for one goal.
-
-    The policy of :func:`measure_score`: ``env.optimal_action`` (evaluated once on
-    every lattice cell, so ties break exactly as in the env), replaced with
-    probability ``epsilon`` by a uniform random action. The probability mass of
-    the not-yet-terminated walker is propagated as in :func:`exact_random_score`
-    (``epsilon=1`` gives the random policy, ``epsilon=0`` the optimal one).
-    """
-    w, gx, gy, dist, p = _lattice(env, goal_id)
-    n = 2 * w + 1
-    cells = torch.stack(
-        torch.meshgrid(torch.arange(-w, w + 1), torch.arange(-w, w + 1), indexing="ij"), -1
-    )
-    # the same float32 positions the env produces: cells * step_size
-    position = cells.to(torch.float32).mul_(env.step_size)
-    goal_ids = torch.full((n, n), goal_id, dtype=torch.int64)
-    state = TensorDict(position=position, goal_id=goal_ids, batch_size=(n, n))
-    greedy = env.optimal_action(state).to(torch.float64)
-    pi = (1.0 - epsilon) * greedy + epsilon / 4  # [n, n, 4], order up, down, left, right
-    total_r, total_n = 0.0, 0.0
-    for _ in range(env.max_steps):
-        total_n += p.sum().item()
-        m = p.unsqueeze(-1) * pi
-        q = torch.zeros_like(p)
-        q[:, 1:] += m[:, :-1, 0]  # up: y + 1
-        q[:, :-1] += m[:, 1:, 1]  # down: y - 1
-        q[:-1, :] += m[1:, :, 2]  # left: x - 1
-        q[1:, :] += m[:-1, :, 3]  # right: x + 1
-        total_r -= (q * dist).sum().item()
-        q[w + gx, w + gy] = 0.0  # terminated
-        p = q
-    return total_r / total_n
-
-
-def exact_optimal_score(env: AxesEnv, goal_id: int) -> float:
-    """Mean reward per step of the greedy policy from each of the 9 start cells."""
-    positions = (
-        torch.tensor([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=torch.float32)
-        * env.step_size
-    )
-    goal_ids = torch.full((9,), goal_id)
-    disp = env.action_displacements
-    goal_xy = env.goal_positions[goal_ids]
-    total_r = torch.zeros(9, dtype=torch.float64)
-    total_n = torch.zeros(9)
-    alive = torch.ones(9, dtype=torch.bool)
-    for _ in range(env.max_steps):
-        nxt = positions.unsqueeze(-2) + disp
-        d = torch.linalg.vector_norm(nxt - goal_xy.unsqueeze(-2), dim=-1)
-        best, idx = d.min(-1)
-        positions = torch.where(alive[:, None], nxt[torch.arange(9), idx], positions)
-        total_r -= torch.where(alive, best, 0.0).double()
-        total_n += alive.float()
-        alive &= best >= env.step_size / 2
-    return (total_r.sum() / total_n.sum()).item()
-
-
-def exact_score(env: AxesEnv, goal_id: int, policy: str, epsilon: float = 0.1) -> float:
-    if policy == "random":
-        return exact_random_score(env, goal_id)
-    if policy == "optimal":
-        return exact_optimal_score(env, goal_id)
-    return exact_epsilon_greedy_score(env, goal_id, epsilon)
-
-
 def calibrate(args: argparse.Namespace) -> None:
     geometry = {}
     if args.goal_radius is not None:
@@ -246,11 +150,13 @@ def calibrate(args: argparse.Namespace) -> None:
         geometry["step_size"] = args.step_size
     if args.test_goal_coord is not None:
         geometry["test_goal_coord"] = args.test_goal_coord
+    if args.arena_scale is not None:
+        geometry["arena_scale"] = None if args.arena_scale == "none" else float(args.arena_scale)
     ref = AxesEnv(**geometry)
     print(
         f"goal_radius={ref.goal_radius:g} step_size={ref.step_size:g} "
         f"test_goal_coord={ref.test_goal_coord:g} max_steps={ref.max_steps} "
-        f"epsilon={args.epsilon:g}"
+        f"arena_scale={ref.arena_scale} epsilon={args.epsilon:g}"
     )
     print(
         f"{'policy':<14} {'goals':<6} {'variant':<7} {'episodes':>9} "
@@ -263,8 +169,9 @@ def calibrate(args: argparse.Namespace) -> None:
                 torch.manual_seed(args.seed)  # random actions come from the global RNG
                 score, n = measure_score(env, policy, env.max_steps, args.epsilon)
                 ids = (env.train_goal_ids if goals == "train" else env.test_goal_ids).tolist()
-                # goals are symmetric, and equally likely: average of the per-goal scores
-                exact = sum(exact_score(env, i, policy, args.epsilon) for i in ids) / len(ids)
+                # the goals are equally likely: the mean of the per-goal exact scores
+                exact = sum(exact_score(env, policy, i, epsilon=args.epsilon) for i in ids)
+                exact /= len(ids)
                 label = _policy_label(policy, args.epsilon)
                 print(f"{label:<14} {goals:<6} {variant:<7} {n:>9} {score:>12.4f} {exact:>9.4f}")
 
@@ -283,6 +190,9 @@ def main() -> None:
     )
     parser.add_argument("--step-size", type=float, default=None)
     parser.add_argument("--test-goal-coord", type=float, default=None)
+    parser.add_argument(
+        "--arena-scale", default=None, help="the arena box (a number >= 1, or 'none': no walls)"
+    )
     parser.add_argument(
         "--epsilon",
         type=float,

@@ -487,27 +487,48 @@ def _load_bench():
 
 
 def test_exact_calibration_of_the_defaults():
-    """The exact numbers of the docs (``bench_axes_env.py --calibrate``, no walls)."""
-    bench = _load_bench()
+    """The exact numbers of the docs on the open lattice (``arena_scale=None``)."""
     env = AxesEnv(arena_scale=None)
     unbounded = dict(EXACT_DEFAULT, random={"train": -3.3773, "test": -3.4894})
     for policy, by_goals in unbounded.items():
         for goals, ids in (("train", env.train_goal_ids), ("test", env.test_goal_ids)):
-            scores = [bench.exact_score(env, i, policy, 0.1) for i in ids.tolist()]
-            # the library's exact_score agrees with the benchmark's on the open lattice
-            ours = [axes_module.exact_score(env, policy, i) for i in ids.tolist()]
-            assert ours == pytest.approx(scores, abs=1e-6), (policy, goals)
+            scores = [axes_module.exact_score(env, policy, i) for i in ids.tolist()]
             # the 4 goals of a set are symmetric
             assert max(scores) - min(scores) < 1e-5, (policy, goals, scores)
             assert sum(scores) / 4 == pytest.approx(by_goals[goals], abs=1e-4), (policy, goals)
     # epsilon-greedy interpolates between the optimal (0) and random (1) policies
     for i in (0, 4):
-        assert bench.exact_epsilon_greedy_score(env, i, 1.0) == pytest.approx(
-            bench.exact_random_score(env, i), abs=1e-9
-        )
-        assert bench.exact_epsilon_greedy_score(env, i, 0.0) == pytest.approx(
-            bench.exact_optimal_score(env, i), abs=1e-6
-        )
+        eps = [axes_module.exact_score(env, "eps-greedy", i, epsilon=e) for e in (1.0, 0.0)]
+        assert eps[0] == pytest.approx(axes_module.exact_score(env, "random", i), abs=1e-9)
+        assert eps[1] == pytest.approx(axes_module.exact_score(env, "optimal", i), abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    "scale, exact_train, exact_test", [("none", -3.3773, -3.4894), ("2", -3.3671, -3.4789)]
+)
+def test_bench_calibrate_prints_the_library_exact_score(capsys, scale, exact_train, exact_test):
+    """``bench_axes_env.py --calibrate`` reports ``axes.exact_score`` (with the walls)."""
+    import argparse
+
+    bench = _load_bench()
+    args = argparse.Namespace(
+        goal_radius=None,
+        step_size=None,
+        test_goal_coord=None,
+        arena_scale=scale,
+        calib_batch=256,
+        seed=0,
+        epsilon=0.1,
+    )
+    bench.calibrate(args)
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()[2:]]
+    exact = {(r[0], r[1], r[2]): float(r[-1]) for r in rows}
+    assert len(exact) == 3 * 2 * 2  # policies x goal sets x variants
+    for variant in ("easy", "hard"):
+        assert exact[("random", "train", variant)] == pytest.approx(exact_train, abs=1e-4)
+        assert exact[("random", "test", variant)] == pytest.approx(exact_test, abs=1e-4)
+        assert exact[("eps0.1-greedy", "train", variant)] == pytest.approx(-1.1530, abs=1e-4)
+        assert exact[("optimal", "test", variant)] == pytest.approx(-1.2692, abs=1e-4)
 
 
 # ---------------------------------------------------------------- arena (walls)
