@@ -90,6 +90,10 @@ def test_curves_and_raw_metrics(fast_reproduction):
             # the preset's paper observation: easy R^8, in every run's config
             config = (run_dir / "config.yaml").read_text()
             assert "observation: paper" in config and "arena_scale: 2.0" in config
+            # easy: the task-id model (variant_overrides); hard: one head, as the paper's R^4
+            # names the goal
+            heads = "num_policies: 4" if cell["variant"] == "easy" else "num_policies: null"
+            assert heads in config, (cell["variant"], cell["phase"])
     assert (out / "reproduce_config.json").is_file()
 
 
@@ -119,6 +123,21 @@ def test_reacher_pipeline_reports_episode_returns(tmp_path):
     for variant in ("easy", "hard"):
         for phase in ("train", "transfer"):
             assert (out / f"curves_{variant}_{phase}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_rejects_overrides_of_an_unknown_variant(tmp_path):
+    from torchrl_sosf.experiments.config import ConfigError
+    from torchrl_sosf.paper.reproduce import ReproduceConfig, reproduce
+
+    rc = ReproduceConfig(
+        output_dir=str(tmp_path), variant_overrides={"medium": {"model.num_policies": 4}}
+    )
+    with pytest.raises(
+        ConfigError,
+        match=r"variant_overrides keys must be variants \('easy', 'hard'\), got \['medium'\]",
+    ):
+        reproduce(rc)
+    assert not (tmp_path / "results.md").exists()
 
 
 def test_rejects_an_unknown_environment(tmp_path):

@@ -94,6 +94,8 @@ class ReproduceConfig:
     random_steps: int = 2_000  # per env, for the random baseline
     # any TrainConfig field, as dotted overrides applied to every run
     overrides: dict[str, Any] = field(default_factory=dict)
+    # per variant, dotted overrides applied after ``overrides`` (e.g. easy's task-id model)
+    variant_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     progress: bool = True
 
 
@@ -110,7 +112,7 @@ def _base_config(
     cfg.seed = seed
     cfg.logger.backend = "none"
     cfg.output_dir = str(out)
-    for key, value in rc.overrides.items():
+    for key, value in [*rc.overrides.items(), *rc.variant_overrides.get(variant, {}).items()]:
         OmegaConf.update(cfg, key, value, merge=False)
     return OmegaConf.to_object(cfg)
 
@@ -196,7 +198,10 @@ def _start_abs_q(cfg: TrainConfig, checkpoint: Path) -> float:
 
     env = builders.make_env(cfg.env, num_envs=1, seed=0)
     model = builders.make_model(cfg, env)
+    if cfg.mode == "transfer" and model.num_policies is not None:
+        builders.make_loss(cfg, model, env=env)  # the test goals' reward rows, as in the run
     model.load_state_dict(load_checkpoint(checkpoint)["model"])
+    actor = builders.make_actor(cfg, model)  # GPI over the training policies (multi-task)
     goals = env.train_goal_ids if cfg.env.goals == "train" else env.test_goal_ids
     cells = torch.tensor([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=torch.float32)
     values = []
@@ -206,7 +211,7 @@ def _start_abs_q(cfg: TrainConfig, checkpoint: Path) -> float:
             td["position"] = (c * env.step_size).unsqueeze(0)
             obs, _ = env._observation(td["position"], td["goal_id"])
             td["observation"] = obs
-            values.append(model(td.clone())["action_value"].abs().max().item())
+            values.append(actor(td.clone())["action_value"].abs().max().item())
     env.close()
     return statistics.fmean(values)
 
@@ -303,28 +308,12 @@ def _checks(scores, elapsed: float, env: str = "axes") -> list[str]:
     paper = PAPER[env]
     if env == "reacher":
         return _relative_checks(ms, paper, elapsed)
-    out = [
-        "",
-        "Checks (the reproduction issue's criteria):",
-        "",
-        "| Check | Ours | Result |",
-        "|---|---|---|",
-    ]
-
-    def add(name, detail, ok):
-        out.append(f"| {name} | {detail} | {'PASS' if ok else 'FAIL'} |")
-
+    out, add = _check_table("Checks (the reproduction issue's criteria):")
     for phase in ("train", "transfer"):
-        so, lin = ms.get(("hard", phase, "second_order")), ms.get(("hard", phase, "linear"))
+        so = ms.get(("hard", phase, "second_order"))
         if so:
             add(f"Second-Order SF, hard {phase}: mean >= -1.45", f"{so[0]:.3f}", so[0] >= -1.45)
-        if so and lin:
-            margin = max(so[1], lin[1])
-            add(
-                f"Second-Order beats Linear SF, hard {phase}, by > max std",
-                f"{so[0] - lin[0]:+.3f} vs {margin:.3f}",
-                so[0] - lin[0] > margin,
-            )
+        _beats_linear(ms, phase, add, digits=3)
     for model in ("linear", "second_order"):
         for phase in ("train", "transfer"):
             ours = ms.get(("easy", phase, model))
@@ -346,27 +335,34 @@ def _checks(scores, elapsed: float, env: str = "axes") -> list[str]:
     return out
 
 
-def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list[str]:
-    out = [
-        "",
-        f"Checks (the paper's claims, each within {tolerance:.0%} of its figure):",
-        "",
-        "| Check | Ours | Result |",
-        "|---|---|---|",
-    ]
+def _check_table(title: str):
+    """The header of a checks table and ``add(name, detail, ok)``, which appends a row."""
+    out = ["", title, "", "| Check | Ours | Result |", "|---|---|---|"]
 
-    def add(name, detail, ok):
+    def add(name: str, detail: str, ok: bool) -> None:
         out.append(f"| {name} | {detail} | {'PASS' if ok else 'FAIL'} |")
 
+    return out, add
+
+
+def _beats_linear(ms, phase: str, add, digits: int) -> None:
+    """The row "Second-Order beats Linear SF, hard ``phase``, by > max std" (both measured)."""
+    so, lin = ms.get(("hard", phase, "second_order")), ms.get(("hard", phase, "linear"))
+    if so and lin:
+        margin = max(so[1], lin[1])
+        add(
+            f"Second-Order beats Linear SF, hard {phase}, by > max std",
+            f"{so[0] - lin[0]:+.{digits}f} vs {margin:.{digits}f}",
+            so[0] - lin[0] > margin,
+        )
+
+
+def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list[str]:
+    out, add = _check_table(
+        f"Checks (the paper's claims, each within {tolerance:.0%} of its figure):"
+    )
     for phase in ("train", "transfer"):
-        so, lin = ms.get(("hard", phase, "second_order")), ms.get(("hard", phase, "linear"))
-        if so and lin:
-            margin = max(so[1], lin[1])
-            add(
-                f"Second-Order beats Linear SF, hard {phase}, by > max std",
-                f"{so[0] - lin[0]:+.2f} vs {margin:.2f}",
-                so[0] - lin[0] > margin,
-            )
+        _beats_linear(ms, phase, add, digits=2)
     for (variant, phase, model), (mean, _) in sorted(ms.items()):
         ref = paper[(variant, phase)][model]
         add(
@@ -387,6 +383,12 @@ def _validate(rc: ReproduceConfig) -> None:
             raise ConfigError(
                 f"{name} must be a non-empty list of {allowed}, got {getattr(rc, name)!r}"
             )
+    bad = [v for v in rc.variant_overrides if v not in VARIANTS]
+    if bad:
+        raise ConfigError(
+            f"variant_overrides keys must be variants {VARIANTS}, got {bad!r} "
+            "(e.g. variant_overrides: {easy: {model.num_policies: 4}})"
+        )
 
 
 def _random_rows(rc: ReproduceConfig, root: Path) -> tuple[list[dict], dict]:

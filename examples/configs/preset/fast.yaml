@@ -13,3 +13,6 @@ overrides:
   eval.interval_frames: 4096
   eval.steps: 30
   env.observation: paper  # as preset=full
+variant_overrides:
+  easy:
+    model.num_policies: 4  # as preset=full

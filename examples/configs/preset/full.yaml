@@ -15,3 +15,12 @@ overrides:
   # one and gradient descent keeps it so; N(0, 0.1^2) noise on top breaks the symmetry
   # (Second-Order SF hard transfer, seed 0: -3.51 -> -2.11). See docs/results/axes/README.md.
   transfer.init_noise: 0.1
+variant_overrides:
+  easy:
+    # The paper's easy R^8 (the 8 goal distances) does not say which goal is active, so a
+    # single-head model cannot solve it. One psi / Lambda head and one reward row per train
+    # goal, selected by task_id (= goal_id), tells the agent its task without changing the
+    # observation; transfer then adds rows for the test goals and acts with GPI. Both models
+    # get it, so the budget rule (second-order <= linear) still holds: 7,312 vs 15,920.
+    # See docs/results/axes/README.md.
+    model.num_policies: 4
