@@ -97,6 +97,32 @@ def test_curves_and_raw_metrics(fast_reproduction):
     assert (out / "reproduce_config.json").is_file()
 
 
+def test_collect_reads_back_the_finished_chains(fast_reproduction, tmp_path):
+    """``runs=collect``: the finished chains' rows, identical to the run's own; an
+    unfinished chain is left out and named."""
+    import shutil
+
+    out, _ = fast_reproduction
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    with open(out / "cells.csv") as f:
+        original = {(r["variant"], r["model"], r["phase"], r["seed"]): r for r in csv.DictReader(f)}
+    shutil.rmtree(copy / "runs" / "hard_second_order_seed1_transfer")  # an unfinished chain
+    proc = _reproduce("preset=fast", f"output_dir={copy}", "workers=1", "runs=collect")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "[torchrl-sosf] train" not in proc.stdout + proc.stderr  # nothing was re-run
+    with open(copy / "cells.csv") as f:
+        collected = list(csv.DictReader(f))
+    assert len(collected) == 22  # the two rows of the unfinished chain are left out
+    for row in collected:
+        key = (row["variant"], row["model"], row["phase"], row["seed"])
+        assert key[:2] != ("hard", "second_order") or key[3] != "1"
+        mine = {k: v for k, v in row.items() if k != "run_dir"}
+        assert mine == {k: v for k, v in original[key].items() if k != "run_dir"}, key
+    table = (copy / "results.md").read_text()
+    assert "Not finished, left out of every mean above: hard Second-Order SF seed 1." in table
+
+
 @pytest.mark.slow
 def test_reacher_pipeline_reports_episode_returns(tmp_path):
     """preset=reacher_fast: the same table, in returns per episode, beside the Reacher columns."""

@@ -97,6 +97,13 @@ class ReproduceConfig:
     # per variant, dotted overrides applied after ``overrides`` (e.g. easy's task-id model)
     variant_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     progress: bool = True
+    # "train": run every chain; "reuse": a chain whose train and transfer runs finished
+    # (their summary.json under output_dir/runs) is read back, not re-run; "collect": read
+    # back the finished chains, leave the others out (results.md names them)
+    runs: str = "train"
+
+
+RUN_MODES = ("train", "reuse", "collect")
 
 
 def _base_config(
@@ -117,12 +124,65 @@ def _base_config(
     return OmegaConf.to_object(cfg)
 
 
+def _finished(run_dir: Path, frames: int) -> dict[str, Any] | None:
+    """The summary of a run under ``run_dir`` that reached ``frames`` (None: not finished)."""
+    path = run_dir / "summary.json"
+    if not (path.is_file() and (run_dir / "checkpoint.pt").is_file()):
+        return None
+    summary = json.loads(path.read_text())
+    return summary if summary.get("frames", 0) >= frames else None
+
+
+def _read_back(summary: dict[str, Any], run_dir: Path):
+    """A finished run's :class:`RunResult`, from its ``summary.json``."""
+    from torchrl_sosf.experiments.loop import RunResult
+
+    return RunResult(
+        output_dir=run_dir,
+        score=summary["score_reward_per_step_last_window"],
+        eval_score=summary["eval_reward_per_step"],
+        frames=summary["frames"],
+        num_parameters=summary["num_parameters"],
+        checkpoint=run_dir / "checkpoint.pt",
+        metrics=run_dir / "metrics.csv",
+        episode_return=summary["episode_return_last_window"],
+        eval_episode_return=summary["eval_episode_return"],
+        goal_reached=summary["goal_reached_last_window"],
+        eval_goal_reached=summary["eval_goal_reached"],
+    )
+
+
+def _reused_chain(rc: ReproduceConfig, variant, model, seed, root: Path) -> list | None:
+    """``runs=reuse|collect``: the two rows of a finished chain, read back (None: unfinished)."""
+    from torchrl_sosf.experiments.config import ModelConfig
+
+    rows = []
+    for phase, frames in (("train", rc.train_frames), ("transfer", rc.transfer_frames)):
+        run_dir = root / "runs" / f"{variant}_{model}_seed{seed}_{phase}"
+        summary = _finished(run_dir, frames)
+        if summary is None:
+            return None
+        cfg = _base_config(rc, variant, model, seed, run_dir)
+        cfg.model = ModelConfig(**summary["model"])  # what the run used
+        cfg.env.observation = summary["env"]["observation"]
+        if phase == "transfer":
+            cfg.mode, cfg.env.goals = "transfer", "test"
+        rows.append(
+            _row(variant, model, phase, seed, _read_back(summary, run_dir), rc.environment, cfg)
+        )
+    return rows
+
+
 def _run_chain(args: tuple) -> list[dict[str, Any]]:
     """Trains one (variant, model, seed) then transfers it; returns two result rows."""
     rc, variant, model, seed, slot, root = args
     from torchrl_sosf.experiments.loop import run
 
     torch.set_num_threads(1)
+    if rc.runs != "train":
+        reused = _reused_chain(rc, variant, model, seed, root)
+        if reused is not None or rc.runs == "collect":
+            return reused or []
     rows = []
     train_dir = root / "runs" / f"{variant}_{model}_seed{seed}_train"
     cfg = _base_config(rc, variant, model, seed, train_dir)
@@ -383,6 +443,11 @@ def _validate(rc: ReproduceConfig) -> None:
             raise ConfigError(
                 f"{name} must be a non-empty list of {allowed}, got {getattr(rc, name)!r}"
             )
+    if rc.runs not in RUN_MODES:
+        raise ConfigError(
+            f"runs must be one of {RUN_MODES}, got {rc.runs!r} (reuse: finished chains are "
+            "read back from output_dir/runs)"
+        )
     bad = [v for v in rc.variant_overrides if v not in VARIANTS]
     if bad:
         raise ConfigError(
@@ -562,6 +627,22 @@ def _table_lines(rc: ReproduceConfig, rows, elapsed: float, workers: int) -> lis
             + " |"
         )
     lines += _checks(scores, elapsed, env)
+    done = {(r["variant"], r["model"], r["seed"]) for r in rows if r["model"] != "random"}
+    missing = [
+        f"{v} {MODEL_LABELS[m]} seed {s}"
+        for v in rc.variants
+        for m in rc.models
+        for s in rc.seeds
+        if (v, m, s) not in done
+    ]
+    if missing:  # runs=collect: the chains that had not finished
+        lines += ["", f"Not finished, left out of every mean above: {', '.join(missing)}."]
+    if rc.runs != "train":
+        lines += [
+            "",
+            f"runs={rc.runs}: finished chains were read back from {rc.output_dir}/runs; the "
+            "wall time below is this call's, not the runs'.",
+        ]
     lines += [
         "",
         f"Wall time: {elapsed / 60:.1f} min with {workers} worker(s); "
