@@ -14,6 +14,20 @@ overrides given on the command line), then, on the trained checkpoint:
   cells): the reward model's error ``|r_hat(s) - r(s)|``, how often the greedy action
   is optimal, the spread of Q over the actions and ``max_a Q``.
 
+* a probe of what the features carry (``probe``): the optimal ``Q*(s, a)`` of every
+  (arena cell, goal) by value iteration on the lattice (walls, termination at the goal,
+  the loss's gamma), and a small MLP (2 hidden layers as wide as the psi heads, and
+  of 32) fitted, on all 17 x 17 x 4 (cell, goal) states, from the trained ``phi(s)``, from the
+  raw observation and from the ``phi`` of an untrained encoder, to the optimal action
+  and to the advantage ``Q* - max Q*``: if ``phi`` does not give the optimal action, no
+  psi / Lambda head that reads ``phi`` alone can.
+
+``--try`` changes the loss for the training run (a monkeypatch of
+``SecondOrderSFLoss`` in this process only; the library is unchanged):
+``reward_detached`` regresses the reward on ``phi(s').detach()`` (the encoder is then
+trained by the reconstruction loss alone); ``td_to_encoder`` lets the psi / Lambda TD
+losses' gradient reach the encoder (the library detaches ``phi`` there).
+
     OMP_NUM_THREADS=1 python docs/results/axes/hover_diagnosis.py --out /tmp/h0 \\
         env.variant=easy seed=0 collector.total_frames=300000
 
@@ -35,6 +49,8 @@ from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.checkpoint import load_checkpoint
 from torchrl_sosf.experiments.config import TrainConfig
 from torchrl_sosf.experiments.loop import run
+from torchrl_sosf.modules import SFValueOperator
+from torchrl_sosf.objectives import SecondOrderSFLoss
 
 START = [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)]
 
@@ -192,15 +208,161 @@ def _regions(cfg: TrainConfig, model, w: int = 8) -> dict:
     }
 
 
+TRIES = ("none", "reward_detached", "td_to_encoder")
+
+
+def _patch_loss(kind: str) -> None:
+    """``--try``: change how the loss routes gradients into the encoder (this process)."""
+    if kind == "reward_detached":
+        reward_loss = SecondOrderSFLoss._reward_loss
+
+        def detached_reward(self, phi_next, batch, tensordict):
+            return reward_loss(self, phi_next.detach(), batch, tensordict)
+
+        SecondOrderSFLoss._reward_loss = detached_reward  # type: ignore[method-assign]
+    elif kind == "td_to_encoder":
+        online, psi_loss, lambda_loss = (
+            SecondOrderSFLoss._online_features,
+            SecondOrderSFLoss._psi_loss,
+            SecondOrderSFLoss._lambda_loss,
+        )
+
+        def keep_phi(self, batch):
+            phi, phi_next = online(self, batch)
+            self._attached_phi = phi  # forward passes phi.detach() on; use this instead
+            return phi, phi_next
+
+        def psi_attached(self, phi, batch, targets, tensordict):
+            return psi_loss(self, self._attached_phi, batch, targets, tensordict)
+
+        def lambda_attached(self, phi, batch, targets, tensordict):
+            return lambda_loss(self, self._attached_phi, batch, targets, tensordict)
+
+        # the operator detaches phi as well (SFValueOperator.successor_features /
+        # second_moments); here the heads read phi as it is
+        def psi_heads(op, phi):
+            return op.reshape_head(op.psi_head(phi), "psi_head", phi.shape[:-1])
+
+        def lambda_heads(op, phi):
+            return op.reshape_head(op.lambda_head(phi), "lambda_head", phi.shape[:-1])
+
+        SecondOrderSFLoss._online_features = keep_phi  # type: ignore[method-assign]
+        SecondOrderSFLoss._psi_loss = psi_attached  # type: ignore[method-assign]
+        SecondOrderSFLoss._lambda_loss = lambda_attached  # type: ignore[method-assign]
+        SFValueOperator.successor_features = psi_heads  # type: ignore[method-assign]
+        SFValueOperator.second_moments = lambda_heads  # type: ignore[method-assign]
+    elif kind != "none":
+        raise ValueError(f"--try must be one of {TRIES}, got {kind!r}")
+
+
+def _optimal_q(env: AxesEnv, cells: torch.Tensor, goal: int, gamma: float) -> torch.Tensor:
+    """``Q*(cell, a)`` [cells, 4] by value iteration on the arena's lattice (walls,
+    the episode ends at the goal: its reward is paid, nothing after)."""
+    w = int(round(env.arena_half_width / env.step_size))
+    disp = torch.tensor(AxesEnv.ACTION_DISPLACEMENTS)
+    nxt = (cells[:, None, :] + disp[None]).clamp(-w, w)  # [cells, 4, 2]
+    index = {tuple(c): i for i, c in enumerate(cells.tolist())}
+    nxt_i = torch.tensor([[index[tuple(c)] for c in row] for row in nxt.tolist()])
+    goal_cell = (env.goal_positions[goal] / env.step_size).round()
+    reward = -(nxt.float() * env.step_size - env.goal_positions[goal]).norm(dim=-1)
+    at_goal = (nxt.float() == goal_cell).all(-1)
+    v = torch.zeros(len(cells))
+    for _ in range(3000):
+        q = reward + gamma * torch.where(at_goal, 0.0, v[nxt_i])
+        v_new = q.amax(-1)
+        if (v_new - v).abs().max() < 1e-6:
+            break
+        v = v_new
+    return q
+
+
+def _fit_probe(x: torch.Tensor, q: torch.Tensor, width: int, steps: int = 2000) -> dict:
+    """An MLP x -> 4 (2 hidden layers of ``width``), fitted twice: as a classifier of the
+    optimal action (cross-entropy on the tied optimal actions) and as a regression of
+    the advantage ``Q*(s, a) - max_a Q*(s, a)``. Returns the classifier's accuracy
+    (a pick among the tied optimal actions counts) and the regression's R^2 and its
+    argmax's accuracy."""
+    x = (x - x.mean(0)) / (x.std(0) + 1e-6)
+    best = q.amax(-1, keepdim=True)
+    optimal = (q >= best - 1e-4).float()
+    advantage = q - best
+
+    def fit(loss_fn):
+        torch.manual_seed(0)
+        net = torch.nn.Sequential(
+            torch.nn.Linear(x.shape[-1], width),
+            torch.nn.ReLU(),
+            torch.nn.Linear(width, width),
+            torch.nn.ReLU(),
+            torch.nn.Linear(width, 4),
+        )
+        opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+        for _ in range(steps):
+            opt.zero_grad()
+            loss_fn(net(x)).backward()
+            opt.step()
+        with torch.no_grad():
+            out = net(x)
+        return out, optimal.gather(-1, out.argmax(-1, keepdim=True)).mean().item()
+
+    target = optimal / optimal.sum(-1, keepdim=True)
+    _, acc = fit(lambda o: -(target * o.log_softmax(-1)).sum(-1).mean())
+    scale = advantage.std()
+    pred, acc_q = fit(lambda o: ((o - advantage) / scale).pow(2).mean())
+    r2 = 1 - (pred - advantage).pow(2).sum() / (advantage - advantage.mean()).pow(2).sum()
+    return {
+        "optimal_action_classifier": round(acc, 3),
+        "advantage_r2": round(r2.item(), 3),
+        "optimal_action_from_advantage": round(acc_q, 3),
+    }
+
+
+@torch.no_grad()
+def probe(cfg: TrainConfig, checkpoint: Path, w: int = 8) -> dict:
+    """What the features carry: probes fitted from phi / the observation to Q*."""
+    axis = torch.arange(-w, w + 1)
+    cells = torch.stack(torch.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)
+    env = builders.make_env(cfg.env, num_envs=len(cells), seed=0)
+    model = builders.make_model(cfg, env)
+    model.load_state_dict(load_checkpoint(checkpoint)["model"])
+    untrained = []
+    for seed in range(3):  # a random ReLU projection keeps more or less, by its seed
+        torch.manual_seed(seed)
+        untrained.append(builders.make_model(cfg, env))
+    goals = env.train_goal_ids if cfg.env.goals == "train" else env.test_goal_ids
+    obs, phi, qs = [], [], []
+    phi0: list[list[torch.Tensor]] = [[] for _ in untrained]
+    for g in goals.tolist():
+        td = _state(env, cells, g)
+        obs.append(td["observation"])
+        phi.append(model.features(td["observation"]))
+        for i, m in enumerate(untrained):
+            phi0[i].append(m.features(td["observation"]))
+        qs.append(_optimal_q(env, cells, g, cfg.loss.gamma))
+    q = torch.cat(qs)
+    head = cfg.model.z_factor * cfg.model.feature_dim  # the psi / Lambda hidden width
+    with torch.enable_grad():
+        return {
+            "head_width": head,
+            "phi_trained": _fit_probe(torch.cat(phi), q, head),
+            "observation": _fit_probe(torch.cat(obs), q, head),
+            "phi_untrained_seeds_0_1_2": [_fit_probe(torch.cat(f), q, head) for f in phi0],
+            "phi_trained_width32": _fit_probe(torch.cat(phi), q, 32),
+            "phi_dead_units": int((torch.cat(phi).std(0) < 1e-6).sum()),
+        }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", required=True)
     parser.add_argument("--skip-train", action="store_true", help="diagnose <out> as it is")
+    parser.add_argument("--try", dest="try_", default="none", choices=TRIES)
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
     torch.set_num_threads(1)
     out = Path(args.out)
     cfg = _config(out, args.overrides)
+    _patch_loss(args.try_)
     if not args.skip_train:
         result = run(cfg)
         train = {
@@ -211,7 +373,13 @@ def main() -> None:
         }
     else:
         train = json.loads((out / "summary.json").read_text())
-    report = {"overrides": args.overrides, "train": train, **diagnose(cfg, out / "checkpoint.pt")}
+    report = {
+        "try": args.try_,
+        "overrides": args.overrides,
+        "train": train,
+        **diagnose(cfg, out / "checkpoint.pt"),
+        "probe": probe(cfg, out / "checkpoint.pt"),
+    }
     (out / "diagnosis.json").write_text(json.dumps(report, indent=2))
     print(json.dumps({k: v for k, v in report.items() if k not in ("per_goal", "by_region")}))
     for name, row in report["by_region"].items():
