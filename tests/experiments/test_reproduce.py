@@ -90,7 +90,37 @@ def test_curves_and_raw_metrics(fast_reproduction):
             # the preset's paper observation: easy R^8, in every run's config
             config = (run_dir / "config.yaml").read_text()
             assert "observation: paper" in config and "arena_scale: 2.0" in config
+            # easy: the task-id model (variant_overrides); hard: one head, as the paper's R^4
+            # names the goal
+            heads = "num_policies: 4" if cell["variant"] == "easy" else "num_policies: null"
+            assert heads in config, (cell["variant"], cell["phase"])
     assert (out / "reproduce_config.json").is_file()
+
+
+def test_collect_reads_back_the_finished_chains(fast_reproduction, tmp_path):
+    """``runs=collect``: the finished chains' rows, identical to the run's own; an
+    unfinished chain is left out and named."""
+    import shutil
+
+    out, _ = fast_reproduction
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    with open(out / "cells.csv") as f:
+        original = {(r["variant"], r["model"], r["phase"], r["seed"]): r for r in csv.DictReader(f)}
+    shutil.rmtree(copy / "runs" / "hard_second_order_seed1_transfer")  # an unfinished chain
+    proc = _reproduce("preset=fast", f"output_dir={copy}", "workers=1", "runs=collect")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "[torchrl-sosf] train" not in proc.stdout + proc.stderr  # nothing was re-run
+    with open(copy / "cells.csv") as f:
+        collected = list(csv.DictReader(f))
+    assert len(collected) == 22  # the two rows of the unfinished chain are left out
+    for row in collected:
+        key = (row["variant"], row["model"], row["phase"], row["seed"])
+        assert key[:2] != ("hard", "second_order") or key[3] != "1"
+        mine = {k: v for k, v in row.items() if k != "run_dir"}
+        assert mine == {k: v for k, v in original[key].items() if k != "run_dir"}, key
+    table = (copy / "results.md").read_text()
+    assert "Not finished, left out of every mean above: hard Second-Order SF seed 1." in table
 
 
 @pytest.mark.slow
@@ -119,6 +149,21 @@ def test_reacher_pipeline_reports_episode_returns(tmp_path):
     for variant in ("easy", "hard"):
         for phase in ("train", "transfer"):
             assert (out / f"curves_{variant}_{phase}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_rejects_overrides_of_an_unknown_variant(tmp_path):
+    from torchrl_sosf.experiments.config import ConfigError
+    from torchrl_sosf.paper.reproduce import ReproduceConfig, reproduce
+
+    rc = ReproduceConfig(
+        output_dir=str(tmp_path), variant_overrides={"medium": {"model.num_policies": 4}}
+    )
+    with pytest.raises(
+        ConfigError,
+        match=r"variant_overrides keys must be variants \('easy', 'hard'\), got \['medium'\]",
+    ):
+        reproduce(rc)
+    assert not (tmp_path / "results.md").exists()
 
 
 def test_rejects_an_unknown_environment(tmp_path):

@@ -94,7 +94,16 @@ class ReproduceConfig:
     random_steps: int = 2_000  # per env, for the random baseline
     # any TrainConfig field, as dotted overrides applied to every run
     overrides: dict[str, Any] = field(default_factory=dict)
+    # per variant, dotted overrides applied after ``overrides`` (e.g. easy's task-id model)
+    variant_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     progress: bool = True
+    # "train": run every chain; "reuse": a chain whose train and transfer runs finished
+    # (their summary.json under output_dir/runs) is read back, not re-run; "collect": read
+    # back the finished chains, leave the others out (results.md names them)
+    runs: str = "train"
+
+
+RUN_MODES = ("train", "reuse", "collect")
 
 
 def _base_config(
@@ -110,9 +119,58 @@ def _base_config(
     cfg.seed = seed
     cfg.logger.backend = "none"
     cfg.output_dir = str(out)
-    for key, value in rc.overrides.items():
+    for key, value in [*rc.overrides.items(), *rc.variant_overrides.get(variant, {}).items()]:
         OmegaConf.update(cfg, key, value, merge=False)
     return OmegaConf.to_object(cfg)
+
+
+def _finished(run_dir: Path, frames: int) -> dict[str, Any] | None:
+    """The summary of a run under ``run_dir`` that reached ``frames`` (None: not finished)."""
+    path = run_dir / "summary.json"
+    if not (path.is_file() and (run_dir / "checkpoint.pt").is_file()):
+        return None
+    summary = json.loads(path.read_text())
+    return summary if summary.get("frames", 0) >= frames else None
+
+
+def _read_back(summary: dict[str, Any], run_dir: Path):
+    """A finished run's :class:`RunResult`, from its ``summary.json``."""
+    from torchrl_sosf.experiments.loop import RunResult
+
+    return RunResult(
+        output_dir=run_dir,
+        score=summary["score_reward_per_step_last_window"],
+        eval_score=summary["eval_reward_per_step"],
+        frames=summary["frames"],
+        num_parameters=summary["num_parameters"],
+        checkpoint=run_dir / "checkpoint.pt",
+        metrics=run_dir / "metrics.csv",
+        episode_return=summary["episode_return_last_window"],
+        eval_episode_return=summary["eval_episode_return"],
+        goal_reached=summary["goal_reached_last_window"],
+        eval_goal_reached=summary["eval_goal_reached"],
+    )
+
+
+def _reused_chain(rc: ReproduceConfig, variant, model, seed, root: Path) -> list | None:
+    """``runs=reuse|collect``: the two rows of a finished chain, read back (None: unfinished)."""
+    from torchrl_sosf.experiments.config import ModelConfig
+
+    rows = []
+    for phase, frames in (("train", rc.train_frames), ("transfer", rc.transfer_frames)):
+        run_dir = root / "runs" / f"{variant}_{model}_seed{seed}_{phase}"
+        summary = _finished(run_dir, frames)
+        if summary is None:
+            return None
+        cfg = _base_config(rc, variant, model, seed, run_dir)
+        cfg.model = ModelConfig(**summary["model"])  # what the run used
+        cfg.env.observation = summary["env"]["observation"]
+        if phase == "transfer":
+            cfg.mode, cfg.env.goals = "transfer", "test"
+        rows.append(
+            _row(variant, model, phase, seed, _read_back(summary, run_dir), rc.environment, cfg)
+        )
+    return rows
 
 
 def _run_chain(args: tuple) -> list[dict[str, Any]]:
@@ -121,6 +179,10 @@ def _run_chain(args: tuple) -> list[dict[str, Any]]:
     from torchrl_sosf.experiments.loop import run
 
     torch.set_num_threads(1)
+    if rc.runs != "train":
+        reused = _reused_chain(rc, variant, model, seed, root)
+        if reused is not None or rc.runs == "collect":
+            return reused or []
     rows = []
     train_dir = root / "runs" / f"{variant}_{model}_seed{seed}_train"
     cfg = _base_config(rc, variant, model, seed, train_dir)
@@ -196,7 +258,10 @@ def _start_abs_q(cfg: TrainConfig, checkpoint: Path) -> float:
 
     env = builders.make_env(cfg.env, num_envs=1, seed=0)
     model = builders.make_model(cfg, env)
+    if cfg.mode == "transfer" and model.num_policies is not None:
+        builders.make_loss(cfg, model, env=env)  # the test goals' reward rows, as in the run
     model.load_state_dict(load_checkpoint(checkpoint)["model"])
+    actor = builders.make_actor(cfg, model)  # GPI over the training policies (multi-task)
     goals = env.train_goal_ids if cfg.env.goals == "train" else env.test_goal_ids
     cells = torch.tensor([[i, j] for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=torch.float32)
     values = []
@@ -206,7 +271,7 @@ def _start_abs_q(cfg: TrainConfig, checkpoint: Path) -> float:
             td["position"] = (c * env.step_size).unsqueeze(0)
             obs, _ = env._observation(td["position"], td["goal_id"])
             td["observation"] = obs
-            values.append(model(td.clone())["action_value"].abs().max().item())
+            values.append(actor(td.clone())["action_value"].abs().max().item())
     env.close()
     return statistics.fmean(values)
 
@@ -303,28 +368,12 @@ def _checks(scores, elapsed: float, env: str = "axes") -> list[str]:
     paper = PAPER[env]
     if env == "reacher":
         return _relative_checks(ms, paper, elapsed)
-    out = [
-        "",
-        "Checks (the reproduction issue's criteria):",
-        "",
-        "| Check | Ours | Result |",
-        "|---|---|---|",
-    ]
-
-    def add(name, detail, ok):
-        out.append(f"| {name} | {detail} | {'PASS' if ok else 'FAIL'} |")
-
+    out, add = _check_table("Checks (the reproduction issue's criteria):")
     for phase in ("train", "transfer"):
-        so, lin = ms.get(("hard", phase, "second_order")), ms.get(("hard", phase, "linear"))
+        so = ms.get(("hard", phase, "second_order"))
         if so:
             add(f"Second-Order SF, hard {phase}: mean >= -1.45", f"{so[0]:.3f}", so[0] >= -1.45)
-        if so and lin:
-            margin = max(so[1], lin[1])
-            add(
-                f"Second-Order beats Linear SF, hard {phase}, by > max std",
-                f"{so[0] - lin[0]:+.3f} vs {margin:.3f}",
-                so[0] - lin[0] > margin,
-            )
+        _beats_linear(ms, phase, add, digits=3)
     for model in ("linear", "second_order"):
         for phase in ("train", "transfer"):
             ours = ms.get(("easy", phase, model))
@@ -346,27 +395,34 @@ def _checks(scores, elapsed: float, env: str = "axes") -> list[str]:
     return out
 
 
-def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list[str]:
-    out = [
-        "",
-        f"Checks (the paper's claims, each within {tolerance:.0%} of its figure):",
-        "",
-        "| Check | Ours | Result |",
-        "|---|---|---|",
-    ]
+def _check_table(title: str):
+    """The header of a checks table and ``add(name, detail, ok)``, which appends a row."""
+    out = ["", title, "", "| Check | Ours | Result |", "|---|---|---|"]
 
-    def add(name, detail, ok):
+    def add(name: str, detail: str, ok: bool) -> None:
         out.append(f"| {name} | {detail} | {'PASS' if ok else 'FAIL'} |")
 
+    return out, add
+
+
+def _beats_linear(ms, phase: str, add, digits: int) -> None:
+    """The row "Second-Order beats Linear SF, hard ``phase``, by > max std" (both measured)."""
+    so, lin = ms.get(("hard", phase, "second_order")), ms.get(("hard", phase, "linear"))
+    if so and lin:
+        margin = max(so[1], lin[1])
+        add(
+            f"Second-Order beats Linear SF, hard {phase}, by > max std",
+            f"{so[0] - lin[0]:+.{digits}f} vs {margin:.{digits}f}",
+            so[0] - lin[0] > margin,
+        )
+
+
+def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list[str]:
+    out, add = _check_table(
+        f"Checks (the paper's claims, each within {tolerance:.0%} of its figure):"
+    )
     for phase in ("train", "transfer"):
-        so, lin = ms.get(("hard", phase, "second_order")), ms.get(("hard", phase, "linear"))
-        if so and lin:
-            margin = max(so[1], lin[1])
-            add(
-                f"Second-Order beats Linear SF, hard {phase}, by > max std",
-                f"{so[0] - lin[0]:+.2f} vs {margin:.2f}",
-                so[0] - lin[0] > margin,
-            )
+        _beats_linear(ms, phase, add, digits=2)
     for (variant, phase, model), (mean, _) in sorted(ms.items()):
         ref = paper[(variant, phase)][model]
         add(
@@ -387,6 +443,17 @@ def _validate(rc: ReproduceConfig) -> None:
             raise ConfigError(
                 f"{name} must be a non-empty list of {allowed}, got {getattr(rc, name)!r}"
             )
+    if rc.runs not in RUN_MODES:
+        raise ConfigError(
+            f"runs must be one of {RUN_MODES}, got {rc.runs!r} (reuse: finished chains are "
+            "read back from output_dir/runs)"
+        )
+    bad = [v for v in rc.variant_overrides if v not in VARIANTS]
+    if bad:
+        raise ConfigError(
+            f"variant_overrides keys must be variants {VARIANTS}, got {bad!r} "
+            "(e.g. variant_overrides: {easy: {model.num_policies: 4}})"
+        )
 
 
 def _random_rows(rc: ReproduceConfig, root: Path) -> tuple[list[dict], dict]:
@@ -560,6 +627,22 @@ def _table_lines(rc: ReproduceConfig, rows, elapsed: float, workers: int) -> lis
             + " |"
         )
     lines += _checks(scores, elapsed, env)
+    done = {(r["variant"], r["model"], r["seed"]) for r in rows if r["model"] != "random"}
+    missing = [
+        f"{v} {MODEL_LABELS[m]} seed {s}"
+        for v in rc.variants
+        for m in rc.models
+        for s in rc.seeds
+        if (v, m, s) not in done
+    ]
+    if missing:  # runs=collect: the chains that had not finished
+        lines += ["", f"Not finished, left out of every mean above: {', '.join(missing)}."]
+    if rc.runs != "train":
+        lines += [
+            "",
+            f"runs={rc.runs}: finished chains were read back from {rc.output_dir}/runs; the "
+            "wall time below is this call's, not the runs'.",
+        ]
     lines += [
         "",
         f"Wall time: {elapsed / 60:.1f} min with {workers} worker(s); "
