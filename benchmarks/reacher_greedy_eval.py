@@ -39,11 +39,12 @@ def main(argv=None):
 
     from torchrl_sosf.envs.reacher import ReacherEnv
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.loop import _to_config, load_checkpoint
+    from torchrl_sosf.experiments.checkpoint import load_checkpoint
+    from torchrl_sosf.experiments.loop import to_config
 
     torch.set_num_threads(1)
     state = load_checkpoint(args.checkpoint)
-    cfg = _to_config(state["config"])
+    cfg = to_config(state["config"])
     e = cfg.env
     if e.name != "reacher":
         raise SystemExit(f"checkpoint must be a Reacher run, got env.name={e.name!r}")

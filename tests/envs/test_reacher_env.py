@@ -673,3 +673,27 @@ def test_control_script_runs():
     )
     assert [h["frames"] for h in history] == [1024, 2048]
     assert all(0.0 <= h["greedy_reached_nudged"] <= 1.0 for h in history)
+
+
+def _load_reward_fit():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[2] / "benchmarks" / "reacher_reward_fit.py"
+    spec = importlib.util.spec_from_file_location("reacher_reward_fit", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_reward_fit_states_match_the_env_reward():
+    """benchmarks/reacher_reward_fit.py: its states are the centred hard observation, its
+    reward the env's (-||hand - goal||), and a short fit beats the constant predictor."""
+    fit = _load_reward_fit()
+    obs, reward = fit.states(64, torch.Generator().manual_seed(0))
+    hand, goal = obs[:, :3] * 0.2 + fit.CENTRE, obs[:, 3:6] * 0.2 + fit.CENTRE
+    torch.testing.assert_close(reward, -(hand - goal).norm(dim=-1))
+    torch.testing.assert_close(
+        fit.GOALS, torch.as_tensor(GOAL_POSITIONS[list(TRAIN_GOAL_IDS)]).float()
+    )
+    assert fit.fit(8, 1.0, False, 300, 0) < 0.5 * reward.pow(2).mean().sqrt().item()

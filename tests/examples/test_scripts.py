@@ -158,6 +158,37 @@ def test_train_script_runs_on_reacher(tmp_path, run_script):
     assert (env_cfg["action_repeat"], env_cfg["observation_norm"]) == (3, "centred")
     assert ckpt["model"]["psi_head.2.bias"].shape[0] == 9 * 8  # 9 actions x z, one hidden layer
     assert ckpt["model"]["psi_head.0.weight"].shape[0] == 16  # z_factor 2: hidden width 2z
+    # env=reacher trains without the reconstruction loss (docs/results/reacher): no decoder
+    assert ckpt["config"]["model"]["reconstruction"] is False
+    assert not any(key.startswith("decoder.") for key in ckpt["model"])
+    # every metrics record and the summary carry the goal-reached rate beside the return
+    with open(tmp_path / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    for column in ("train/episode_return", "train/goal_reached", "eval/goal_reached"):
+        assert column in rows[-1], column
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("goal_reached_last_window", "eval_goal_reached", "eval_episode_return"):
+        assert key in summary, key
+    reached = summary["eval_goal_reached"]
+    assert reached != reached or 0 <= reached <= 1  # nan when no eval episode ended
+    # benchmarks/reacher_greedy_eval.py reads the checkpoint back
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "reacher_greedy_eval.py"),
+            str(tmp_path / "checkpoint.pt"),
+            "--nudged-episodes",
+            "4",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+        env=dict(os.environ, MUJOCO_GL="egl"),
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    greedy = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert 0 <= greedy["greedy_reached_reset"] <= 1 and greedy["greedy_return_reset"] < 0
     # the trained model drives the GIF of examples/rendering/render_reacher.py
     gif = tmp_path / "trained.gif"
     proc = subprocess.run(

@@ -15,7 +15,7 @@ env:
   observation_norm: centred  # positions (p - (0, 0.6, 0.2)) / 0.2, distances / 0.2
   observe_mocap: true  # the hidden mocap target's offset from the hand: a Markov observation
 # loop: the settings of the stock-DQN control (benchmarks/reacher_dqn_control.py), with which
-# both SF models' greedy policies reach the train goals (docs/results/reacher/README.md)
+# the SF models' greedy policies reach most train goals (docs/results/reacher/README.md)
 collector:
   total_frames: 150000
   frames_per_batch: 512  # 16 envs x 32 steps
@@ -28,11 +28,17 @@ exploration:
   eps_end: 0.05  # Appendix D.2
   annealing_frames: 75000  # eps 1 -> 0.05 over the first half
 model:
-  # psi / Lambda pathways: one hidden layer of 2z. Second-order: 7,317 parameters on
-  # Reacher-hard with the 9-D observation (7,266 on the paper-literal 6-D one), the paper's
-  # count is 7,318 (the Axes default, two layers of z: 4,098)
+  # psi / Lambda pathways: one hidden layer of 2z. Second-order: 7,236 parameters on
+  # Reacher-hard with the 9-D observation and no decoder (7,317 with it; 7,266 on the
+  # paper-literal 6-D one), the paper's count is 7,318 (the Axes default, two layers of z: 4,098)
   z_factor: 2
   num_hidden: 1
+  # no reconstruction loss (a deviation, docs/results/reacher/README.md): with it the shared
+  # encoder fits the reward to 2-3 cm RMS, as much as a greedy step changes it (3 cm), and
+  # greedy reaching fails (Linear SF 25 %, Second-Order SF 0 % at 150k frames); without it
+  # 0.4-0.9 cm (benchmarks/reacher_reward_fit.py) and 72-88 %. model.reconstruction=true
+  # restores the paper's loss.
+  reconstruction: false
 eval:
   num_envs: 16
   steps: 300  # two full 150-step episodes per env, so eval/episode_return is defined
