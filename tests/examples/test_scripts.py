@@ -156,8 +156,8 @@ def test_train_script_runs_on_reacher(tmp_path, run_script):
     assert ckpt["model"]["encoder.0.weight"].shape[1] == 9
     env_cfg = ckpt["config"]["env"]
     assert (env_cfg["action_repeat"], env_cfg["observation_norm"]) == (3, "centred")
-    assert ckpt["model"]["psi_head.2.bias"].shape[0] == 9 * 8  # 9 actions x z, one hidden layer
-    assert ckpt["model"]["psi_head.0.weight"].shape[0] == 16  # z_factor 2: hidden width 2z
+    assert ckpt["model"]["psi_head.4.bias"].shape[0] == 9 * 8  # 9 actions x z, two hidden layers
+    assert ckpt["model"]["psi_head.0.weight"].shape[0] == 32  # z_factor 4: hidden width 4z
     # env=reacher trains without the reconstruction loss (docs/results/reacher): no decoder
     assert ckpt["config"]["model"]["reconstruction"] is False
     assert not any(key.startswith("decoder.") for key in ckpt["model"])

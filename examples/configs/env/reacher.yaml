@@ -15,9 +15,9 @@ env:
   observation_norm: centred  # positions (p - (0, 0.6, 0.2)) / 0.2, distances / 0.2
   observe_mocap: true  # the hidden mocap target's offset from the hand: a Markov observation
 # loop: the settings of the stock-DQN control (benchmarks/reacher_dqn_control.py), with which
-# the SF models' greedy policies reach most train goals (docs/results/reacher/README.md)
+# both SF models' greedy policies reach the train goals (docs/results/reacher/README.md)
 collector:
-  total_frames: 150000
+  total_frames: 200000  # about 7-12 min on the 2-core machine (load 3-8)
   frames_per_batch: 512  # 16 envs x 32 steps
 optim:
   lr: 0.0005  # Appendix D.2
@@ -26,18 +26,18 @@ target:
   tau: 0.005
 exploration:
   eps_end: 0.05  # Appendix D.2
-  annealing_frames: 75000  # eps 1 -> 0.05 over the first half
+  annealing_frames: 75000  # eps 1 -> 0.05 over 75k frames (the control's first half)
 model:
-  # psi / Lambda pathways: one hidden layer of 2z. Second-order: 7,236 parameters on
-  # Reacher-hard with the 9-D observation and no decoder (7,317 with it; 7,266 on the
-  # paper-literal 6-D one), the paper's count is 7,318 (the Axes default, two layers of z: 4,098)
-  z_factor: 2
-  num_hidden: 1
-  # no reconstruction loss (a deviation, docs/results/reacher/README.md): with it the shared
-  # encoder fits the reward to 2-3 cm RMS, as much as a greedy step changes it (3 cm), and
-  # greedy reaching fails (Linear SF 25 %, Second-Order SF 0 % at 150k frames); without it
-  # 0.4-0.9 cm (benchmarks/reacher_reward_fit.py) and 72-88 %. model.reconstruction=true
-  # restores the paper's loss.
+  # psi / Lambda pathways: two hidden layers of 4z (the Axes default is two of z, the paper's
+  # Reacher budget one of 2z: model.z_factor=2 model.num_hidden=1, 7,266 second-order
+  # parameters on the paper-literal env against the paper's 7,318). Wider heads and no
+  # reconstruction are deviations (docs/results/reacher/README.md): with the paper's losses
+  # the shared encoder fits the reward to 2-3 cm RMS, as much as a greedy step changes it
+  # (3 cm), and greedy reaching fails (Linear SF 25 %, Second-Order SF 0 % at 150k frames).
+  # Hard: Second-Order 15,972 parameters, Linear 32,928. model.reconstruction=true restores
+  # the paper's loss.
+  z_factor: 4
+  num_hidden: 2
   reconstruction: false
 eval:
   num_envs: 16
