@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tabular_fit import fit_reward_row, fit_sfs
 from tensordict import TensorDict
 from torch import nn
-from torchrl.objectives import SoftUpdate
 
 from torchrl_sosf.modules import GPIPolicy, SecondOrderReward, SFValueOperator
-from torchrl_sosf.objectives import SecondOrderSFLoss, SFRewardLoss
+from torchrl_sosf.objectives import SecondOrderSFLoss
 
 H = 4  # walls at +-H
 CELLS = [(x, y) for x in range(-H, H + 1) for y in range(-H, H + 1)]
@@ -166,53 +166,18 @@ def test_learned_absorbing_sfs_with_a_short_horizon_reach_the_new_goal():
     gamma, steps, batch = 0.5, 600, 256
     op = tabular_operator(num_tasks=P)
     loss = SecondOrderSFLoss(op, gamma=gamma, terminal="absorbing")
-    updater = SoftUpdate(loss, tau=0.05)
-    optim = torch.optim.Adam([p for p in loss.parameters() if p.requires_grad], lr=5e-2)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(optim, steps, eta_min=1e-4)
-    eye = torch.eye(S)
-    goal_cells = torch.tensor(GOAL_CELLS)
-    for _ in range(steps):
+    terminal = torch.arange(S) == torch.tensor(GOAL_CELLS).unsqueeze(-1)  # [P, S]
+
+    def sample(batch):
         task = torch.randint(P, (batch,))
         s = SOURCES[torch.randint(len(SOURCES), (batch,))]
         a = torch.randint(A, (batch,))
-        s2 = NEXT[s, a]
-        term = (s2 == goal_cells[task]).unsqueeze(-1)
-        data = TensorDict(
-            {
-                "observation": eye[s],
-                "action": nn.functional.one_hot(a, A),
-                "task_id": task,
-                ("next", "observation"): eye[s2],
-                ("next", "reward"): REWARDS[task, s2].float().unsqueeze(-1),
-                ("next", "terminated"): term,
-                ("next", "done"): term,
-            },
-            [batch],
-        )
-        out = loss(data)
-        total = sum(v for k, v in out.items() if k.startswith("loss_"))
-        optim.zero_grad()
-        total.backward()
-        optim.step()
-        sched.step()
-        updater.step()
+        return task, s, a, NEXT[s, a]
+
+    fit_sfs(loss, sample, REWARDS, terminal, num_actions=A, steps=steps, lr=5e-2, batch=batch)
     # each training policy (greedy on its own row) reaches its goal from every start
     for k in range(P):
         assert reaches(q_of(op, k).argmax(-1), k).all(), k
     # transfer: a new row fitted on the new goal's rewards, everything else frozen
-    transfer = SFRewardLoss(op, num_new_tasks=1, init_noise=0.01)
-    optim = torch.optim.Adam(transfer.parameters(), lr=5e-2)
-    for _ in range(400):
-        s2 = torch.randint(S, (256,))
-        data = TensorDict(
-            {
-                ("next", "observation"): eye[s2],
-                ("next", "reward"): REWARDS[NEW, s2].float().unsqueeze(-1),
-                ("next", "task_id"): torch.full((256,), P),
-            },
-            [256],
-        )
-        optim.zero_grad()
-        transfer(data)["loss_reward"].backward()
-        optim.step()
+    assert fit_reward_row(op, REWARDS[NEW], steps=400) == P
     assert gpi_reaches(op, P).all()

@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tabular_fit import fit_reward_row, fit_sfs
 from tensordict import TensorDict
 from torch import nn
-from torchrl.objectives import SoftUpdate
 
 from torchrl_sosf.modules import GPIPolicy, SecondOrderReward, SFValueOperator, packed_size
-from torchrl_sosf.objectives import SecondOrderSFLoss, SFRewardLoss
+from torchrl_sosf.objectives import SecondOrderSFLoss
 
 GAMMA = 0.8
 
@@ -80,60 +80,16 @@ def fit(P, rewards, terminal, sources, *, beta, mode, steps=1500, seed=0):
     K = rewards.shape[0]
     op = make_operator(S, A, beta, K)
     loss = SecondOrderSFLoss(op, gamma=GAMMA, terminal=mode)
-    updater = SoftUpdate(loss, tau=0.05)
-    optim = torch.optim.Adam([p for p in loss.parameters() if p.requires_grad], lr=1e-2)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(optim, steps, eta_min=1e-4)
-    eye, batch = torch.eye(S), 256
-    for _ in range(steps):
+
+    def sample(batch):
         task = torch.randint(K, (batch,))
         pick = torch.randint(sources.shape[1], (batch,))
         s = sources[task, pick]
         a = torch.randint(A, (batch,))
-        s2 = torch.multinomial(P[s, a].float(), 1).squeeze(-1)
-        term = terminal[task, s2].unsqueeze(-1)
-        data = TensorDict(
-            {
-                "observation": eye[s],
-                "action": nn.functional.one_hot(a, A),
-                "task_id": task,
-                ("next", "observation"): eye[s2],
-                ("next", "reward"): rewards[task, s2].float().unsqueeze(-1),
-                ("next", "terminated"): term,
-                ("next", "done"): term,
-            },
-            [batch],
-        )
-        out = loss(data)
-        total = sum(v for k, v in out.items() if k.startswith("loss_"))
-        optim.zero_grad()
-        total.backward()
-        optim.step()
-        sched.step()
-        updater.step()
+        return task, s, a, torch.multinomial(P[s, a].float(), 1).squeeze(-1)
+
+    fit_sfs(loss, sample, rewards, terminal, num_actions=A, steps=steps, lr=1e-2)
     return op
-
-
-def transfer_row(op, P, reward_new, sources, steps=600):
-    """Fits a new reward row (SFRewardLoss, the rest frozen); returns its task id."""
-    S, A, _ = P.shape
-    loss = SFRewardLoss(op, num_new_tasks=1, init_noise=0.01)
-    row = op.reward.num_tasks - 1
-    optim = torch.optim.Adam(loss.parameters(), lr=5e-2)
-    eye = torch.eye(S)
-    for _ in range(steps):
-        s2 = torch.randint(S, (256,))
-        data = TensorDict(
-            {
-                ("next", "observation"): eye[s2],
-                ("next", "reward"): reward_new[s2].float().unsqueeze(-1),
-                ("next", "task_id"): torch.full((256,), row),
-            },
-            [256],
-        )
-        optim.zero_grad()
-        loss(data)["loss_reward"].backward()
-        optim.step()
-    return row
 
 
 def evaluate(P, policy, reward, cont):
@@ -188,7 +144,7 @@ def test_multitask_q_psi_and_gpi_match_closed_form(random_mdp, beta):
         policies.append(policy)
     assert policies[0] != policies[1], "the two tasks must have different optimal policies"
 
-    row = transfer_row(op, P, reward_new, sources)
+    row = fit_reward_row(op, reward_new, steps=600)
     torch.testing.assert_close(
         op.reward(torch.eye(S), beta, task=torch.full((S,), row)).double(),
         reward_new,
@@ -280,7 +236,7 @@ def test_absorbing_termination_closed_form_and_gpi_reaches_new_goal(chain_models
 
     for mode, reaches in (("absorbing", True), ("stop", False)):
         op = models[mode]
-        row = transfer_row(op, P, goal_reward(NEW_GOAL), torch.arange(CHAIN)[None])
+        row = fit_reward_row(op, goal_reward(NEW_GOAL), steps=600)
         gpi = GPIPolicy(op)
         with torch.no_grad():
             obs = TensorDict(
