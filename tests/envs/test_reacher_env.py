@@ -640,15 +640,20 @@ def test_config_fields_reach_the_env_and_are_validated():
         validate(TrainConfig(env=EnvConfig(name="axes", action_repeat=3)))
 
 
-def _load_control():
+def _load_benchmark(name: str):
+    """The script ``benchmarks/<name>.py`` as a module (benchmarks/ is not a package)."""
     import importlib.util
     import pathlib
 
-    path = pathlib.Path(__file__).parents[2] / "benchmarks" / "reacher_dqn_control.py"
-    spec = importlib.util.spec_from_file_location("reacher_dqn_control", path)
+    path = pathlib.Path(__file__).parents[2] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def _load_control():
+    return _load_benchmark("reacher_dqn_control")
 
 
 def test_control_greedy_eval_counts_reached_goals():
@@ -676,14 +681,7 @@ def test_control_script_runs():
 
 
 def _load_reward_fit():
-    import importlib.util
-    import pathlib
-
-    path = pathlib.Path(__file__).parents[2] / "benchmarks" / "reacher_reward_fit.py"
-    spec = importlib.util.spec_from_file_location("reacher_reward_fit", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return _load_benchmark("reacher_reward_fit")
 
 
 def test_reward_fit_states_match_the_env_reward():
