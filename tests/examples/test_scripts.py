@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -172,47 +170,36 @@ def test_train_script_runs_on_reacher(tmp_path, run_script):
     reached = summary["eval_goal_reached"]
     assert reached != reached or 0 <= reached <= 1  # nan when no eval episode ended
     # benchmarks/reacher_greedy_eval.py reads the checkpoint back
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmarks" / "reacher_greedy_eval.py"),
-            str(tmp_path / "checkpoint.pt"),
-            "--nudged-episodes",
-            "4",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    egl = {"MUJOCO_GL": "egl"}
+    proc = run_script(
+        "benchmarks/reacher_greedy_eval.py",
+        str(tmp_path / "checkpoint.pt"),
+        "--nudged-episodes",
+        "4",
+        env=egl,
         timeout=300,
-        env=dict(os.environ, MUJOCO_GL="egl"),
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     greedy = json.loads(proc.stdout.strip().splitlines()[-1])
     assert 0 <= greedy["greedy_reached_reset"] <= 1 and greedy["greedy_return_reset"] < 0
     # the trained model drives the GIF of examples/rendering/render_reacher.py
     gif = tmp_path / "trained.gif"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "examples" / "rendering" / "render_reacher.py"),
-            "--gif",
-            str(gif),
-            "--goal",
-            "2",
-            "--gif-width",
-            "64",
-            "--gif-height",
-            "48",
-            "--every",
-            "10",
-            "--checkpoint",
-            str(tmp_path / "checkpoint.pt"),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    proc = run_script(
+        "examples/rendering/render_reacher.py",
+        "--gif",
+        str(gif),
+        "--goal",
+        "2",
+        "--gif-width",
+        "64",
+        "--gif-height",
+        "48",
+        "--every",
+        "10",
+        "--checkpoint",
+        str(tmp_path / "checkpoint.pt"),
+        env=egl,
         timeout=300,
-        env=dict(os.environ, MUJOCO_GL="egl"),
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "trained model" in proc.stdout and gif.read_bytes()[:6] == b"GIF89a"
