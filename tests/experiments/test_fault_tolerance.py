@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tiny_runs import set_fields
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_sosf.envs import AxesEnv, RestartingEnv
@@ -95,9 +96,7 @@ def _cfg(out: Path, **overrides) -> TrainConfig:
     cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
     cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 0, 4, 5
     cfg.checkpoint_interval_frames = 128
-    for path, value in overrides.items():
-        section, _, name = path.rpartition(".")
-        setattr(getattr(cfg, section) if section else cfg, name, value)
+    set_fields(cfg, overrides)
     return cfg
 
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tiny_runs import die_at_batch, set_fields
 
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
@@ -23,32 +24,8 @@ def _cfg(out: Path, **overrides) -> TrainConfig:
     cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 512, 4, 5
     cfg.exploration.annealing_frames = 512
     cfg.checkpoint_interval_frames = 256
-    for path, value in overrides.items():
-        section, _, name = path.rpartition(".")
-        obj = cfg
-        for part in section.split(".") if section else ():
-            obj = getattr(obj, part)
-        setattr(obj, name, value)
+    set_fields(cfg, overrides)
     return cfg
-
-
-def _dies_after(monkeypatch, k: int) -> None:
-    make_buffer = builders.make_replay_buffer
-
-    def make(*args, **kwargs):
-        rb = make_buffer(*args, **kwargs)
-        calls, extend = [0], rb.extend
-
-        def extend_or_die(data):
-            calls[0] += 1
-            if calls[0] == k:
-                raise KeyboardInterrupt
-            return extend(data)
-
-        rb.extend = extend_or_die
-        return rb
-
-    monkeypatch.setattr(builders, "make_replay_buffer", make)
 
 
 def _same_checkpoints(a: Path, b: Path) -> None:
@@ -72,7 +49,7 @@ def test_multitask_train_run_shapes(trained):
 
 
 def test_multitask_train_resume_matches_uninterrupted_run(tmp_path, trained, monkeypatch):
-    _dies_after(monkeypatch, 5)  # dies at frame 640; the checkpoint is at 512
+    die_at_batch(monkeypatch, 5)  # dies at frame 640; the checkpoint is at 512
     with pytest.raises(KeyboardInterrupt):
         run(_cfg(tmp_path))  # a new run; the second call resumes it
     monkeypatch.undo()
@@ -99,7 +76,7 @@ def test_transfer_adds_test_rows_acts_with_gpi_and_resumes(tmp_path, trained, mo
         if not k.startswith("reward."):
             assert torch.equal(before[k], after[k]), k
 
-    _dies_after(monkeypatch, 4)
+    die_at_batch(monkeypatch, 4)
     with pytest.raises(KeyboardInterrupt):
         run(_cfg(tmp_path / "run", **overrides))  # a new run; the second call resumes it
     monkeypatch.undo()

@@ -7,6 +7,7 @@ import logging
 
 import pytest
 import torch
+from tiny_runs import die_at_batch
 
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.checkpoint import load_run_checkpoint, save_run_checkpoint
@@ -92,22 +93,7 @@ def _rows(path):
 
 def test_a_checkpoint_of_the_old_layout_resumes_like_the_new_one(tmp_path, monkeypatch):
     ref = run(_small(tmp_path / "ref", 768))
-    make_buffer = builders.make_replay_buffer
-
-    def dying_buffer(*args, **kwargs):  # the run dies after collecting batch 4 (frame 512)
-        rb = make_buffer(*args, **kwargs)
-        calls, extend = [0], rb.extend
-
-        def extend_or_die(data):
-            calls[0] += 1
-            if calls[0] == 4:
-                raise KeyboardInterrupt
-            return extend(data)
-
-        rb.extend = extend_or_die
-        return rb
-
-    monkeypatch.setattr(builders, "make_replay_buffer", dying_buffer)
+    die_at_batch(monkeypatch, 4)  # the run dies after collecting batch 4 (frame 512)
     with pytest.raises(KeyboardInterrupt):
         run(_small(tmp_path / "old", 768))
     monkeypatch.undo()

@@ -12,6 +12,7 @@ import json
 
 import pytest
 import torch
+from tiny_runs import set_fields
 
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import TrainConfig
@@ -30,9 +31,7 @@ def _cfg(out=None, **overrides) -> TrainConfig:
     cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 0, 4, 5
     cfg.checkpoint_interval_frames = 256
     cfg.collector.num_workers = 2
-    for path, value in overrides.items():
-        section, _, name = path.rpartition(".")
-        setattr(getattr(cfg, section) if section else cfg, name, value)
+    set_fields(cfg, overrides)
     return cfg
 
 

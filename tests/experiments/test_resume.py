@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 from tensordict import TensorDict
+from tiny_runs import die_at_batch, set_fields
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_sosf.experiments.checkpoint import load_run_checkpoint, save_run_checkpoint
@@ -136,9 +137,7 @@ def _cfg(out: Path, **overrides) -> TrainConfig:
     cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
     cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 0, 4, 5
     cfg.checkpoint_interval_frames = 256
-    for path, value in overrides.items():
-        section, _, name = path.rpartition(".")
-        setattr(getattr(cfg, section) if section else cfg, name, value)
+    set_fields(cfg, overrides)
     return cfg
 
 
@@ -153,25 +152,8 @@ def test_crash_and_resume_in_process_matches_uninterrupted_run(tmp_path, monkeyp
     }
     ref = run(_cfg(tmp_path / "ref", **overrides))
     make_buffer = builders.make_replay_buffer
-
-    def dies_at(k):
-        def make(*args, **kwargs):
-            rb = make_buffer(*args, **kwargs)
-            calls, extend = [0], rb.extend
-
-            def extend_or_die(data):
-                calls[0] += 1
-                if calls[0] == k:
-                    raise KeyboardInterrupt  # after collecting batch k, before its updates
-                return extend(data)
-
-            rb.extend = extend_or_die
-            return rb
-
-        return make
-
     for k in (5, 4):  # dies at frame 640 (checkpoint: 384), then 1152 (checkpoint: 768)
-        monkeypatch.setattr(builders, "make_replay_buffer", dies_at(k))
+        die_at_batch(monkeypatch, k)  # after collecting batch k, before its updates
         with pytest.raises(KeyboardInterrupt):
             run(_cfg(tmp_path / "run", resume=k != 5, **overrides))  # new, then resumed
         with open(tmp_path / "run" / "metrics.csv", "a") as f:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tiny_runs import die_at_batch, set_fields
 
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import TrainConfig
@@ -40,9 +41,7 @@ def _cfg(out: Path, backend: str, **overrides) -> TrainConfig:
     cfg.exploration.annealing_frames = 512
     cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 0, 4, 5
     cfg.checkpoint_interval_frames = 256
-    for path, value in overrides.items():
-        section, _, name = path.rpartition(".")
-        setattr(getattr(cfg, section) if section else cfg, name, value)
+    set_fields(cfg, overrides)
     return cfg
 
 
@@ -84,21 +83,7 @@ def test_crash_and_resume_with_workers_continues_the_run(tmp_path, monkeypatch, 
 def _crash_and_resume(tmp_path: Path, monkeypatch, backend: str) -> None:
     ref = run(_cfg(tmp_path / "ref", backend))
     make_buffer, make_collector = builders.make_replay_buffer, builders.make_collector
-
-    def dies_at_batch_7(*args, **kwargs):  # after the checkpoint of frame 256, before 512
-        rb = make_buffer(*args, **kwargs)
-        calls, extend = [0], rb.extend
-
-        def extend_or_die(data):
-            calls[0] += 1
-            if calls[0] == 7:
-                raise KeyboardInterrupt
-            return extend(data)
-
-        rb.extend = extend_or_die
-        return rb
-
-    monkeypatch.setattr(builders, "make_replay_buffer", dies_at_batch_7)
+    die_at_batch(monkeypatch, 7)  # after the checkpoint of frame 256, before 512
     with pytest.raises(KeyboardInterrupt):
         run(_cfg(tmp_path / "run", backend))  # a new run; the second call resumes it
     saved = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)

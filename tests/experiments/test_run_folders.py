@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 import torch
 from tensordict import TensorDict
+from tiny_runs import set_fields
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_sosf.experiments import checkpoint as ckpt
@@ -56,9 +57,7 @@ def _cfg(out: Path | None, **overrides) -> TrainConfig:
     cfg.collector.total_frames, cfg.collector.init_random_frames = 512, 256
     cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
     cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 0, 4, 5
-    for path, value in overrides.items():
-        section, _, name = path.rpartition(".")
-        setattr(getattr(cfg, section) if section else cfg, name, value)
+    set_fields(cfg, overrides)
     return cfg
 
 

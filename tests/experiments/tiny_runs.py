@@ -1,0 +1,40 @@
+"""Helpers shared by the tests that train tiny runs and kill them (not a test module)."""
+
+from __future__ import annotations
+
+import pytest
+
+from torchrl_sosf.experiments import builders
+
+
+def set_fields(cfg, overrides: dict) -> None:
+    """Sets dotted config fields in place: ``{"collector.total_frames": 512, "resume": True}``."""
+    for path, value in overrides.items():
+        section, _, name = path.rpartition(".")
+        obj = cfg
+        for part in section.split(".") if section else ():
+            obj = getattr(obj, part)
+        setattr(obj, name, value)
+
+
+def die_at_batch(monkeypatch: pytest.MonkeyPatch, k: int) -> None:
+    """Makes the next runs' replay buffers raise ``KeyboardInterrupt`` at their ``k``-th
+    ``extend``: the run dies after collecting batch ``k``, before its updates. Calling it
+    again replaces the previous ``k`` (the wrapper always wraps the real builder)."""
+    make_buffer = getattr(builders.make_replay_buffer, "_real", builders.make_replay_buffer)
+
+    def make(*args, **kwargs):
+        rb = make_buffer(*args, **kwargs)
+        calls, extend = [0], rb.extend
+
+        def extend_or_die(data):
+            calls[0] += 1
+            if calls[0] == k:
+                raise KeyboardInterrupt
+            return extend(data)
+
+        rb.extend = extend_or_die
+        return rb
+
+    make._real = make_buffer  # type: ignore[attr-defined]
+    monkeypatch.setattr(builders, "make_replay_buffer", make)
