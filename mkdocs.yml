@@ -82,6 +82,7 @@ nav:
       - Axes table: results/axes/results.md
       - Reacher: results/reacher/README.md
       - Reacher table: results/reacher/results.md
+      - "Reacher table, paper-literal": results/reacher/paper_literal/results.md
       - Lambda (Figures 5 and 6): results/lambda/README.md
       - Doom: results/doom/README.md
       - GPI (multi-task SFs): results/gpi/README.md

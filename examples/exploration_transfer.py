@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import multiprocessing as mp
 import statistics
 import sys
@@ -46,16 +47,53 @@ LABELS = {
     "lambda_per_entry": "Lambda noise, per entry",
     "variance_bonus": "variance bonus",
 }
-# per-env settings of Appendix D (as examples/configs/env/*.yaml)
-ENV_SETTINGS = {
-    "axes": {},
-    "reacher": {
-        "env.num_envs": 8,
-        "env.max_steps": 150,
-        "optim.lr": 5e-4,
-        "exploration.eps_end": 0.05,
-    },
+CONFIGS = Path(__file__).resolve().parent / "configs"
+# the env=<name> group of train.py, except what this script sets per run (env, frames)
+OWN_KEYS = (
+    "env.name",
+    "env.variant",
+    "env.goals",
+    "collector.total_frames",
+    "exploration.annealing_frames",
+)
+# per env: train frames, train eps annealing, transfer frames, transfer exploration annealing.
+# Axes: shorter than the paper (Appendix D/E: 300k + 250k, annealed over 250k / 200k) to fit
+# the 2-core machine. Reacher: env=reacher's 200k / 75k (the learnable setting,
+# docs/results/reacher), transfer 100k annealed over 50k, as preset=reacher of reproduce.py.
+ENV_BUDGETS = {
+    "axes": (200_000, 150_000, 150_000, 120_000),
+    "reacher": (200_000, 75_000, 100_000, 50_000),
 }
+BUDGET_FIELDS = (
+    "train_frames",
+    "train_annealing_frames",
+    "transfer_frames",
+    "transfer_annealing_frames",
+)
+
+
+def env_settings(env: str) -> dict[str, Any]:
+    """The dotted settings of ``examples/configs/env/<env>.yaml``, less :data:`OWN_KEYS`.
+
+    Reacher's are the learnable setting (action repeat 3, centred observations with the
+    mocap offset, no reconstruction, wider psi / Lambda pathways, the stock-DQN control's
+    loop), so Figure 6 transfers from a model whose greedy policy reaches its goals.
+    """
+
+    def flat(node: dict, prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in node.items():
+            if isinstance(value, dict):
+                out.update(flat(value, f"{prefix}{key}."))
+            else:
+                out[f"{prefix}{key}"] = value
+        return out
+
+    path = CONFIGS / "env" / f"{env}.yaml"
+    group = OmegaConf.to_container(OmegaConf.load(path))
+    if not path.read_text().startswith("# @package _global_"):
+        group = {"env": group}  # the group's own package
+    return {k: v for k, v in flat(group).items() if k not in OWN_KEYS}
 
 
 @dataclass
@@ -66,10 +104,11 @@ class ExplorationTransferConfig:
     variant: str = "hard"
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     kinds: list[str] = field(default_factory=lambda: list(KINDS))
-    train_frames: int = 200_000
-    train_annealing_frames: int = 150_000
-    transfer_frames: int = 150_000
-    transfer_annealing_frames: int = 120_000
+    # frame budgets; null: the env's (ENV_BUDGETS)
+    train_frames: int | None = None
+    train_annealing_frames: int | None = None
+    transfer_frames: int | None = None
+    transfer_annealing_frames: int | None = None
     workers: int = 2  # parallel runs, one thread each
     overrides: dict[str, Any] = field(default_factory=dict)  # dotted TrainConfig keys, every run
     transfer_overrides: dict[str, Any] = field(default_factory=dict)  # transfer runs only
@@ -89,7 +128,7 @@ def _config(ec: ExplorationTransferConfig, seed: int, out: Path, extra: dict[str
     cfg.logger.backend = "none"
     cfg.progress = ec.progress
     cfg.output_dir = str(out)
-    for key, value in {**ENV_SETTINGS[ec.env], **ec.overrides, **extra}.items():
+    for key, value in {**env_settings(ec.env), **ec.overrides, **extra}.items():
         OmegaConf.update(cfg, key, value, merge=False)
     return OmegaConf.to_object(cfg)
 
@@ -150,9 +189,15 @@ def _transfer(args) -> dict[str, Any]:
     if done is None:
         result = run(cfg)
         score, eval_score, metrics = result.score, result.eval_score, result.metrics
+        success = (result.eval_goal_reached, result.eval_episode_return, result.goal_reached)
     else:
         score, eval_score = done["score_reward_per_step_last_window"], done["eval_reward_per_step"]
         metrics = run_dir / "metrics.csv"
+        success = (
+            done["eval_goal_reached"],
+            done["eval_episode_return"],
+            done["goal_reached_last_window"],
+        )
     interval = cfg.eval.interval_frames
     with open(metrics, newline="") as f:
         rows = list(csv.DictReader(f))
@@ -170,6 +215,11 @@ def _transfer(args) -> dict[str, Any]:
         "auc": statistics.fmean(c[1] for c in curve),
         "final_score": score,
         "final_eval": eval_score,
+        # success beside the per-step score: greedy goal-reached rate and return per
+        # episode at the end, and the goal-reached rate of the last training window
+        "final_eval_goal_reached": success[0],
+        "final_eval_return": success[1],
+        "final_goal_reached": success[2],
         "run_dir": str(run_dir),
         "curve": curve,
     }
@@ -182,8 +232,29 @@ def _pool_map(fn, jobs, workers):
         return pool.map(fn, jobs, chunksize=1)
 
 
+SUMMARY_FIELDS = (
+    "auc",
+    "final_score",
+    "final_eval",
+    "final_goal_reached",
+    "final_eval_goal_reached",
+    "final_eval_return",
+)
+
+
 def _mean_std(values: list[float]) -> tuple[float, float]:
+    values = [v for v in values if not math.isnan(v)]  # nan: no episode ended
+    if not values:
+        return math.nan, math.nan
     return statistics.fmean(values), statistics.stdev(values) if len(values) > 1 else 0.0
+
+
+def _cell(field: str, mean: float, std: float) -> str:
+    if math.isnan(mean):
+        return "-"
+    if "goal_reached" in field:
+        return f"{100 * mean:.0f} +- {100 * std:.0f} %"
+    return f"{mean:.3f} +- {std:.3f}"
 
 
 def _plot(results, kinds, path: Path, title: str) -> None:
@@ -216,16 +287,28 @@ def _plot(results, kinds, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def main_impl(ec: ExplorationTransferConfig) -> Path:
+def _validate(ec: ExplorationTransferConfig) -> None:
+    """Checks the config; fills the frame budgets left null with the env's (ENV_BUDGETS)."""
     from torchrl_sosf.experiments.config import ConfigError
 
-    if ec.env not in ENV_SETTINGS:
-        raise ConfigError(f"env must be one of {tuple(ENV_SETTINGS)}, got {ec.env!r}")
+    if ec.env not in ENV_BUDGETS:
+        raise ConfigError(f"env must be one of {tuple(ENV_BUDGETS)}, got {ec.env!r}")
+    for name, default in zip(BUDGET_FIELDS, ENV_BUDGETS[ec.env]):
+        value = getattr(ec, name)
+        if value is None:
+            setattr(ec, name, default)
+        elif not isinstance(value, int) or value < 1:
+            raise ConfigError(f"{name} must be an integer >= 1 or null (the env's), got {value!r}")
     bad = [k for k in ec.kinds if k not in KINDS]
     if bad or not ec.kinds:
         raise ConfigError(f"kinds must be a non-empty list of {KINDS}, got {list(ec.kinds)!r}")
     if not ec.seeds:
         raise ConfigError("seeds must name at least one seed, got []")
+
+
+def main_impl(ec: ExplorationTransferConfig) -> Path:
+    """Trains one source per seed, transfers it with every kind; returns the table's path."""
+    _validate(ec)
     start = time.perf_counter()
     out = Path(ec.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -237,8 +320,9 @@ def main_impl(ec: ExplorationTransferConfig) -> Path:
     wall = time.perf_counter() - start
 
     tag = f"transfer_{ec.env}"
+    eps_end = _config(ec, seeds[0], root, {}).exploration.eps_end
     with open(out / f"{tag}_runs.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, ["kind", "seed", "auc", "final_score", "final_eval", "run_dir"])
+        w = csv.DictWriter(f, ["kind", "seed", *SUMMARY_FIELDS, "run_dir"])
         w.writeheader()
         for r in results:
             w.writerow({k: r[k] for k in w.fieldnames})
@@ -261,26 +345,29 @@ def main_impl(ec: ExplorationTransferConfig) -> Path:
         f"`python examples/exploration_transfer.py {' '.join(sys.argv[1:])}`".replace(" `", "`"),
         "",
         f"Second-Order SF trained on the train goals for {ec.train_frames:,} frames "
-        f"(epsilon 1 -> 0.1 over {ec.train_annealing_frames:,}), one source model per seed "
+        f"(epsilon 1 -> {eps_end} over {ec.train_annealing_frames:,}), one source model per seed "
         f"shared by all variants; transfer to the test goals for {ec.transfer_frames:,} "
         f"frames, exploration annealed over {ec.transfer_annealing_frames:,}. "
         f"Seeds {seeds}; mean +- std over seeds.",
         "",
         "AUC = mean over the transfer of the training reward per step (last-1000-step "
         "window, with exploration); final = that window at the end; final greedy = "
-        "greedy evaluation at the end.",
+        "greedy evaluation at the end; then the success measures at the end: the "
+        "goal-reached rate of the training window (with exploration) and of the greedy "
+        "evaluation, and the greedy return per episode (- where no episode ended).",
         "",
-        "| exploration | AUC | final | final greedy |",
-        "|---|---:|---:|---:|",
+        "| exploration | AUC | final | final greedy | goal reached, training | "
+        "goal reached, greedy | greedy return per episode |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     summary = {}
     for kind in ec.kinds:
         runs = [r for r in results if r["kind"] == kind]
-        cells = {k: _mean_std([r[k] for r in runs]) for k in ("auc", "final_score", "final_eval")}
+        cells = {k: _mean_std([r[k] for r in runs]) for k in SUMMARY_FIELDS}
         summary[kind] = {k: {"mean": m, "std": s} for k, (m, s) in cells.items()}
         lines.append(
             f"| {LABELS[kind]} (`{kind}`) | "
-            + " | ".join(f"{m:.3f} +- {s:.3f}" for m, s in cells.values())
+            + " | ".join(_cell(k, m, s) for k, (m, s) in cells.items())
             + " |"
         )
     lines += [

@@ -695,3 +695,18 @@ def test_reward_fit_states_match_the_env_reward():
         fit.GOALS, torch.as_tensor(GOAL_POSITIONS[list(TRAIN_GOAL_IDS)]).float()
     )
     assert fit.fit(8, 1.0, False, 300, 0) < 0.5 * reward.pow(2).mean().sqrt().item()
+
+
+def test_task_id_is_the_goal_id_for_multi_task_models():
+    """``task_id`` (what model.num_policies reads) follows ``goal_id`` through resets and
+    auto-resets, and its spec counts the 8 goals."""
+    from torchrl_sosf.experiments.builders import num_task_ids
+
+    env = ReacherEnv((4,), "easy", "train", seed=1, max_steps=3)
+    assert num_task_ids(env) == 8
+    td = env.reset(goal_id=torch.tensor([0, 5, 2, 7]))
+    assert td["task_id"].tolist() == [0, 5, 2, 7] and td["task_id"].dtype == torch.int64
+    out = env.rollout(7, break_when_any_done=False)  # episodes end at 3 steps: new goals drawn
+    assert torch.equal(out["task_id"], out["goal_id"])
+    assert torch.equal(out["next", "task_id"], out["next", "goal_id"])
+    assert set(out["next", "task_id"].unique().tolist()) <= set(ReacherEnv.train_goal_ids)

@@ -125,6 +125,7 @@ def _load(name: str):
         ("kinds", ["egreedy", "boltzmann"], "kinds must be a non-empty list of"),
         ("env", "doom", "env must be one of"),
         ("seeds", [], "seeds must name at least one seed"),
+        ("train_frames", 0, r"train_frames must be an integer >= 1 or null \(the env's\), got 0"),
     ],
 )
 def test_exploration_transfer_rejects_bad_config(tmp_path, field, value, match):
@@ -134,6 +135,31 @@ def test_exploration_transfer_rejects_bad_config(tmp_path, field, value, match):
     with pytest.raises(ConfigError, match=match):
         script.main_impl(cfg)
     assert not any(tmp_path.iterdir())  # nothing trained or written
+
+
+def test_exploration_transfer_on_reacher_uses_the_learnable_setting(tmp_path):
+    """env=reacher: the settings of env=reacher (examples/configs/env/reacher.yaml) and the
+    Reacher budget; explicit frames win over the env's."""
+    script = _load("exploration_transfer")
+    cfg = script.ExplorationTransferConfig(env="reacher", transfer_frames=4096)
+    script._validate(cfg)
+    assert (cfg.train_frames, cfg.train_annealing_frames) == (200_000, 75_000)
+    assert (cfg.transfer_frames, cfg.transfer_annealing_frames) == (4096, 50_000)
+    run = script._config(cfg, 3, tmp_path, {"exploration.kind": "lambda_uniform"})
+    assert (run.env.name, run.env.variant, run.seed) == ("reacher", "hard", 3)
+    assert (run.env.action_repeat, run.env.observation_norm, run.env.observe_mocap) == (
+        3,
+        "centred",
+        True,
+    )
+    assert not run.model.reconstruction and (run.model.z_factor, run.model.num_hidden) == (4, 2)
+    assert (run.optim.updates_per_batch, run.collector.frames_per_batch) == (64, 512)
+    assert run.exploration.kind == "lambda_uniform"
+    # Axes keeps its own budget and the env group's settings, which are TrainConfig's defaults
+    axes = script.ExplorationTransferConfig()
+    script._validate(axes)
+    assert (axes.train_frames, axes.transfer_frames) == (200_000, 150_000)
+    assert script.env_settings("axes")["env.num_envs"] == 64
 
 
 @pytest.mark.parametrize(

@@ -170,3 +170,54 @@ def test_rejects_an_unknown_environment(tmp_path):
     proc = _reproduce("environment=doom", f"output_dir={tmp_path}", timeout=120)
     assert proc.returncode == 2
     assert "environment must be one of ('axes', 'reacher'), got 'doom'" in proc.stderr
+
+
+def _dotted(node: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in node.items():
+        if isinstance(value, dict):
+            out.update(_dotted(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_reacher_preset_trains_the_env_reacher_setting():
+    """preset=reacher reproduces on the learnable setting of ``env=reacher``: every env, loop and
+    model setting of examples/configs/env/reacher.yaml, the same frames and eps schedule."""
+    from omegaconf import OmegaConf
+
+    configs = ROOT / "examples" / "configs"
+    env_group = _dotted(OmegaConf.to_container(OmegaConf.load(configs / "env" / "reacher.yaml")))
+    preset = OmegaConf.to_container(OmegaConf.load(configs / "preset" / "reacher.yaml"))
+    assert preset["train_frames"] == env_group.pop("collector.total_frames")
+    assert preset["train_annealing_frames"] == env_group.pop("exploration.annealing_frames")
+    for key in ("env.name", "env.variant", "env.goals"):  # set per run by reproduce.py
+        env_group.pop(key)
+    assert env_group, "env/reacher.yaml has no settings left to compare"
+    assert {k: preset["overrides"].get(k) for k in env_group} == env_group
+    # easy: one head per train goal (the task id), as on Axes; hard: one head
+    assert preset["variant_overrides"] == {"easy": {"model.num_policies": 4}}
+    # the paper-literal reproduction stays available, on the paper's env and losses
+    paper = OmegaConf.load(configs / "preset" / "reacher_paper.yaml")
+    assert paper.overrides["env.action_repeat"] == 1 and paper.overrides["model.reconstruction"]
+    assert paper.overrides["env.observation_norm"] == "none"
+    assert paper.train_frames == 300_000 and paper.output_dir.endswith("paper_literal")
+
+
+def test_reacher_checks_hold_every_seed_to_the_greedy_reach_target():
+    from torchrl_sosf.paper.reproduce import _checks
+
+    scores = {("hard", "train", "linear"): [-2.2, -2.1], ("hard", "train", "second_order"): [-2.5]}
+    greedy = {
+        ("hard", "train", "linear"): [1.0, 0.8125],
+        ("hard", "train", "second_order"): [1.0, 0.75],
+        ("hard", "transfer", "second_order"): [0.1],  # no target for transfer
+        ("hard", "train", "random"): [0.0],
+    }
+    rows = [r for r in _checks(scores, 60.0, "reacher", greedy) if "greedy goal reached" in r]
+    assert rows == [
+        "| Linear SF, hard train: greedy goal reached >= 80 % (every seed) | 100 %, 81 % | PASS |",
+        "| Second-Order SF, hard train: greedy goal reached >= 80 % (every seed) "
+        "| 100 %, 75 % | FAIL |",
+    ]

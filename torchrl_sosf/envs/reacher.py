@@ -19,7 +19,8 @@ over Metaworld's ``SawyerReachEnvV3`` MuJoCo model.
   in its set (``goal_id % 4``): R^13, as in :class:`~torchrl_sosf.envs.AxesEnv`. The paper's
   R^8 does not say which goal is active, so no single policy could serve several goals from it.
   ``variant="hard"``: ``observation`` = end-effector xyz and goal xyz (R^6).
-  Both variants also expose ``position`` (end-effector xyz) and ``goal_id``.
+  Both variants also expose ``position`` (end-effector xyz), ``goal_id`` and ``task_id`` (the
+  same values: the task index that multi-task SFs, ``model.num_policies``, read).
 
 The "end-effector" is Metaworld's hand body (``SawyerXYZEnv.get_endeff_pos()``, the first three
 entries of Metaworld's observation), not the finger midpoint ``tcp_center`` (about 4.5 cm lower).
@@ -256,7 +257,8 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
     learns (see docs/envs/reacher.md).
 
     Keys: ``action`` (``OneHot(9)``, see :attr:`ACTIONS`), ``observation`` (float32),
-    ``position`` (end-effector xyz in metres, float32 [3]), ``goal_id`` (int64 in 0..7), ``reward``
+    ``position`` (end-effector xyz in metres, float32 [3]), ``goal_id`` and ``task_id`` (the same
+    int64 in 0..7; ``task_id`` is what multi-task SFs read, as on AxesEnv), ``reward``
     (``-distance`` in metres after the step, [1]), ``done`` / ``terminated`` / ``truncated``.
     ``terminated`` and ``truncated`` are never both true: reaching the goal on the last step is
     a termination.
@@ -412,6 +414,10 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
             observation=Unbounded(shape=(*bs, obs_dim), dtype=torch.float32, device=self.device),
             position=Unbounded(shape=(*bs, 3), dtype=torch.float32, device=self.device),
             goal_id=Categorical(
+                n=len(GOAL_POSITIONS), shape=bs, dtype=torch.int64, device=self.device
+            ),
+            # the task index of multi-task SFs (model.num_policies), as on AxesEnv
+            task_id=Categorical(
                 n=len(GOAL_POSITIONS), shape=bs, dtype=torch.int64, device=self.device
             ),
             shape=bs,
@@ -573,6 +579,7 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
             "observation": from_numpy(obs.astype(np.float32).reshape(*bs, obs.shape[-1])),
             "position": from_numpy(self._pos.astype(np.float32).reshape(*bs, 3)),
             "goal_id": from_numpy(self._goal_ids.reshape(bs).copy()),
+            "task_id": from_numpy(self._goal_ids.reshape(bs).copy()),
             "done": from_numpy((terminated | truncated).reshape(*bs, 1)),
             "terminated": from_numpy(terminated.reshape(*bs, 1)),
             "truncated": from_numpy(truncated.reshape(*bs, 1)),

@@ -359,15 +359,26 @@ def _plot(
     plt.close(fig)
 
 
-def _checks(scores, elapsed: float, env: str = "axes") -> list[str]:
+def _checks(scores, elapsed: float, env: str = "axes", greedy_goal=None) -> list[str]:
     """The issue's acceptance checks, each PASS / FAIL with the numbers behind it.
 
-    Axes: the reproduction issue's thresholds. Reacher has none in its issue; the same
-    claims are checked at the same relative tolerance (0.15 / 1.3, about 12 %)."""
+    Axes: the reproduction issue's thresholds. Reacher: the paper's claims at the same
+    relative tolerance (0.15 / 1.3, about 12 %), then the Reacher issue's success target,
+    a greedy policy that reaches the train goals in >= 80 % of episodes (``greedy_goal``:
+    the greedy evaluation's goal-reached rates per cell)."""
     ms = {k: _mean_std(v) for k, v in scores.items() if v}
     paper = PAPER[env]
     if env == "reacher":
-        return _relative_checks(ms, paper, elapsed)
+        out = _relative_checks(ms, paper, elapsed)
+        for (variant, phase, model), rates in sorted((greedy_goal or {}).items()):
+            rates = [r for r in rates if not math.isnan(r)]
+            if phase == "train" and model != "random" and rates:
+                out.append(
+                    f"| {MODEL_LABELS[model]}, {variant} train: greedy goal reached >= 80 % "
+                    f"(every seed) | {', '.join(f'{100 * r:.0f} %' for r in rates)} | "
+                    f"{'PASS' if min(rates) >= 0.8 else 'FAIL'} |"
+                )
+        return out
     out, add = _check_table("Checks (the reproduction issue's criteria):")
     for phase in ("train", "transfer"):
         so = ms.get(("hard", phase, "second_order"))
@@ -391,7 +402,8 @@ def _checks(scores, elapsed: float, env: str = "axes") -> list[str]:
                 f"{mean:.3f}",
                 abs(mean + 3.43) <= 0.1,
             )
-    add("Wall time < 60 min (goal < 20)", f"{elapsed / 60:.1f} min", elapsed < 3600)
+    if not math.isnan(elapsed):  # nan: runs=reuse|collect, the runs' wall time is unknown
+        add("Wall time < 60 min (goal < 20)", f"{elapsed / 60:.1f} min", elapsed < 3600)
     return out
 
 
@@ -430,7 +442,8 @@ def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list
             f"{mean:.2f}",
             abs(mean - ref) <= tolerance * abs(ref),
         )
-    add("Wall time < 60 min", f"{elapsed / 60:.1f} min", elapsed < 3600)
+    if not math.isnan(elapsed):  # nan: runs=reuse|collect, the runs' wall time is unknown
+        add("Wall time < 60 min", f"{elapsed / 60:.1f} min", elapsed < 3600)
     return out
 
 
@@ -601,11 +614,14 @@ def _table_lines(rc: ReproduceConfig, rows, elapsed: float, workers: int) -> lis
         ("Goal-reached rate, greedy evaluation", "eval_goal_reached", True),
         ("Return per episode, training (eps-greedy, last 1000 steps)", "episode_return", False),
         ("Return per episode, greedy evaluation", "eval_episode_return", False),
-        ("Reward per step, greedy evaluation", "eval_score", False),
         ("Mean max_a abs(Q) at the 9 start cells (over the goals)", "start_abs_q", False),
     ]
+    if SCORES[env][1] != "episode_return":  # Reacher's eval_score is the return above
+        metrics.insert(4, ("Reward per step, greedy evaluation", "eval_score", False))
     for title, key, rate in metrics:
         by = _by_cell(rows, key)
+        if all(math.isnan(v) for values in by.values() for v in values):
+            continue  # measured on another env only (start_abs_q: Axes)
         lines += ["", f"{title}:", "", *header]
         for model in ["random", *rc.models]:
             fmt = _fmt_rate if rate else _fmt
@@ -626,7 +642,8 @@ def _table_lines(rc: ReproduceConfig, rows, elapsed: float, workers: int) -> lis
             + " | ".join(f"{params.get((v, model), 0):,}" for v in rc.variants)
             + " |"
         )
-    lines += _checks(scores, elapsed, env)
+    timed = elapsed if rc.runs == "train" else math.nan  # read-back runs: not this call's
+    lines += _checks(scores, timed, env, _by_cell(rows, "eval_goal_reached"))
     done = {(r["variant"], r["model"], r["seed"]) for r in rows if r["model"] != "random"}
     missing = [
         f"{v} {MODEL_LABELS[m]} seed {s}"
