@@ -79,21 +79,13 @@ def env_settings(env: str) -> dict[str, Any]:
     mocap offset, no reconstruction, wider psi / Lambda pathways, the stock-DQN control's
     loop), so Figure 6 transfers from a model whose greedy policy reaches its goals.
     """
-
-    def flat(node: dict, prefix: str = "") -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for key, value in node.items():
-            if isinstance(value, dict):
-                out.update(flat(value, f"{prefix}{key}."))
-            else:
-                out[f"{prefix}{key}"] = value
-        return out
+    from torchrl_sosf.experiments.config import flatten_config
 
     path = CONFIGS / "env" / f"{env}.yaml"
     group = OmegaConf.to_container(OmegaConf.load(path))
     if not path.read_text().startswith("# @package _global_"):
         group = {"env": group}  # the group's own package
-    return {k: v for k, v in flat(group).items() if k not in OWN_KEYS}
+    return {k: v for k, v in flatten_config(group).items() if k not in OWN_KEYS}
 
 
 @dataclass

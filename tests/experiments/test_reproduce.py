@@ -172,23 +172,17 @@ def test_rejects_an_unknown_environment(tmp_path):
     assert "environment must be one of ('axes', 'reacher'), got 'doom'" in proc.stderr
 
 
-def _dotted(node: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in node.items():
-        if isinstance(value, dict):
-            out.update(_dotted(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 def test_reacher_preset_trains_the_env_reacher_setting():
     """preset=reacher reproduces on the learnable setting of ``env=reacher``: every env, loop and
     model setting of examples/configs/env/reacher.yaml, the same frames and eps schedule."""
     from omegaconf import OmegaConf
 
+    from torchrl_sosf.experiments.config import flatten_config
+
     configs = ROOT / "examples" / "configs"
-    env_group = _dotted(OmegaConf.to_container(OmegaConf.load(configs / "env" / "reacher.yaml")))
+    env_group = flatten_config(
+        OmegaConf.to_container(OmegaConf.load(configs / "env" / "reacher.yaml"))
+    )
     preset = OmegaConf.to_container(OmegaConf.load(configs / "preset" / "reacher.yaml"))
     assert preset["train_frames"] == env_group.pop("collector.total_frames")
     assert preset["train_annealing_frames"] == env_group.pop("exploration.annealing_frames")

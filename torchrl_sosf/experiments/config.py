@@ -59,6 +59,7 @@ __all__ = [
     "validate",
     "check_resumable",
     "as_dict",
+    "flatten_config",
     "register_configs",
     "ENV_NAMES",
     "EXPLORATION_KINDS",
@@ -928,11 +929,17 @@ def validate(cfg: Any) -> None:
         fail("transfer.checkpoint", "the path of a training checkpoint when mode=transfer")
 
 
-def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
+def flatten_config(d: dict, prefix: str = "") -> dict[str, Any]:
+    """A nested config dict as ``{"dotted.key": value}`` (the keys ``OmegaConf.update`` takes).
+
+    Examples:
+        >>> flatten_config({"env": {"name": "reacher", "num_envs": 16}, "seed": 0})
+        {'env.name': 'reacher', 'env.num_envs': 16, 'seed': 0}
+    """
     out = {}
     for k, v in d.items():
         if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
+            out.update(flatten_config(v, f"{prefix}{k}."))
         else:
             out[f"{prefix}{k}"] = v
     return out
@@ -968,8 +975,8 @@ def check_resumable(saved_config: dict, cfg: Any, where: Any) -> None:
     """
     specs = _settings(TrainConfig)
     resumable = {path for path, spec in specs.items() if spec.resumable}
-    new = _flat(as_dict(cfg))
-    old = _flat(saved_config)
+    new = flatten_config(as_dict(cfg))
+    old = flatten_config(saved_config)
     for key in sorted(set(new) | set(old)):
         if key not in old and key in specs and new.get(key) == specs[key].default:
             continue  # a field added since the checkpoint was written, at its default

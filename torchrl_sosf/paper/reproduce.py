@@ -369,16 +369,7 @@ def _checks(scores, elapsed: float, env: str = "axes", greedy_goal=None) -> list
     ms = {k: _mean_std(v) for k, v in scores.items() if v}
     paper = PAPER[env]
     if env == "reacher":
-        out = _relative_checks(ms, paper, elapsed)
-        for (variant, phase, model), rates in sorted((greedy_goal or {}).items()):
-            rates = [r for r in rates if not math.isnan(r)]
-            if phase == "train" and model != "random" and rates:
-                out.append(
-                    f"| {MODEL_LABELS[model]}, {variant} train: greedy goal reached >= 80 % "
-                    f"(every seed) | {', '.join(f'{100 * r:.0f} %' for r in rates)} | "
-                    f"{'PASS' if min(rates) >= 0.8 else 'FAIL'} |"
-                )
-        return out
+        return _relative_checks(ms, paper, elapsed, greedy_goal or {})
     out, add = _check_table("Checks (the reproduction issue's criteria):")
     for phase in ("train", "transfer"):
         so = ms.get(("hard", phase, "second_order"))
@@ -429,7 +420,7 @@ def _beats_linear(ms, phase: str, add, digits: int) -> None:
         )
 
 
-def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list[str]:
+def _relative_checks(ms, paper, elapsed: float, greedy_goal, tolerance: float = 0.12) -> list[str]:
     out, add = _check_table(
         f"Checks (the paper's claims, each within {tolerance:.0%} of its figure):"
     )
@@ -442,6 +433,14 @@ def _relative_checks(ms, paper, elapsed: float, tolerance: float = 0.12) -> list
             f"{mean:.2f}",
             abs(mean - ref) <= tolerance * abs(ref),
         )
+    for (variant, phase, model), rates in sorted(greedy_goal.items()):
+        rates = [r for r in rates if not math.isnan(r)]
+        if phase == "train" and model != "random" and rates:
+            add(
+                f"{MODEL_LABELS[model]}, {variant} train: greedy goal reached >= 80 % (every seed)",
+                ", ".join(f"{100 * r:.0f} %" for r in rates),
+                min(rates) >= 0.8,
+            )
     if not math.isnan(elapsed):  # nan: runs=reuse|collect, the runs' wall time is unknown
         add("Wall time < 60 min", f"{elapsed / 60:.1f} min", elapsed < 3600)
     return out
