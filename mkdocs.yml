@@ -92,6 +92,7 @@ nav:
       - Modules: api/modules.md
       - Objectives: api/objectives.md
       - Environments: api/envs.md
+      - Replay data: api/data.md
       - Experiments: api/experiments.md
   - FAQ and limitations:
       - FAQ: faq.md

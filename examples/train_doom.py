@@ -14,10 +14,12 @@ model/doom_*.yaml; the two presets are defined below.
 
 * ``cpu``: designed to learn on a 2-core laptop CPU in about 90 minutes: z = 32, a
   decoder of the newest frame (the paper's 3 outputs), 4 games in one ``DoomBatchEnv``, 200k frames, 12 updates
-  per 64 frames, a 15k-transition buffer of uint8 pixels (~2.5 GB), 300-step episodes
-  and a spawn curriculum (the goal near the agent first, anywhere from 120k frames on;
-  the greedy evaluation always plays the full task). Its numbers are ours, not the
-  paper's (docs/envs/doom.md, "The cpu preset").
+  per 64 frames, a 15k-transition buffer of uint8 pixels (~2.5 GB) of which 4 in each
+  batch of 32 are goal steps (``buffer.terminal_fraction``), a black terminal frame
+  (``env.terminal_frame``), 300-step episodes and a spawn curriculum (the goal near the
+  agent first, anywhere from 120k frames on; the greedy evaluation always plays the
+  full task). Its numbers are ours, not the paper's (docs/envs/doom.md, "The cpu
+  preset").
 * ``paper``: the paper's sizes (z = 256 / 512, Appendix D.3), epsilon annealed over
   250k frames, target update every 25k frames, ``device: auto``; meant for a GPU.
   The paper gives no frame budget, batch size or buffer size for Doom; those below
@@ -45,6 +47,9 @@ PRESETS = {
             # on the map from 120k frames on (the last 80k frames: the paper's spawns)
             "goal_distance_start": 192.0,
             "goal_distance_frames": 120_000,
+            # the goal step ends on a black frame, not a copy of the frame before it:
+            # the reward r(s') of reaching the goal is then learnable (docs/envs/doom.md)
+            "terminal_frame": "black",
         },
         # the decoder reconstructs the newest frame (3 channels, as the paper's): 1.3x updates/s
         "model": {"reconstruct": "newest"},
@@ -57,7 +62,9 @@ PRESETS = {
         },
         "target": {"kind": "hard", "period_frames": 5_000},
         "exploration": {"eps_init": 1.0, "eps_end": 0.05, "annealing_frames": 100_000},
-        "buffer": {"size": 15_000},
+        # 4 of each 32 replayed transitions are goal steps (RareEventSampler): with uniform
+        # replay the goal's +50 is seen once per ~30-70 updates and never learned
+        "buffer": {"size": 15_000, "terminal_fraction": 0.125},
         # greedy evaluation on the full task (no curriculum): 4 games x 600 steps
         "eval": {"interval_frames": 20_000, "num_envs": 4, "steps": 600},
         "metric_window": 5_000,

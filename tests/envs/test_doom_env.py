@@ -229,6 +229,40 @@ def test_goal_pickup_rewards_and_terminates(goal):
         env.close()
 
 
+@pytest.mark.parametrize("terminal_frame", ["last", "black"])
+def test_terminal_frame_of_the_goal_step(terminal_frame):
+    """``"last"`` repeats the frame before the goal (the engine renders none after the
+    exit), ``"black"`` ends on zeros; the stacked env's newest frame follows."""
+    env = DoomStackEnv(seed=1, pixels_dtype=torch.uint8, terminal_frame=terminal_frame)
+    try:
+        td = env.reset()
+        cx, cy = env.layout.rooms[0].rect.center
+        env.place_agent(cx, cy, angle=0.0)
+        env.place_goal(cx + 80, cy)
+        frames = [td["pixels"]]
+        for _ in range(8):
+            td["action"] = _one_hot(FORWARD)
+            td = env.step(td)["next"]
+            frames.append(td["pixels"])
+            if td["done"].item():
+                break
+        assert td["terminated"].item() and td["reward"].item() == pytest.approx(49.99)
+        newest, before = frames[-1][9:], frames[-2][9:]
+        assert frames[-1][:9].equal(frames[-2][3:])  # the stack shifted as on any step
+        if terminal_frame == "last":
+            assert newest.equal(before)
+        else:
+            assert newest.eq(0).all() and before.float().mean() > 10
+            assert all(f[9:].float().mean() > 10 for f in frames[:-1])  # never black in play
+    finally:
+        env.close()
+
+
+def test_terminal_frame_is_checked():
+    with pytest.raises(ValueError, match=r"terminal_frame must be one of \('last', 'black'\)"):
+        DoomEnv(terminal_frame="zeros")
+
+
 def test_spawns_random_and_seeded():
     env = DoomEnv(seed=0, objects_info=True)
 

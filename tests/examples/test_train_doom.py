@@ -44,6 +44,26 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
     ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
     assert ckpt["model"]["encoder.conv.0.weight"].shape == (16, 12, 8, 8)  # 12 input channels
     assert ckpt["config"]["buffer"]["size"] == 512
+    # the checkpoint probe reads it back: reward predictions and the greedy policy's actions
+    probe = _run_bench(
+        "doom_checkpoint_probe.py",
+        str(out / "checkpoint.pt"),
+        "--games=2",
+        "--random-steps=10",
+        "--eval-steps=5",
+        tmp_path=tmp_path,
+    )
+    report = json.loads(probe.strip().splitlines()[-1])
+    assert report["frames"] == 256 and report["goal_distance_limit"] == 192.0
+    shares = report["greedy_action_share"]
+    assert list(shares) == ["forward", "turn_left", "turn_right", "use"]
+    assert sum(shares.values()) == pytest.approx(1.0, abs=0.01)
+    assert (
+        report["predicted_reward_other_steps"]["steps"]
+        + report["predicted_reward_goal_steps"]["steps"]
+        == 20
+    )
+    assert len(report["greedy_q_mean_per_action"]) == 4
 
 
 def test_cpu_preset_is_the_documented_design():
@@ -57,6 +77,9 @@ def test_cpu_preset_is_the_documented_design():
     assert cpu["env"]["goal_distance_start"] == 192.0
     assert cpu["env"]["goal_distance_frames"] < cpu["collector"]["total_frames"]
     assert "goal_distance_start" not in paper["env"] and "model" not in paper
+    # the goal's reward is learnable: a black terminal frame and goal steps in every batch
+    assert cpu["env"]["terminal_frame"] == "black" and cpu["buffer"]["terminal_fraction"] > 0
+    assert "terminal_frame" not in paper["env"] and "terminal_fraction" not in paper["buffer"]
 
 
 def test_train_doom_resumes_in_chunks(tmp_path, train_doom):
@@ -111,6 +134,20 @@ def test_builder_makes_stack_env(monkeypatch, tmp_path):
         env.close()
 
 
+def test_builder_passes_the_terminal_frame(monkeypatch, tmp_path):
+    """env.terminal_frame reaches every game of the batched env (and its default is last)."""
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.config import EnvConfig
+
+    monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
+    assert EnvConfig().terminal_frame == "last"
+    env = builders.make_env(EnvConfig(name="doom", num_envs=2, terminal_frame="black"), seed=3)
+    try:
+        assert [g.terminal_frame for g in env.base_env.games] == ["black", "black"]
+    finally:
+        env.close()
+
+
 def _run_bench(name: str, *args: str, tmp_path: Path) -> str:
     env = dict(
         os.environ,
@@ -152,6 +189,29 @@ def test_bench_doom_learner_runs(tmp_path):
         tmp_path=tmp_path,
     )
     assert "| cpu | second_order z=32 z_factor=2 | 360,547 | 32 | joint |" in out
+
+
+@pytest.mark.slow
+def test_doom_dqn_control_runs(tmp_path):
+    """The stock-DQN control trains and evaluates on the preset=cpu env and budget."""
+    out = _run_bench(
+        "doom_dqn_control.py",
+        "collector.total_frames=384",
+        "collector.init_random_frames=256",
+        "eval.interval_frames=192",
+        "eval.steps=20",
+        "buffer.size=512",
+        "env.num_envs=2",
+        tmp_path=tmp_path,
+    )
+    lines = out.strip().splitlines()
+    settings = json.loads(lines[0].removeprefix("settings "))
+    assert settings["terminal_frame"] == "black" and settings["terminal_fraction"] == 0.125
+    assert settings["curriculum"] == [192.0, 120000] and settings["net"] == "sf"
+    summary = json.loads(lines[-1].removeprefix("summary "))
+    # updates from the batch that reaches 256 frames on: 3 batches x 12; evaluations at 192, 384
+    assert summary["frames"] == 384 and summary["updates"] == 36
+    assert sum(line.startswith("frames ") for line in lines) == 2
 
 
 def test_builder_batches_games_in_one_env(monkeypatch, tmp_path):

@@ -45,7 +45,7 @@ def test_script_writes_the_standard_plots(run_dir, tmp_path):
     )
     printed = [Path(line) for line in proc.stdout.split()]
     names = sorted(p.name for p in printed)
-    assert names == ["diagnostics.png", "learning_curve.png", "losses.png"]
+    assert names == ["diagnostics.png", "learning_curve.png", "losses.png", "success.png"]
     for p in printed:
         img = matplotlib.image.imread(p)
         assert p.parent == tmp_path and img.ndim == 3 and img.shape[0] > 200
@@ -65,6 +65,20 @@ def test_default_out_dir_and_skips_empty_plots(tmp_path):
     (tmp_path / "metrics.csv").write_text("frames,train/reward_per_step\n10,-3\n20,-2\n")
     assert main([str(tmp_path)]) == 0
     assert sorted(p.name for p in (tmp_path / "plots").iterdir()) == ["learning_curve.png"]
+
+
+def test_success_plot_shows_goal_reached_and_return(tmp_path):
+    (tmp_path / "metrics.csv").write_text(
+        "frames,train/goal_reached,eval/goal_reached,train/episode_return\n"
+        "10,0.1,nan,-2\n20,0.5,0.25,-1\n30,0.9,0.75,0\n"
+    )
+    paths = plot_run(tmp_path)
+    assert [p.name for p in paths] == ["success.png"]
+    img = matplotlib.image.imread(paths[0])
+    assert img.shape[1] > 1.8 * img.shape[0]  # two panels side by side
+    (tmp_path / "metrics.csv").write_text("frames,eval/goal_reached\n10,nan\n20,nan\n")
+    with pytest.raises(ValueError, match="no reward or loss values"):
+        plot_run(tmp_path)  # an all-nan column draws nothing
 
 
 def test_bad_input_names_the_problem(tmp_path):

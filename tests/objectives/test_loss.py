@@ -161,6 +161,29 @@ def test_gradient_routing(key, expected):
     assert {k for k, v in got.items() if v} == expected
 
 
+@pytest.mark.parametrize(
+    "key, expected",
+    [
+        ("loss_psi", {"psi", "encoder"}),
+        ("loss_lambda", {"lambda", "encoder"}),
+        ("loss_reward", {"encoder", "reward"}),
+        ("loss_reconstruction", {"encoder", "decoder"}),
+    ],
+)
+def test_td_trains_encoder_routes_the_td_losses_into_the_encoder(key, expected):
+    loss = SecondOrderSFLoss(model(), gamma=0.9, td_trains_encoder=True)
+    got = _grads(loss, key, batch())
+    assert {k for k, v in got.items() if v} == expected
+    # same losses as without the option: only where their gradients go differs
+    torch.manual_seed(0)
+    data = batch()
+    plain = SecondOrderSFLoss(loss.value_operator, gamma=0.9)
+    for name in ("loss_psi", "loss_lambda", "loss_reward"):
+        torch.testing.assert_close(loss(data)[name], plain(data)[name])
+    with pytest.raises(TypeError, match="td_trains_encoder must be a bool"):
+        SecondOrderSFLoss(model(), td_trains_encoder="yes")
+
+
 def test_parameter_groups_are_disjoint_and_complete():
     loss = SecondOrderSFLoss(model(), gamma=0.9)
     groups = loss.parameter_groups()

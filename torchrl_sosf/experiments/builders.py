@@ -15,6 +15,7 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import HardUpdate, SoftUpdate
 from torchrl.record.loggers import Logger, get_logger
 
+from torchrl_sosf.data import RareEventSampler
 from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig
 from torchrl_sosf.modules import (
     GPIPolicy,
@@ -157,6 +158,7 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
         goal_item_radius=float(cfg.goal_item_radius),
         min_goal_distance=float(cfg.min_goal_distance),
         remove_map_pickups=cfg.remove_map_pickups,
+        terminal_frame=cfg.terminal_frame,
     )
 
     def factory(i: int, env_device):
@@ -398,6 +400,7 @@ def make_loss(
         gamma=cfg.loss.gamma,
         loss_function=cfg.loss.loss_function,
         terminal=cfg.loss.terminal,
+        td_trains_encoder=cfg.loss.td_trains_encoder,
     )
     if cfg.env.name == "doom" and cfg.model.reconstruct == "newest":
         # the decoder outputs the newest frame: PixelReplayTransform writes it
@@ -627,7 +630,9 @@ def make_collector(
 
 
 def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer:
-    """Uniform replay of ``buffer.size`` transitions, sampled ``optim.batch_size`` at a time.
+    """Uniform replay of ``buffer.size`` transitions, sampled ``optim.batch_size`` at a time
+    (with ``buffer.terminal_fraction > 0``, that share of each batch among the terminated
+    transitions: :class:`~torchrl_sosf.data.RareEventSampler`).
 
     Examples:
         >>> import logging
@@ -645,8 +650,13 @@ def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer
     # Doom: store uint8 pixels without the policy outputs, sample float pixels
     newest = NEWEST_FRAME_KEY if cfg.model.reconstruct == "newest" else None
     transform = PixelReplayTransform(newest_key=newest) if cfg.env.name == "doom" else None
+    # buffer.terminal_fraction: a share of each batch among the terminated transitions
+    # (Doom: the goal), drawn by RareEventSampler; 0 keeps torchrl's uniform sampler
+    fraction = cfg.buffer.terminal_fraction
+    sampler = RareEventSampler(("next", "terminated"), fraction) if fraction > 0 else None
     return TensorDictReplayBuffer(
         storage=LazyTensorStorage(cfg.buffer.size, device=device),
+        sampler=sampler,
         batch_size=cfg.optim.batch_size,
         transform=transform,
     )

@@ -367,6 +367,13 @@ class EnvConfig:
     remove_map_pickups: bool = setting(
         False, "Doom, goal_spawn=random: drop the map's own pickups", only_env="doom"
     )
+    terminal_frame: str = setting(
+        "last",
+        "Doom: the screen of the terminal state (goal reached): last (the frame before, "
+        "as the engine left it) or black (an all-zero frame: the end is unmistakable)",
+        choices=("last", "black"),
+        only_env="doom",
+    )
     # Reacher only (ReacherEnv; defaults: the paper-literal env, env=reacher sets 3 / centred / true)
     action_repeat: int = setting(
         1, "Reacher: Metaworld steps per env step", low=1, only_env="reacher"
@@ -463,7 +470,7 @@ class LossConfig:
 
     Examples:
         >>> LossConfig()
-        LossConfig(gamma=0.99, loss_function='l2', terminal='stop')
+        LossConfig(gamma=0.99, loss_function='l2', terminal='stop', td_trains_encoder=False)
         >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
         Traceback (most recent call last):
         ...
@@ -478,6 +485,11 @@ class LossConfig:
         "terminal transitions: stop (the recursion ends) | absorbing (s' repeats forever: "
         "SFs of the shared, non-terminating dynamics, for GPI; docs/concepts.md)",
         choices=TERMINAL_MODES,
+    )
+    td_trains_encoder: bool = setting(
+        False,
+        "the psi / Lambda TD losses train the encoder too (not the paper's; needs "
+        "optim.update_scheme=joint)",
     )
 
 
@@ -641,6 +653,14 @@ class BufferConfig:
         "capacity in transitions (uniform sampling: PrioritizedSampler is unavailable with "
         "torch 2.13)",
         low=1,
+    )
+    terminal_fraction: float = setting(
+        0.0,
+        "share of each sampled batch drawn among the terminated transitions (RareEventSampler: "
+        "a sparse goal in every batch; 0: uniform replay)",
+        low=0,
+        high=1,
+        high_open=True,
     )
 
 
@@ -875,6 +895,10 @@ def validate(cfg: Any) -> None:
     for path, spec in _settings(TrainConfig).items():
         if spec.only_env not in (None, env_name) and _get(cfg, path) != spec.default:
             fail(path, f"{spec.default!r} unless env.name is {spec.only_env!r}")
+    if _get(cfg, "loss.td_trains_encoder") and _get(cfg, "optim.update_scheme") != "joint":
+        fail(  # the alternating "successor" step holds no encoder parameter
+            "loss.td_trains_encoder", "false unless optim.update_scheme is 'joint'"
+        )
     if _get(cfg, "optim.batch_size") > _get(cfg, "buffer.size"):
         fail("optim.batch_size", f"<= buffer.size ({_get(cfg, 'buffer.size')})")
     per_batch, warmup = (

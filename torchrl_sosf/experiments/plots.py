@@ -88,7 +88,8 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
 
     Writes ``learning_curve.png`` (mean training reward per step over the last
     ``metric_window`` steps, the paper's metric, and the greedy evaluation),
-    ``losses.png`` (the four loss terms, log scale) and, where the run logged them,
+    ``success.png`` where the run logged them (goal-reached rate and return per
+    episode, training window and greedy evaluation), ``losses.png`` (the four loss terms, log scale) and, where the run logged them,
     ``diagnostics.png`` (TD errors, tr(Lambda), reward-prediction error, ||psi||,
     epsilon, frames/s). Plots without data are skipped.
 
@@ -141,6 +142,39 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
         ax.grid(alpha=0.3)
         ax.legend()
         save(fig, "learning_curve.png")
+
+    # success beside the per-step score (which hovering next to a goal can game)
+    panels = [
+        (name, [(k, lbl) for k, lbl in pairs if k in m and _has_data(m[k])])
+        for name, pairs in (
+            (
+                "goal reached (share of episodes)",
+                (
+                    ("train/goal_reached", "train (epsilon-greedy, last window)"),
+                    ("eval/goal_reached", "greedy evaluation"),
+                ),
+            ),
+            (
+                "return per episode",
+                (
+                    ("train/episode_return", "train (epsilon-greedy, last window)"),
+                    ("eval/episode_return", "greedy evaluation"),
+                ),
+            ),
+        )
+    ]
+    panels = [(name, series) for name, series in panels if series]
+    if panels:
+        fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
+        for ax, (name, series) in zip(axes.flat, panels):
+            for key, label in series:
+                pts = [(f, v) for f, v in zip(frames, m[key]) if math.isfinite(v)]
+                ax.plot(*zip(*pts), label=label, marker="o" if key.startswith("eval") else None)
+            ax.set_xlabel("frames")
+            ax.set_ylabel(name)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        save(fig, "success.png")
 
     losses = [k for k in LOSS_KEYS if _has_data(m.get(f"train/{k}", []))]
     if losses:

@@ -339,15 +339,19 @@ class SFValueOperator(TensorDictModuleBase):
             f"got {tuple(out.shape)}"
         )
 
-    def successor_features(self, phi: torch.Tensor) -> torch.Tensor:
-        """``psi`` [..., A, z] (or [..., P, A, z]), from ``phi.detach()``."""
-        return self.reshape_head(self.psi_head(phi.detach()), "psi_head", phi.shape[:-1])
+    def successor_features(self, phi: torch.Tensor, detach: bool = True) -> torch.Tensor:
+        """``psi`` [..., A, z] (or [..., P, A, z]), from ``phi.detach()`` (``detach=False``:
+        from ``phi``, so that gradients reach the encoder)."""
+        x = phi.detach() if detach else phi
+        return self.reshape_head(self.psi_head(x), "psi_head", phi.shape[:-1])
 
-    def second_moments(self, phi: torch.Tensor) -> torch.Tensor:
-        """Packed ``Lambda`` [..., A, z(z+1)/2] (or [..., P, A, ...]), from ``phi.detach()``."""
+    def second_moments(self, phi: torch.Tensor, detach: bool = True) -> torch.Tensor:
+        """Packed ``Lambda`` [..., A, z(z+1)/2] (or [..., P, A, ...]), from ``phi.detach()``
+        (``detach=False``: from ``phi``)."""
         if self.lambda_head is None:
             raise RuntimeError("this operator has no lambda_head (beta=0)")
-        return self.reshape_head(self.lambda_head(phi.detach()), "lambda_head", phi.shape[:-1])
+        x = phi.detach() if detach else phi
+        return self.reshape_head(self.lambda_head(x), "lambda_head", phi.shape[:-1])
 
     def action_values(
         self,

@@ -82,7 +82,12 @@ class SecondOrderSFLoss(LossModule):
     ``phi.detach()`` and never reach the encoder; ``loss_reconstruction`` trains
     encoder and decoder; ``loss_reward`` trains encoder, ``o`` and ``A``. The sum of
     the outputs can be minimised jointly, or the two disjoint groups of
-    :meth:`parameter_groups` can be updated alternately as in the paper.
+    :meth:`parameter_groups` can be updated alternately as in the paper. With
+    ``td_trains_encoder=True`` (not the paper's) the psi and Lambda TD losses also
+    train the encoder, as a DQN's TD loss trains its conv layers: features then
+    learn what predicts the future features (e.g. a small goal in view), not only
+    what reconstructs the image and the reward. Minimise the sum jointly then: the
+    ``"successor"`` group of :meth:`parameter_groups` holds no encoder parameter.
 
     Transfer (Section 4.4, Appendix E) is a separate loss,
     :class:`~torchrl_sosf.objectives.SFRewardLoss`: it re-initialises ``o``, ``L``,
@@ -131,6 +136,8 @@ class SecondOrderSFLoss(LossModule):
             Defaults to ``True``.
         terminal (str): ``"stop"`` or ``"absorbing"``, see above. Defaults to
             ``"stop"``.
+        td_trains_encoder (bool): let ``loss_psi`` and ``loss_lambda`` train the
+            encoder too (see "Gradient routing"). Defaults to ``False`` (the paper's).
 
     Examples:
         >>> import torch
@@ -213,6 +220,7 @@ class SecondOrderSFLoss(LossModule):
         reduction: str = "mean",
         diagnostics: bool = True,
         terminal: str = "stop",
+        td_trains_encoder: bool = False,
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
@@ -232,6 +240,9 @@ class SecondOrderSFLoss(LossModule):
         self.loss_function = loss_function
         self.reduction = reduction
         self.diagnostics = diagnostics
+        if not isinstance(td_trains_encoder, bool):
+            raise TypeError(f"td_trains_encoder must be a bool, got {td_trains_encoder!r}")
+        self.td_trains_encoder = td_trains_encoder
         self.__dict__["_transfer_loss"] = None  # set by the deprecated transfer_mode()
 
         # Kept outside the module tree: its parameters live in the functional
@@ -413,12 +424,12 @@ class SecondOrderSFLoss(LossModule):
         batch = self._read(tensordict)
         phi, phi_next = self._online_features(batch)
         targets = self._targets(batch)
-        detached = phi.detach()  # the psi / Lambda TD losses never reach the encoder
-        psi, loss_psi = self._psi_loss(detached, batch, targets, tensordict)
+        # the psi / Lambda TD losses reach the encoder only with td_trains_encoder
+        psi, loss_psi = self._psi_loss(phi, batch, targets, tensordict)
         out = {"loss_psi": loss_psi}
         lam = None
         if self.has_lambda:
-            lam, out["loss_lambda"] = self._lambda_loss(detached, batch, targets, tensordict)
+            lam, out["loss_lambda"] = self._lambda_loss(phi, batch, targets, tensordict)
         reward_pred, out["loss_reward"] = self._reward_loss(phi_next, batch, tensordict)
         if self.decoder is not None:
             out["loss_reconstruction"] = self._reconstruction_loss(phi, tensordict, batch)
@@ -489,7 +500,8 @@ class SecondOrderSFLoss(LossModule):
     def _psi_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
         """``psi(s, a)`` of the action taken and ``loss_psi``."""
         with self._online("psi_network"):
-            psi = self._policy(self.value_operator.successor_features(phi), batch)
+            features = self.value_operator.successor_features
+            psi = self._policy(features(phi, detach=not self.td_trains_encoder), batch)
             psi = self._pick(psi, batch.taken)
         err = distance_loss(psi, targets.psi, self.loss_function).mean(-1)
         return psi, self._reduce(err, tensordict, batch)
@@ -497,7 +509,8 @@ class SecondOrderSFLoss(LossModule):
     def _lambda_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
         """Packed ``Lambda(s, a)`` and ``loss_lambda``."""
         with self._online("lambda_network"):
-            lam = self._policy(self.value_operator.second_moments(phi), batch)
+            moments = self.value_operator.second_moments
+            lam = self._policy(moments(phi, detach=not self.td_trains_encoder), batch)
             lam = self._pick(lam, batch.taken)
         err = distance_loss(lam, targets.lambda_, self.loss_function).mean(-1)
         return lam, self._reduce(err, tensordict, batch)

@@ -20,3 +20,4 @@ goal_item: SOSFGoal  # actor class summoned by goal_spawn=random (e.g. Clip, Med
 goal_item_radius: 20.0  # its Radius (summon places it 2 * radius + 16 ahead of the player)
 min_goal_distance: 128.0
 remove_map_pickups: false  # goal_spawn=random: play the map without its own pickups
+terminal_frame: last  # last (the frame before the goal, as the engine leaves it) | black (all zeros)

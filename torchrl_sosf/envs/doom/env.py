@@ -30,7 +30,15 @@ from torchrl_sosf.envs.doom.scenario import (
 from torchrl_sosf.envs.doom.wad import engine_classes, pickup_types, read_wad, strip_pickups
 from torchrl_sosf.envs.restart import EnvHangError
 
-__all__ = ["DoomEnv", "ACTIONS", "SCENARIOS", "GOALS", "GOAL_REWARDS", "SUMMON_PLAYER_RADIUS"]
+__all__ = [
+    "DoomEnv",
+    "ACTIONS",
+    "SCENARIOS",
+    "GOALS",
+    "GOAL_REWARDS",
+    "TERMINAL_FRAMES",
+    "SUMMON_PLAYER_RADIUS",
+]
 
 _IMPORT_MSG = "DoomEnv needs the `doom` extra: pip install 'torchrl-sosf[doom]'"
 
@@ -46,6 +54,9 @@ GOALS = ("exit", "item", "variable:NAME", "item_count", "('game_variable', NAME)
 
 GOAL_REWARDS = ("fixed", "delta")
 """Named goal rewards: ``"fixed"`` (= 50, or any number) or ``"delta"`` (the variable's change)."""
+
+TERMINAL_FRAMES = ("last", "black")
+"""The screen of an episode's terminal state (see :class:`DoomEnv`, ``terminal_frame``)."""
 
 _DEFAULT_GOAL_REWARD = 50.0
 # Games whose engine call hung: kept referenced so that their destructor never runs
@@ -175,6 +186,14 @@ class DoomEnv(EnvBase):
             map without its own pickups (every ``Inventory`` thing: ammo, health,
             armour, keys, weapons), so that only the summoned item can be the goal.
             Default ``False``.
+        terminal_frame (str): the screen of the state an episode ends in (the goal
+            reached): ``"last"``, the last frame the engine rendered, i.e. the one
+            before the step (the engine renders none after the level exits), or
+            ``"black"``, an all-zero frame. With ``"last"`` the terminal state's newest
+            frame is that of the state before it, so a reward ``r(s')`` must tell the
+            two apart by the older frames alone; ``"black"`` marks the end unmistakably
+            (a black screen does not occur in play). Only the ``next`` observation of
+            the terminal step differs; nothing acts on it. Default ``"last"``.
         layout (FourRoomsLayout): geometry of the generated map (``"four_rooms"`` only).
         cache_dir: where the generated WAD goes (see
             :func:`~torchrl_sosf.envs.doom.default_cache_dir`).
@@ -221,6 +240,7 @@ class DoomEnv(EnvBase):
         min_goal_distance: float = 128.0,
         max_goal_distance: float | None = None,
         remove_map_pickups: bool = False,
+        terminal_frame: str = "last",
         layout: FourRoomsLayout | None = None,
         cache_dir: str | os.PathLike | None = None,
         iwad: str | os.PathLike | None = None,
@@ -250,6 +270,11 @@ class DoomEnv(EnvBase):
         self._init_goal_item(goal_item, goal_item_radius, min_goal_distance)
         self.max_goal_distance: float | None = None
         self.set_max_goal_distance(max_goal_distance)
+        if terminal_frame not in TERMINAL_FRAMES:
+            raise ValueError(
+                f"terminal_frame must be one of {TERMINAL_FRAMES}; got {terminal_frame!r}"
+            )
+        self.terminal_frame = terminal_frame
         self.return_position = bool(return_position)
         self.categorical_action_encoding = bool(categorical_action_encoding)
         self._init_engine_options(remove_map_pickups, engine_timeout)
@@ -820,6 +845,8 @@ class DoomEnv(EnvBase):
             self._ep["goal_prev"] = value
         terminated = bool(finished or reached)
         self._ep["over"] = terminated
+        if terminated and self.terminal_frame == "black":
+            frame = np.zeros_like(frame)
         reward = self.step_reward + (bonus if reached else 0.0)
         return frame, variables, reward, terminated
 

@@ -1,0 +1,141 @@
+"""What a Doom checkpoint has learned: the reward at the goal, and what its greedy policy does.
+
+Probes of ``runs/<run>/checkpoint.pt`` (``examples/train_doom.py``):
+
+0. **Reward fit on the replay buffer** saved with the checkpoint (if its folder is there):
+   the model's predicted reward ``r(phi(s'))`` of every stored goal step (reward > 1) and of
+   ``--buffer-others`` other stored steps drawn at random.
+1. **Reward fit on fresh play.** Random play with the goal spawned near the agent (the spawn
+   curriculum's first limit, ``env.goal_distance_start``, else the full map), and the
+   model's predicted reward ``r(phi(s'))`` of every step, split into goal steps (reward
+   > 1) and the others. A model whose reward never learned the goal predicts ~-0.01 at
+   the goal steps too (the `preset=cpu` run with the old terminal frame: -0.0095).
+2. **Greedy policy.** ``eval_steps`` greedy steps on the full task: the goal-reached
+   count, the share of each action, and the spread of Q over actions and time (a
+   flat Q, the same for every action and state, has learned nothing to act on).
+
+    python benchmarks/doom_checkpoint_probe.py runs/doom_cpu_so_seed0/checkpoint.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import statistics
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("checkpoint")
+    p.add_argument("--games", type=int, default=4)
+    p.add_argument("--random-steps", type=int, default=1000, help="steps per game, probe 1")
+    p.add_argument("--eval-steps", type=int, default=300, help="steps per game, probe 2")
+    p.add_argument("--buffer-others", type=int, default=2000)
+    p.add_argument("--seed", type=int, default=7)
+    args = p.parse_args(argv)
+
+    import torch
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_sosf.envs.doom import ACTIONS
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.checkpoint import load_checkpoint
+    from torchrl_sosf.experiments.loop import to_config
+
+    torch.set_num_threads(1)
+    state = load_checkpoint(args.checkpoint)
+    cfg = to_config(state["config"])
+    if cfg.env.name != "doom":
+        raise SystemExit(f"checkpoint must be a Doom run, got env.name={cfg.env.name!r}")
+    env = builders.make_env(cfg.env, num_envs=args.games, seed=args.seed)
+    model = builders.make_model(cfg, env)
+    model.load_state_dict(state["model"])
+    model.eval()
+    n = args.games
+    out: dict = {"checkpoint": args.checkpoint, "frames": state.get("frames")}
+
+    def summary(values):
+        if not values:
+            return {"steps": 0}
+        return {
+            "steps": len(values),
+            "mean": round(statistics.mean(values), 4),
+            "max": round(max(values), 4),
+        }
+
+    # 0. reward fit on the stored transitions
+    folder = state.get("replay_buffer_dir")
+    stored = pathlib.Path(args.checkpoint).parent / folder / "storage" if folder else None
+    if stored is not None and stored.is_dir():
+        rows = TensorDict.load_memmap(stored)
+        rewards = rows["next", "reward"].reshape(-1)
+        goal_rows = (rewards > 1).nonzero().squeeze(-1)
+        gen = torch.Generator().manual_seed(args.seed)
+        others = (rewards <= 1).nonzero().squeeze(-1)
+        others = others[torch.randperm(others.numel(), generator=gen)[: args.buffer_others]]
+
+        def predicted(index: torch.Tensor) -> list[float]:
+            values: list[float] = []
+            if index.numel() == 0:  # e.g. no goal step stored
+                return values
+            with torch.no_grad():
+                for chunk in index.split(256):
+                    phi = model.features(rows["next", "pixels"][chunk])
+                    values += model.reward(phi, cfg.model.beta).reshape(-1).tolist()
+            return values
+
+        out["buffer_transitions"] = int(rewards.numel())
+        out["buffer_reward_goal_steps"] = summary(predicted(goal_rows))
+        out["buffer_reward_other_steps"] = summary(predicted(others))
+    try:
+        # 1. reward fit on random play, the goal near the agent
+        limit = builders.apply_spawn_curriculum(cfg.env, env, 0)
+        out["goal_distance_limit"] = limit
+        gen = torch.Generator().manual_seed(args.seed)
+        goal, other = [], []
+        td = env.reset()
+        with torch.no_grad():
+            for _ in range(args.random_steps):
+                action = torch.randint(len(ACTIONS), (n,), generator=gen)
+                td["action"] = torch.nn.functional.one_hot(action, len(ACTIONS)).bool()
+                step, td = env.step_and_maybe_reset(td)
+                phi = model.features(step["next", "pixels"])
+                predicted = model.reward(phi, cfg.model.beta).reshape(n).tolist()
+                for r, r_hat in zip(step["next", "reward"].reshape(n).tolist(), predicted):
+                    (goal if r > 1 else other).append(r_hat)
+
+        out["predicted_reward_goal_steps"] = summary(goal)
+        out["predicted_reward_other_steps"] = summary(other)
+
+        # 2. the greedy policy on the full task
+        builders.apply_spawn_curriculum(cfg.env, env, cfg.env.goal_distance_frames)
+        counts = torch.zeros(len(ACTIONS), dtype=torch.int64)
+        values, reached = [], 0
+        td = env.reset()
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            for _ in range(args.eval_steps):
+                td = model(td)
+                counts += torch.bincount(td["action"].long().argmax(-1), minlength=len(ACTIONS))
+                values.append(td["action_value"])
+                step, td = env.step_and_maybe_reset(td)
+                reached += int((step["next", "reward"] > 1).sum())
+        q = torch.stack(values)  # [time, games, actions]
+        out["greedy_goals_reached"] = reached
+        out["greedy_action_share"] = {
+            a: round(c / counts.sum().item(), 3) for a, c in zip(ACTIONS, counts.tolist())
+        }
+        out["greedy_q_mean_per_action"] = [round(v, 3) for v in q.mean((0, 1)).tolist()]
+        out["greedy_q_std_over_time"] = round(q.std(0).mean().item(), 3)
+        out["greedy_q_gap_best_vs_worst"] = round(
+            (q.max(-1).values - q.min(-1).values).mean().item(), 3
+        )
+    finally:
+        env.close()
+    print(json.dumps(out))
+    return out
+
+
+if __name__ == "__main__":
+    main()

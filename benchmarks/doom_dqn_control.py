@@ -1,0 +1,204 @@
+"""Independent control for Doom: a stock TorchRL DQN on the same env, budget and evaluation.
+
+Nothing of this project's learning code is used: TorchRL's ``DQNLoss``, a ``QValueActor`` over
+TorchRL's ``ConvNet`` + ``MLP``, ``EGreedyModule``, ``HardUpdate``, ``Collector`` and a
+``TensorDictReplayBuffer``. What it shares with ``examples/train_doom.py`` is what defines the
+task and the budget, read from a run's ``config.yaml`` (``--run-config``; default: the
+``preset=cpu`` values): the env (``builders.make_env``: 4 games in one ``DoomBatchEnv``,
+300-step episodes, the terminal frame, the spawn curriculum applied after every batch), the
+frames, updates per batch, batch size, learning rate, epsilon schedule, target period, buffer
+size and the greedy evaluation (``evaluate_policy``: the full task, no curriculum).
+``--terminal-fraction`` replays goal steps as ``buffer.terminal_fraction`` does
+(``RareEventSampler``; default: the run config's).
+
+The network (``--net``): ``sf`` (default), the conv stack of the second-order SF model of
+``preset=cpu`` ((16, 8x8, stride 4), (32, 4x4, stride 2)) and one hidden layer of 256; or
+``nature``, the DQN Nature network ((32, 8x8, 4), (64, 4x4, 2), (64, 3x3, 1), 512 hidden),
+about 3x slower per update here.
+
+If this control does not learn the task in the budget either, the budget or the env setting,
+not the SF models, is the first suspect; if it does, the SF models are.
+
+    python benchmarks/doom_dqn_control.py                                   # preset=cpu budget
+    python benchmarks/doom_dqn_control.py --run-config runs/doom_cpu_so_seed0/config.yaml
+    python benchmarks/doom_dqn_control.py collector.total_frames=50000 --terminal-fraction 0
+
+Every evaluation prints one line (frames, wall, epsilon, greedy goal-reached rate and return
+per episode, training goal-reached rate); the last line is a JSON summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import torch
+from tensordict.nn import TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.modules import MLP, ConvNet, EGreedyModule, QValueActor
+from torchrl.objectives import DQNLoss, HardUpdate
+
+from torchrl_sosf.data import RareEventSampler
+from torchrl_sosf.experiments import builders
+from torchrl_sosf.experiments.episodes import EpisodeReturns
+from torchrl_sosf.experiments.loop import evaluate_policy, to_config
+
+
+def cpu_preset_config(overrides: list[str] = ()):
+    """The resolved ``preset=cpu`` config of ``examples/train_doom.py`` (Hydra compose)."""
+    import pathlib
+    import sys
+
+    from hydra import compose, initialize_config_dir
+
+    examples = pathlib.Path(__file__).resolve().parents[1] / "examples"
+    sys.path.insert(0, str(examples))
+    import train_doom  # noqa: F401  (registers the presets)
+
+    with initialize_config_dir(str(examples / "configs"), version_base="1.3"):
+        return to_config(compose("train_doom", overrides=["preset=cpu", *overrides]))
+
+
+# conv channels, kernels, strides, hidden units of the Q head
+NETS = {
+    "sf": ([16, 32], [8, 4], [4, 2], 256),
+    "nature": ([32, 64, 64], [8, 4, 3], [4, 2, 1], 512),
+}
+
+
+class Pixels(nn.Module):
+    """uint8 pixels -> float in [0, 1], as the SF pixel encoder reads them."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x.float().div(255)
+
+
+def main(argv=None) -> list[dict]:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--run-config", default=None, help="a train_doom run's config.yaml")
+    p.add_argument("--terminal-fraction", type=float, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--net", default="sf", choices=tuple(NETS))
+    p.add_argument(
+        "overrides", nargs="*", help="dotted config overrides, e.g. collector.total_frames=50000"
+    )
+    args = p.parse_args(argv)
+    if args.run_config is None:
+        cfg = cpu_preset_config(args.overrides)
+    else:
+        from omegaconf import OmegaConf
+
+        saved = OmegaConf.load(args.run_config)
+        cfg = to_config(OmegaConf.merge(saved, OmegaConf.from_dotlist(args.overrides)))
+    if cfg.env.name != "doom":
+        raise SystemExit(f"--run-config must be a Doom run, got env.name={cfg.env.name!r}")
+    frames_total = cfg.collector.total_frames
+    fraction = (
+        cfg.buffer.terminal_fraction if args.terminal_fraction is None else args.terminal_fraction
+    )
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(1)
+
+    env = builders.make_env(cfg.env, seed=args.seed)
+    eval_env = builders.make_env(cfg.env, num_envs=cfg.eval.num_envs, seed=args.seed + 10_000)
+    channels = env.observation_spec["pixels"].shape[-3]
+    num_actions = env.action_spec.shape[-1]
+    cells, kernels, strides, hidden = NETS[args.net]
+    q_net = nn.Sequential(
+        Pixels(),
+        ConvNet(in_features=channels, num_cells=cells, kernel_sizes=kernels, strides=strides),
+        MLP(out_features=num_actions, num_cells=[hidden]),
+    )
+    q_net(torch.zeros(1, *env.observation_spec["pixels"].shape, dtype=torch.uint8))  # lazy
+    actor = QValueActor(q_net, in_keys=["pixels"], spec=env.action_spec)
+    explore = EGreedyModule(
+        env.action_spec,
+        eps_init=cfg.exploration.eps_init,
+        eps_end=cfg.exploration.eps_end,
+        annealing_num_steps=cfg.exploration.annealing_frames,
+    )
+    loss_fn = DQNLoss(actor, delay_value=True, loss_function="l2")
+    loss_fn.make_value_estimator(gamma=cfg.loss.gamma)
+    fpb = cfg.collector.frames_per_batch
+    updates_per_frame = cfg.optim.updates_per_batch / fpb
+    target = HardUpdate(
+        loss_fn, value_network_update_interval=round(cfg.target.period_frames * updates_per_frame)
+    )
+    optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.optim.lr)
+    sampler = RareEventSampler(fraction=fraction) if fraction > 0 else None
+    buffer = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(cfg.buffer.size), sampler=sampler, batch_size=cfg.optim.batch_size
+    )
+    builders.apply_spawn_curriculum(cfg.env, env, 0)
+    collector = Collector(
+        env,
+        TensorDictSequential(actor, explore),
+        frames_per_batch=fpb,
+        total_frames=frames_total,
+        auto_register_policy_transforms=False,  # the env as train_doom.py builds it
+    )
+    settings = {
+        "frames": frames_total,
+        "updates_per_batch": cfg.optim.updates_per_batch,
+        "frames_per_batch": fpb,
+        "batch_size": cfg.optim.batch_size,
+        "lr": cfg.optim.lr,
+        "target_period_frames": cfg.target.period_frames,
+        "eps": [cfg.exploration.eps_init, cfg.exploration.eps_end],
+        "annealing_frames": cfg.exploration.annealing_frames,
+        "buffer": cfg.buffer.size,
+        "terminal_fraction": fraction,
+        "terminal_frame": cfg.env.terminal_frame,
+        "curriculum": [cfg.env.goal_distance_start, cfg.env.goal_distance_frames],
+        "num_envs": cfg.env.num_envs,
+        "net": args.net,
+        "seed": args.seed,
+    }
+    print("settings " + json.dumps(settings), flush=True)
+    t0 = time.perf_counter()
+    frames, updates, next_eval = 0, 0, cfg.eval.interval_frames
+    episodes = EpisodeReturns(window=cfg.metric_window)
+    history: list[dict] = []
+    for data in collector:
+        frames += data.numel()
+        builders.apply_spawn_curriculum(cfg.env, env, frames)
+        explore.step(data.numel())
+        episodes.update(data)
+        buffer.extend(data.reshape(-1))
+        if frames >= cfg.collector.init_random_frames:
+            for _ in range(cfg.optim.updates_per_batch):
+                loss = loss_fn(buffer.sample())["loss"]
+                optim.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(loss_fn.parameters(), cfg.optim.max_grad_norm or math.inf)
+                optim.step()
+                target.step()
+                updates += 1
+        if frames >= next_eval or frames >= frames_total:
+            next_eval += cfg.eval.interval_frames
+            result = evaluate_policy(actor, eval_env, cfg.eval.steps)
+            row = {
+                "frames": frames,
+                "updates": updates,
+                "wall_s": round(time.perf_counter() - t0, 1),
+                "eps": round(float(explore.eps), 3),
+                "greedy_reached": round(result.goal_reached, 3),
+                "greedy_return": round(result.episode_return, 2),
+                "train_reached": round(episodes.goal_rate(), 3),
+                "train_return": round(episodes.mean(), 2),
+            }
+            history.append(row)
+            print(" ".join(f"{k} {v}" for k, v in row.items()), flush=True)
+    collector.shutdown()
+    env.close()
+    eval_env.close()
+    print("summary " + json.dumps({**history[-1], "settings": settings}), flush=True)
+    return history
+
+
+if __name__ == "__main__":
+    main()
