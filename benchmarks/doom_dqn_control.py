@@ -13,8 +13,8 @@ size and the greedy evaluation (``evaluate_policy``: the full task, no curriculu
 
 The network (``--net``): ``sf`` (default), the conv stack of the second-order SF model of
 ``preset=cpu`` ((16, 8x8, stride 4), (32, 4x4, stride 2)) and one hidden layer of 256; or
-``nature``, the DQN Nature network ((32, 8x8, 4), (64, 4x4, 2), (64, 3x3, 1), 512 hidden),
-about 3x slower per update here.
+``nature``, the DQN Nature network ((32, 8x8, 4), (64, 4x4, 2), (64, 3x3, 1), 512 hidden;
+not timed or run here beyond a smoke run).
 
 If this control does not learn the task in the budget either, the budget or the env setting,
 not the SF models, is the first suspect; if it does, the SF models are.
