@@ -1016,7 +1016,7 @@ def as_dict(cfg: Any) -> dict:
 
     Examples:
         >>> as_dict(LossConfig())
-        {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop'}
+        {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop', 'td_trains_encoder': False}
         >>> d = as_dict(TrainConfig())
         >>> d["env"]["num_envs"], d["optim"]["lr"]
         (64, 0.001)
