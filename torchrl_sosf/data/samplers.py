@@ -39,6 +39,7 @@ class RareEventSampler(Sampler):
 
     Examples:
         >>> import torch
+        >>> _ = torch.manual_seed(0)  # the uniform 24 could also draw a flagged one
         >>> from tensordict import TensorDict
         >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
         >>> buffer = TensorDictReplayBuffer(
