@@ -10,8 +10,10 @@ Probes of ``runs/<run>/checkpoint.pt`` (``examples/train_doom.py``):
    model's predicted reward ``r(phi(s'))`` of every step, split into goal steps (reward
    > 1) and the others. A model whose reward never learned the goal predicts ~-0.01 at
    the goal steps too (the `preset=cpu` run with the old terminal frame: -0.0095).
-2. **Greedy policy.** ``eval_steps`` greedy steps on the full task: the goal-reached
-   count, the share of each action, and the spread of Q over actions and time (a
+2. **Greedy policy.** ``eval_steps`` greedy steps on the full task (``--greedy-spawn
+   near``: with the goal spawned near the agent, as in probe 1): the goal-reached
+   count and the episodes that ended, the share of each action (``--epsilon``: a
+   random action instead of the greedy one with that probability, as in training), and the spread of Q over actions and time (a
    flat Q, the same for every action and state, has learned nothing to act on).
 
     python benchmarks/doom_checkpoint_probe.py runs/doom_cpu_so_seed0/checkpoint.pt
@@ -32,8 +34,17 @@ def main(argv=None) -> dict:
     p.add_argument("--random-steps", type=int, default=1000, help="steps per game, probe 1")
     p.add_argument("--eval-steps", type=int, default=300, help="steps per game, probe 2")
     p.add_argument("--buffer-others", type=int, default=2000)
+    p.add_argument(
+        "--greedy-spawn",
+        choices=("full", "near"),
+        default="full",
+        help="probe 2: the full task, or the goal near the agent (the curriculum's start)",
+    )
     p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--epsilon", type=float, default=0.0, help="probe 2: epsilon-greedy (0: greedy)")
     args = p.parse_args(argv)
+    if not 0.0 <= args.epsilon <= 1.0:
+        p.error(f"--epsilon must be in [0, 1], got {args.epsilon}")
 
     import torch
     from tensordict import TensorDict
@@ -109,20 +120,29 @@ def main(argv=None) -> dict:
         out["predicted_reward_goal_steps"] = summary(goal)
         out["predicted_reward_other_steps"] = summary(other)
 
-        # 2. the greedy policy on the full task
-        builders.apply_spawn_curriculum(cfg.env, env, cfg.env.goal_distance_frames)
+        # 2. the greedy policy on the full task (or, --greedy-spawn near, on the near one)
+        if args.greedy_spawn == "full":
+            builders.apply_spawn_curriculum(cfg.env, env, cfg.env.goal_distance_frames)
+        out["greedy_spawn"], out["greedy_epsilon"] = args.greedy_spawn, args.epsilon
         counts = torch.zeros(len(ACTIONS), dtype=torch.int64)
-        values, reached = [], 0
+        values, reached, ended = [], 0, 0
         td = env.reset()
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             for _ in range(args.eval_steps):
                 td = model(td)
+                explore = torch.rand(n, generator=gen) < args.epsilon
+                if explore.any():  # epsilon-greedy: a uniform action in those games
+                    action = torch.randint(len(ACTIONS), (n,), generator=gen)
+                    random = torch.nn.functional.one_hot(action, len(ACTIONS)).bool()
+                    td["action"] = torch.where(explore[:, None], random, td["action"])
                 counts += torch.bincount(td["action"].long().argmax(-1), minlength=len(ACTIONS))
                 values.append(td["action_value"])
                 step, td = env.step_and_maybe_reset(td)
                 reached += int((step["next", "reward"] > 1).sum())
+                ended += int(step["next", "done"].sum())
         q = torch.stack(values)  # [time, games, actions]
         out["greedy_goals_reached"] = reached
+        out["greedy_episodes_ended"] = ended
         out["greedy_action_share"] = {
             a: round(c / counts.sum().item(), 3) for a, c in zip(ACTIONS, counts.tolist())
         }

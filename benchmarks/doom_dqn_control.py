@@ -7,7 +7,8 @@ task and the budget, read from a run's ``config.yaml`` (``--run-config``; defaul
 ``preset=cpu`` values): the env (``builders.make_env``: 4 games in one ``DoomBatchEnv``,
 300-step episodes, the terminal frame, the spawn curriculum applied after every batch), the
 frames, updates per batch, batch size, learning rate, epsilon schedule, target period, buffer
-size and the greedy evaluation (``evaluate_policy``: the full task, no curriculum).
+size and the greedy evaluation (``evaluate_policy``: the full task, no curriculum;
+``--eval-spawn near``: the goal near the agent, the curriculum's first limit).
 ``--terminal-fraction`` replays goal steps as ``buffer.terminal_fraction`` does
 (``RareEventSampler``; default: the run config's).
 
@@ -82,6 +83,12 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--run-config", default=None, help="a train_doom run's config.yaml")
     p.add_argument("--terminal-fraction", type=float, default=None)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--eval-spawn",
+        choices=("full", "near"),
+        default="full",
+        help="the greedy evaluation's task: the full one, or the goal near the agent",
+    )
     p.add_argument("--net", default="sf", choices=tuple(NETS))
     p.add_argument(
         "overrides", nargs="*", help="dotted config overrides, e.g. collector.total_frames=50000"
@@ -105,6 +112,8 @@ def main(argv=None) -> list[dict]:
 
     env = builders.make_env(cfg.env, seed=args.seed)
     eval_env = builders.make_env(cfg.env, num_envs=cfg.eval.num_envs, seed=args.seed + 10_000)
+    if args.eval_spawn == "near":  # the curriculum's first limit, for every evaluation
+        builders.apply_spawn_curriculum(cfg.env, eval_env, 0)
     channels = env.observation_spec["pixels"].shape[-3]
     num_actions = env.action_spec.shape[-1]
     cells, kernels, strides, hidden = NETS[args.net]
@@ -156,6 +165,7 @@ def main(argv=None) -> list[dict]:
         "curriculum": [cfg.env.goal_distance_start, cfg.env.goal_distance_frames],
         "num_envs": cfg.env.num_envs,
         "net": args.net,
+        "eval_spawn": args.eval_spawn,
         "seed": args.seed,
     }
     print("settings " + json.dumps(settings), flush=True)

@@ -13,13 +13,15 @@ printed at start. Configs: examples/configs/train_doom.yaml, env/doom.yaml,
 model/doom_*.yaml; the two presets are defined below.
 
 * ``cpu``: designed to learn on a 2-core laptop CPU in about 90 minutes: z = 32, a
-  decoder of the newest frame (the paper's 3 outputs), 4 games in one ``DoomBatchEnv``, 200k frames, 12 updates
-  per 64 frames, a 15k-transition buffer of uint8 pixels (~2.5 GB) of which 4 in each
-  batch of 32 are goal steps (``buffer.terminal_fraction``), a black terminal frame
-  (``env.terminal_frame``), 300-step episodes and a spawn curriculum (the goal near the
-  agent first, anywhere from 120k frames on; the greedy evaluation always plays the
-  full task). Its numbers are ours, not the paper's (docs/envs/doom.md, "The cpu
-  preset").
+  decoder of the newest frame (the paper's 3 outputs), 4 games in one ``DoomBatchEnv``,
+  200k frames, 12 updates per 64 frames, a 15k-transition buffer of uint8 pixels
+  (~2.5 GB) of which 4 in each batch of 32 are goal steps (``buffer.terminal_fraction``),
+  a black terminal frame (``env.terminal_frame``), ``loss_q`` (``loss.q_td_weight=1``:
+  the TD loss of the implied Q-value also trains the encoder; not the paper's routing)
+  and Double DQN targets (``loss.double_q``),
+  300-step episodes and a spawn curriculum (the goal near the agent first, anywhere
+  from 120k frames on; the greedy evaluation always plays the full task). Its numbers
+  are ours, not the paper's (docs/envs/doom.md, "The cpu preset").
 * ``paper``: the paper's sizes (z = 256 / 512, Appendix D.3), epsilon annealed over
   250k frames, target update every 25k frames, ``device: auto``; meant for a GPU.
   The paper gives no frame budget, batch size or buffer size for Doom; those below
@@ -61,6 +63,12 @@ PRESETS = {
             "update_scheme": "joint",
         },
         "target": {"kind": "hard", "period_frames": 5_000},
+        # loss_q: the TD loss of the implied Q also trains the encoder and the heads (o, A
+        # fixed in it). Not the paper's routing: without it phi never encodes the goal in
+        # view and the near-goal task is not learned (7 % vs 87 %, docs/results/doom).
+        # double_q: Double DQN targets; without them the greedy policy locks into USE or
+        # turning on the spot (greedy near-goal: 0 of 8 episodes vs 27 of 35)
+        "loss": {"q_td_weight": 1.0, "double_q": True},
         "exploration": {"eps_init": 1.0, "eps_end": 0.05, "annealing_frames": 100_000},
         # 4 of each 32 replayed transitions are goal steps (RareEventSampler): with uniform
         # replay the goal's +50 is seen once per ~30-70 updates and never learned

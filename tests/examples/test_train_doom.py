@@ -39,6 +39,7 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert int(rows[-1]["frames"]) == 256 and int(rows[-1]["updates"]) == 2
     assert float(rows[-1]["train/loss_reconstruction"]) > 0
+    assert float(rows[-1]["train/loss_q"]) > 0  # the preset's loss.q_td_weight=1
     summary = json.loads((out / "summary.json").read_text())
     assert summary["env"]["name"] == "doom" and summary["model"]["feature_dim"] == 32
     ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
@@ -64,6 +65,22 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
         == 20
     )
     assert len(report["greedy_q_mean_per_action"]) == 4
+    # the policy near the goal, epsilon-greedy: with epsilon 1 all 4 actions show up in 80
+    # steps (missing one has probability ~4 * 0.75^80, about 4e-10)
+    probe = _run_bench(
+        "doom_checkpoint_probe.py",
+        str(out / "checkpoint.pt"),
+        "--games=2",
+        "--random-steps=1",
+        "--eval-steps=40",
+        "--greedy-spawn=near",
+        "--epsilon=1.0",
+        tmp_path=tmp_path,
+    )
+    report = json.loads(probe.strip().splitlines()[-1])
+    assert (report["greedy_spawn"], report["greedy_epsilon"]) == ("near", 1.0)
+    assert all(share > 0 for share in report["greedy_action_share"].values())
+    assert report["greedy_episodes_ended"] >= 0
 
 
 def test_cpu_preset_is_the_documented_design():
@@ -80,6 +97,8 @@ def test_cpu_preset_is_the_documented_design():
     # the goal's reward is learnable: a black terminal frame and goal steps in every batch
     assert cpu["env"]["terminal_frame"] == "black" and cpu["buffer"]["terminal_fraction"] > 0
     assert "terminal_frame" not in paper["env"] and "terminal_fraction" not in paper["buffer"]
+    # loss_q trains the encoder in the cpu preset; the paper preset keeps the paper's routing
+    assert cpu["loss"] == {"q_td_weight": 1.0, "double_q": True} and "loss" not in paper
 
 
 def test_train_doom_resumes_in_chunks(tmp_path, train_doom):

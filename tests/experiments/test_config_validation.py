@@ -145,3 +145,31 @@ def test_multi_process_shapes_must_split_over_the_workers():
         ConfigError, match=r"env\.num_envs must be a multiple of collector\.num_workers \(4\)"
     ):
         validate(cfg)
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        (
+            "td_trains_encoder",
+            True,
+            "loss.td_trains_encoder must be false unless optim.update_scheme",
+        ),
+        ("q_td_weight", 1.0, "loss.q_td_weight must be 0 unless optim.update_scheme is 'joint'"),
+    ],
+)
+def test_encoder_td_options_need_joint_updates(field, value, message):
+    cfg = TrainConfig()
+    cfg.optim.update_scheme = "alternating"
+    setattr(cfg.loss, field, value)
+    with pytest.raises(ConfigError, match=message):
+        validate(cfg)
+    cfg.optim.update_scheme = "joint"
+    validate(cfg)  # the same value with joint updates is fine
+
+
+def test_q_td_weight_must_be_non_negative():
+    cfg = TrainConfig()
+    cfg.loss.q_td_weight = -1.0
+    with pytest.raises(ConfigError, match=r"loss\.q_td_weight must be a number >= 0"):
+        validate(cfg)

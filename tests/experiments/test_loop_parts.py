@@ -91,6 +91,20 @@ def _rows(path):
     return rows
 
 
+def test_metrics_rows_say_which_evaluation_they_repeat(tmp_path):
+    """eval/frames: the frames at the evaluation whose results a row's eval/ columns hold
+    (they repeat the latest one until the next); the last batch is always evaluated."""
+    cfg = _small(tmp_path, 768)
+    cfg.eval.interval_frames = 256
+    rows = _rows(run(cfg).metrics)
+    assert [r["frames"] for r in rows] == ["128", "256", "384", "512", "640", "768"]
+    assert [r["eval/frames"] for r in rows] == ["nan", "256", "256", "512", "512", "768"]
+    assert (
+        rows[0]["eval/reward_per_step"] == "nan"
+        and rows[2]["eval/reward_per_step"] == (rows[1]["eval/reward_per_step"])
+    )
+
+
 def test_a_checkpoint_of_the_old_layout_resumes_like_the_new_one(tmp_path, monkeypatch):
     ref = run(_small(tmp_path / "ref", 768))
     die_at_batch(monkeypatch, 4)  # the run dies after collecting batch 4 (frame 512)
@@ -105,7 +119,7 @@ def test_a_checkpoint_of_the_old_layout_resumes_like_the_new_one(tmp_path, monke
     r = state["resume"]
     r.update(state.pop("rng"))
     r.update(state.pop("collector"))
-    del r["frames"], r["updates"], r["eval_goal_reached"]
+    del r["frames"], r["updates"], r["eval_goal_reached"], r["eval_frames"]
     r["episodes"]["ended"] = [e[:2] for e in r["episodes"]["ended"]]
     buffer = builders.make_replay_buffer(_small(tmp_path, 768))
     load_run_checkpoint(tmp_path / "old", buffer)

@@ -184,6 +184,78 @@ def test_td_trains_encoder_routes_the_td_losses_into_the_encoder(key, expected):
         SecondOrderSFLoss(model(), td_trains_encoder="yes")
 
 
+@pytest.mark.parametrize("td_trains_encoder", [False, True])
+@pytest.mark.parametrize("beta", [1.0, 0.0])
+def test_loss_q_is_the_td_loss_of_the_implied_value(beta, td_trains_encoder):
+    op = model(beta)
+    loss = SecondOrderSFLoss(op, gamma=0.9, q_td_weight=0.5, td_trains_encoder=td_trains_encoder)
+    data = batch(terminated=torch.rand(16, 1, generator=torch.Generator().manual_seed(2)) < 0.3)
+    out = loss(data)
+    with torch.no_grad():  # targets: the lagged copies equal the online nets here
+        phi_next = op.features(data["next", "observation"])
+        lam_next = op.second_moments(phi_next) if beta else None
+        q_next = op.reward.value(op.successor_features(phi_next), lam_next, beta).max(-1).values
+        cont = (~data["next", "terminated"]).float().squeeze(-1)
+        target = data["next", "reward"].squeeze(-1) + 0.9 * cont * q_next
+        phi = op.features(data["observation"])
+        lam = op.second_moments(phi) if beta else None
+        q = op.reward.value(op.successor_features(phi), lam, beta)
+        q = q.gather(-1, data["action"].argmax(-1, keepdim=True)).squeeze(-1)
+    torch.testing.assert_close(out["loss_q"], 0.5 * (q - target).pow(2).mean())
+    # it trains the encoder and the heads; o and A stay the reward's (loss_reward only)
+    got = _grads(SecondOrderSFLoss(model(), gamma=0.9, q_td_weight=1.0), "loss_q", data)
+    assert {k for k, v in got.items() if v} == {"encoder", "psi", "lambda"}
+    # the other losses keep their values; with the default weight there is no loss_q
+    plain = SecondOrderSFLoss(op, gamma=0.9, td_trains_encoder=td_trains_encoder)
+    plain_out = plain(data)
+    assert "loss_q" not in plain_out.keys()
+    for name in ("loss_psi", "loss_reward", "loss_reconstruction"):
+        torch.testing.assert_close(out[name], plain_out[name])
+
+
+@pytest.mark.parametrize(
+    "bad, error",
+    [(-0.1, ValueError), (float("nan"), ValueError), (True, TypeError), ("1", TypeError)],
+)
+def test_q_td_weight_rejects_bad_values(bad, error):
+    with pytest.raises(error, match="q_td_weight must be a number >= 0"):
+        SecondOrderSFLoss(model(), q_td_weight=bad)
+
+
+def test_double_q_picks_a_star_with_the_online_networks():
+    """double_q: a* = argmax of the online Q at s', the targets from the lagged networks."""
+    op = model()
+    loss = SecondOrderSFLoss(op, gamma=0.9, double_q=True, q_td_weight=1.0)
+    plain = SecondOrderSFLoss(op, gamma=0.9, q_td_weight=1.0)
+    data = batch(n=64)
+    with torch.no_grad():  # the online networks move away from the lagged copies
+        for p in op.psi_head.parameters():
+            p.add_(0.5 * torch.randn_like(p))
+    out = loss(data)
+
+    def lagged(name, x):
+        return loss._target(name)(x)
+
+    with torch.no_grad():
+        phi_next_lagged = lagged("encoder_network", data["next", "observation"])
+        psi_l = op.reshape_head(lagged("psi_network", phi_next_lagged), "psi_head", (64,))
+        lam_l = op.reshape_head(lagged("lambda_network", phi_next_lagged), "lambda_head", (64,))
+        phi_next = op.features(data["next", "observation"])
+        q_online = op.reward.value(op.successor_features(phi_next), op.second_moments(phi_next))
+        best_online = q_online.argmax(-1)
+        best_lagged = op.reward.value(psi_l, lam_l).argmax(-1)
+        idx = torch.arange(64)
+        psi_t = phi_next_lagged + 0.9 * psi_l[idx, best_online]
+        psi = op.successor_features(op.features(data["observation"]))[
+            idx, data["action"].argmax(-1)
+        ]
+    assert (best_online != best_lagged).any()  # the test tells the two rules apart
+    torch.testing.assert_close(out["loss_psi"], (psi - psi_t).pow(2).mean())
+    assert not torch.allclose(out["loss_psi"], plain(data)["loss_psi"])
+    with pytest.raises(TypeError, match="double_q must be a bool"):
+        SecondOrderSFLoss(model(), double_q=1)
+
+
 def test_parameter_groups_are_disjoint_and_complete():
     loss = SecondOrderSFLoss(model(), gamma=0.9)
     groups = loss.parameter_groups()

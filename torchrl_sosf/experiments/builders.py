@@ -401,6 +401,8 @@ def make_loss(
         loss_function=cfg.loss.loss_function,
         terminal=cfg.loss.terminal,
         td_trains_encoder=cfg.loss.td_trains_encoder,
+        q_td_weight=cfg.loss.q_td_weight,
+        double_q=cfg.loss.double_q,
     )
     if cfg.env.name == "doom" and cfg.model.reconstruct == "newest":
         # the decoder outputs the newest frame: PixelReplayTransform writes it

@@ -470,7 +470,8 @@ class LossConfig:
 
     Examples:
         >>> LossConfig()
-        LossConfig(gamma=0.99, loss_function='l2', terminal='stop', td_trains_encoder=False)
+        LossConfig(gamma=0.99, loss_function='l2', terminal='stop', td_trains_encoder=False,
+                   q_td_weight=0.0, double_q=False)
         >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
         Traceback (most recent call last):
         ...
@@ -490,6 +491,18 @@ class LossConfig:
         False,
         "the psi / Lambda TD losses train the encoder too (not the paper's; needs "
         "optim.update_scheme=joint)",
+    )
+    q_td_weight: float = setting(
+        0.0,
+        "weight of loss_q, the TD loss of the implied Q that also trains the encoder and "
+        "the psi / Lambda heads (o, A fixed in it; not the paper's: 0; needs "
+        "optim.update_scheme=joint)",
+        low=0,
+    )
+    double_q: bool = setting(
+        False,
+        "Double DQN targets: the online networks pick a* at s', the lagged ones rate it "
+        "(not the paper's)",
     )
 
 
@@ -899,6 +912,10 @@ def validate(cfg: Any) -> None:
         fail(  # the alternating "successor" step holds no encoder parameter
             "loss.td_trains_encoder", "false unless optim.update_scheme is 'joint'"
         )
+    if _get(cfg, "loss.q_td_weight") > 0 and _get(cfg, "optim.update_scheme") != "joint":
+        fail(  # loss_q belongs to neither alternating group
+            "loss.q_td_weight", "0 unless optim.update_scheme is 'joint'"
+        )
     if _get(cfg, "optim.batch_size") > _get(cfg, "buffer.size"):
         fail("optim.batch_size", f"<= buffer.size ({_get(cfg, 'buffer.size')})")
     per_batch, warmup = (
@@ -1016,7 +1033,8 @@ def as_dict(cfg: Any) -> dict:
 
     Examples:
         >>> as_dict(LossConfig())
-        {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop', 'td_trains_encoder': False}
+        {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop', 'td_trains_encoder': False,
+         'q_td_weight': 0.0, 'double_q': False}
         >>> d = as_dict(TrainConfig())
         >>> d["env"]["num_envs"], d["optim"]["lr"]
         (64, 0.001)

@@ -396,6 +396,7 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
                     state.eval_score, state.eval_return, state.eval_goal = evaluate_policy(
                         actor, eval_env, cfg.eval.steps
                     )
+                    state.eval_frames = state.frames
                     state.next_eval += cfg.eval.interval_frames
                 row, postfix = _row(state, data, builders.annealed_values(explore), logged, fps)
                 metrics.write(row, n, postfix)
@@ -437,6 +438,7 @@ def _row(state: RunState, data, annealed: dict, logged: dict, fps: float) -> tup
         "eval/reward_per_step": state.eval_score,
         "eval/episode_return": state.eval_return,
         "eval/goal_reached": state.eval_goal,
+        "eval/frames": state.eval_frames,  # which evaluation the eval/ columns repeat
     }
     postfix = {
         "r_step": f"{row['train/reward_per_step']:.3f}",

@@ -18,6 +18,7 @@ LOGGED_LOSS_KEYS = (
     "loss_lambda",
     "loss_reward",
     "loss_reconstruction",
+    "loss_q",
     "td_error",
     "td_error_psi",
     "td_error_lambda",

@@ -31,7 +31,7 @@ from pathlib import Path
 
 __all__ = ["read_metrics", "plot_run", "main", "LOSS_KEYS", "DIAGNOSTIC_KEYS"]
 
-LOSS_KEYS = ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction")
+LOSS_KEYS = ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction", "loss_q")
 DIAGNOSTIC_KEYS = (
     "td_error_psi",
     "td_error_lambda",
@@ -76,6 +76,46 @@ def read_metrics(path: str | Path) -> dict[str, list[float]]:
 
 def _has_data(values: Sequence[float]) -> bool:
     return any(math.isfinite(v) for v in values)
+
+
+def _eval_points(
+    frames: Sequence[float], values: Sequence[float], eval_frames: Sequence[float] | None
+) -> list[tuple[float, float]]:
+    """The rows where an evaluation's result first appears.
+
+    ``metrics.csv`` repeats the latest greedy evaluation on every row until the next
+    one, and ``eval/frames`` says which evaluation a row repeats. A CSV without that
+    column (runs before it) gives the rows where the value changes instead, so two
+    evaluations in a row with the same result then show as one point.
+
+    Examples:
+        >>> nan = float("nan")
+        >>> _eval_points([1, 2, 3, 4, 5], [nan, 0.0, 0.0, 0.0, 0.5], [nan, 2, 2, 4, 5])
+        [(2, 0.0), (4, 0.0), (5, 0.5)]
+        >>> _eval_points([1, 2, 3, 4, 5], [nan, 0.0, 0.0, 0.0, 0.5], None)
+        [(2, 0.0), (5, 0.5)]
+    """
+    marks = values if eval_frames is None else eval_frames
+    points, last = [], math.nan
+    for f, v, mark in zip(frames, values, marks):
+        if math.isfinite(v) and mark != last:
+            points.append((f, v))
+        last = mark
+    return points
+
+
+def _plot_series(ax, frames: Sequence[float], m: dict, key: str, label: str) -> None:
+    """A training series as a line, an evaluation series as its points with markers."""
+    if key.startswith("eval"):
+        points = _eval_points(frames, m[key], m.get("eval/frames"))
+        if "eval/frames" in m:
+            ax.plot(*zip(*points), label=label, marker="o")
+        else:  # older runs: the value held from row to row, a marker where it changes
+            held = [(f, v) for f, v in zip(frames, m[key]) if math.isfinite(v)]
+            (line,) = ax.plot(*zip(*held), label=label, drawstyle="steps-post")
+            ax.plot(*zip(*points), marker="o", linestyle="none", color=line.get_color())
+    else:
+        ax.plot(*zip(*[(f, v) for f, v in zip(frames, m[key]) if math.isfinite(v)]), label=label)
 
 
 def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120) -> list[Path]:
@@ -135,8 +175,7 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
     if curves:
         fig, ax = plt.subplots(figsize=(6, 4))
         for key, label in curves:
-            pts = [(f, v) for f, v in zip(frames, m[key]) if math.isfinite(v)]
-            ax.plot(*zip(*pts), label=label, marker="o" if key.startswith("eval") else None)
+            _plot_series(ax, frames, m, key, label)
         ax.set_xlabel("frames")
         ax.set_ylabel("mean reward per step")
         ax.grid(alpha=0.3)
@@ -168,8 +207,7 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
         fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
         for ax, (name, series) in zip(axes.flat, panels):
             for key, label in series:
-                pts = [(f, v) for f, v in zip(frames, m[key]) if math.isfinite(v)]
-                ax.plot(*zip(*pts), label=label, marker="o" if key.startswith("eval") else None)
+                _plot_series(ax, frames, m, key, label)
             ax.set_xlabel("frames")
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)

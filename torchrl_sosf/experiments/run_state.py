@@ -54,6 +54,7 @@ class RunState:
         self.next_eval = eval_interval if eval_interval else math.inf
         self.next_ckpt = checkpoint_interval
         self.eval_score = self.eval_return = self.eval_goal = math.nan
+        self.eval_frames = math.nan  # frames at the latest evaluation
         self.window: collections.deque[float] = collections.deque(maxlen=metric_window)
         # episodes that ended in the last `metric_window` steps of each env: a window of
         # `metric_window` frames would often hold none when the envs truncate in lockstep
@@ -74,6 +75,7 @@ class RunState:
             "eval_score": self.eval_score,
             "eval_return": self.eval_return,
             "eval_goal_reached": self.eval_goal,
+            "eval_frames": self.eval_frames,
             "episodes": self.episodes.state_dict(),
             "nonfinite_skipped": self.skipped,
             "restarted_transitions": self.restarted,
@@ -89,6 +91,7 @@ class RunState:
         self.eval_score = state["eval_score"]
         self.eval_return = state.get("eval_return", math.nan)
         self.eval_goal = state.get("eval_goal_reached", math.nan)
+        self.eval_frames = state.get("eval_frames", math.nan)  # absent before session 8
         if state.get("episodes") is not None:
             self.episodes.load_state_dict(state["episodes"])
         self.skipped, self.restarted = state["nonfinite_skipped"], state["restarted_transitions"]

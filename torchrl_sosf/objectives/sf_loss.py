@@ -65,7 +65,10 @@ class SecondOrderSFLoss(LossModule):
     * ``loss_lambda``: the same for packed ``Lambda`` with cumulant
       ``phi^-(s') phi^-(s')^T`` (absent when ``beta == 0``);
     * ``loss_reward``: ``(r - phi(s')^T o - beta phi(s')^T A phi(s'))^2`` (Eq. 8,
-      with the paper's sign; Section 4.4's ``+`` is a typo).
+      with the paper's sign; Section 4.4's ``+`` is a typo);
+    * ``loss_q`` (only with ``q_td_weight > 0``, not the paper's): ``q_td_weight *
+      (r + gamma (1 - terminated) Q^-(s', a*) - Q(s, a))^2`` for the implied ``Q(s,
+      a) = psi^T o + beta tr(A Lambda)``, a DQN's TD loss on the same value.
 
     where ``a* = argmax_a psi^-(s', a)^T o + beta tr(A Lambda^-(s', a))`` and the
     ``-`` superscript marks the lagged target parameters of encoder, psi and Lambda
@@ -88,6 +91,16 @@ class SecondOrderSFLoss(LossModule):
     learn what predicts the future features (e.g. a small goal in view), not only
     what reconstructs the image and the reward. Minimise the sum jointly then: the
     ``"successor"`` group of :meth:`parameter_groups` holds no encoder parameter.
+
+    ``loss_q`` (``q_td_weight > 0``, not the paper's) trains the encoder and the psi
+    and Lambda heads by the TD error of the value they imply, with ``o`` and ``A``
+    held fixed (they stay the reward's weights, learned by ``loss_reward`` only, so
+    that transfer still re-learns just them). The psi / Lambda TD losses keep their
+    routing (``td_trains_encoder``). Why: the psi TD loss spends its capacity on all
+    ``z`` (and ``z(z+1)/2``) coordinates equally, while control needs only the one
+    direction ``o`` that the value reads, and a paper-routed encoder has no reason to
+    encode what tells the actions apart (a small goal in view, Doom): ``loss_q``
+    gives both the signal a DQN's conv layers get. Minimise the sum jointly then.
 
     Transfer (Section 4.4, Appendix E) is a separate loss,
     :class:`~torchrl_sosf.objectives.SFRewardLoss`: it re-initialises ``o``, ``L``,
@@ -138,6 +151,14 @@ class SecondOrderSFLoss(LossModule):
             ``"stop"``.
         td_trains_encoder (bool): let ``loss_psi`` and ``loss_lambda`` train the
             encoder too (see "Gradient routing"). Defaults to ``False`` (the paper's).
+        q_td_weight (float): weight ``>= 0`` of ``loss_q``, the TD loss of the
+            implied Q-value (see "Gradient routing"). Defaults to ``0.0`` (the
+            paper's: no ``loss_q``).
+        double_q (bool): Double DQN's target: ``a*`` is the argmax of the online
+            networks' Q at ``s'``, and the lagged networks' psi, Lambda and Q at that
+            ``a*`` make the targets. Lowers the overestimation a max over noisy values
+            builds up (e.g. in states the agent can stay in). Defaults to ``False``
+            (the paper's: ``a*`` of the lagged networks).
 
     Examples:
         >>> import torch
@@ -221,6 +242,8 @@ class SecondOrderSFLoss(LossModule):
         diagnostics: bool = True,
         terminal: str = "stop",
         td_trains_encoder: bool = False,
+        q_td_weight: float = 0.0,
+        double_q: bool = False,
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
@@ -243,6 +266,14 @@ class SecondOrderSFLoss(LossModule):
         if not isinstance(td_trains_encoder, bool):
             raise TypeError(f"td_trains_encoder must be a bool, got {td_trains_encoder!r}")
         self.td_trains_encoder = td_trains_encoder
+        if isinstance(q_td_weight, bool) or not isinstance(q_td_weight, (int, float)):
+            raise TypeError(f"q_td_weight must be a number >= 0, got {q_td_weight!r}")
+        if not q_td_weight >= 0:  # also rejects nan
+            raise ValueError(f"q_td_weight must be a number >= 0, got {q_td_weight}")
+        self.q_td_weight = float(q_td_weight)
+        if not isinstance(double_q, bool):
+            raise TypeError(f"double_q must be a bool, got {double_q!r}")
+        self.double_q = double_q
         self.__dict__["_transfer_loss"] = None  # set by the deprecated transfer_mode()
 
         # Kept outside the module tree: its parameters live in the functional
@@ -423,7 +454,7 @@ class SecondOrderSFLoss(LossModule):
         check_batch(self, tensordict)  # a missing key / wrong action layout, named
         batch = self._read(tensordict)
         phi, phi_next = self._online_features(batch)
-        targets = self._targets(batch)
+        targets = self._targets(batch, phi_next)
         # the psi / Lambda TD losses reach the encoder only with td_trains_encoder
         psi, loss_psi = self._psi_loss(phi, batch, targets, tensordict)
         out = {"loss_psi": loss_psi}
@@ -431,6 +462,8 @@ class SecondOrderSFLoss(LossModule):
         if self.has_lambda:
             lam, out["loss_lambda"] = self._lambda_loss(phi, batch, targets, tensordict)
         reward_pred, out["loss_reward"] = self._reward_loss(phi_next, batch, tensordict)
+        if self.q_td_weight > 0:
+            out["loss_q"] = self._q_loss(phi, psi, lam, batch, targets, tensordict)
         if self.decoder is not None:
             out["loss_reconstruction"] = self._reconstruction_loss(phi, tensordict, batch)
         with torch.no_grad():
@@ -465,8 +498,9 @@ class SecondOrderSFLoss(LossModule):
         return _split_batch(both, shape)
 
     @torch.no_grad()
-    def _targets(self, batch: _Batch) -> _Targets:
-        """Bellman targets from the lagged networks; ``o`` and ``A`` are the online ones."""
+    def _targets(self, batch: _Batch, online_phi_next: torch.Tensor) -> _Targets:
+        """Bellman targets from the lagged networks; ``o`` and ``A`` are the online ones
+        (with ``double_q``, ``a*`` is the online networks' choice at ``s'``)."""
         op = self.value_operator
         phi_next = self._target("encoder_network")(*batch.next_obs)
         lead = phi_next.shape[:-1]
@@ -481,6 +515,8 @@ class SecondOrderSFLoss(LossModule):
                 lambda_next = op.select_policy(lambda_next, batch.task)
         q_next = self.reward_model.value(psi_next, lambda_next, self.beta, task=batch.task)
         best = q_next.argmax(-1)  # a* of s'
+        if self.double_q:  # Double DQN: the online networks pick a*, the lagged ones rate it
+            best = self._online_values(online_phi_next, batch).argmax(-1)
         discount = self.gamma * batch.continuing
         psi_target = phi_next + discount * self._pick(psi_next, best)
         lambda_target = None
@@ -496,6 +532,18 @@ class SecondOrderSFLoss(LossModule):
                 lambda_target = torch.where(ended, packed_outer(phi_next) * forever, lambda_target)
             q_target = torch.where(ended.squeeze(-1), batch.reward * forever, q_target)
         return _Targets(psi=psi_target, lambda_=lambda_target, q=q_target)
+
+    def _online_values(self, phi: torch.Tensor, batch: _Batch) -> torch.Tensor:
+        """Q [*B, A] of each transition's policy from the online heads (no gradient)."""
+        op = self.value_operator
+        with torch.no_grad():
+            with self._online("psi_network"):
+                psi = self._policy(op.successor_features(phi), batch)
+            lam = None
+            if self.has_lambda:
+                with self._online("lambda_network"):
+                    lam = self._policy(op.second_moments(phi), batch)
+            return self.reward_model.value(psi, lam, self.beta, task=batch.task)
 
     def _psi_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
         """``psi(s, a)`` of the action taken and ``loss_psi``."""
@@ -514,6 +562,25 @@ class SecondOrderSFLoss(LossModule):
             lam = self._pick(lam, batch.taken)
         err = distance_loss(lam, targets.lambda_, self.loss_function).mean(-1)
         return lam, self._reduce(err, tensordict, batch)
+
+    def _q_loss(self, phi, psi, lam, batch: _Batch, targets: _Targets, tensordict):
+        """``loss_q``: TD loss of the implied Q (trains encoder, psi and Lambda heads;
+        ``o`` and ``A`` enter as constants)."""
+        if not self.td_trains_encoder:  # psi / lam came from phi.detach(): redo from phi
+            op = self.value_operator
+            with self._online("psi_network"):
+                psi = self._pick(
+                    self._policy(op.successor_features(phi, detach=False), batch), batch.taken
+                )
+            if self.has_lambda:
+                with self._online("lambda_network"):
+                    lam = op.second_moments(phi, detach=False)
+                    lam = self._pick(self._policy(lam, batch), batch.taken)
+        reward_params = TensorDict.from_module(self.reward_model)
+        with reward_params.detach().to_module(self.reward_model):
+            q = self.reward_model.value(psi, lam, self.beta, task=batch.task)
+        err = distance_loss(q, targets.q, self.loss_function)
+        return self.q_td_weight * self._reduce(err, tensordict, batch)
 
     def _reward_loss(self, phi_next, batch: _Batch, tensordict):
         """Reward regression on the features of ``s'`` (trains encoder, ``o``, ``A``)."""
