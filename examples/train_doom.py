@@ -17,8 +17,8 @@ model/doom_*.yaml; the two presets are defined below.
   200k frames, 12 updates per 64 frames, a 15k-transition buffer of uint8 pixels
   (~2.5 GB) of which 4 in each batch of 32 are goal steps (``buffer.terminal_fraction``),
   a black terminal frame (``env.terminal_frame``), ``loss_q`` (``loss.q_td_weight=1``:
-  the TD loss of the implied Q-value also trains the encoder; not the paper's routing)
-  and Double DQN targets (``loss.double_q``),
+  the TD loss of the implied Q-value also trains the encoder; not the paper's routing),
+  Double DQN targets (``loss.double_q``) and ``gamma = 0.95``,
   300-step episodes and a spawn curriculum (the goal near the agent first, anywhere
   from 120k frames on; the greedy evaluation always plays the full task). Its numbers
   are ours, not the paper's (docs/envs/doom.md, "The cpu preset").
@@ -66,9 +66,10 @@ PRESETS = {
         # loss_q: the TD loss of the implied Q also trains the encoder and the heads (o, A
         # fixed in it). Not the paper's routing: without it phi never encodes the goal in
         # view and the near-goal task is not learned (7 % vs 87 %, docs/results/doom).
-        # double_q: Double DQN targets; without them the greedy policy locks into USE or
-        # turning on the spot (greedy near-goal: 0 of 8 episodes vs 27 of 35)
-        "loss": {"q_td_weight": 1.0, "double_q": True},
+        # double_q (Double DQN targets) and gamma 0.95: with gamma 0.99 the greedy policy
+        # locked into USE (it leaves the state as it is: a self-loop whose action gap is
+        # (1 - gamma) V); near-goal greedy, seed 1: 0 of 16 episodes, with 0.95: 63 of 69
+        "loss": {"q_td_weight": 1.0, "double_q": True, "gamma": 0.95},
         "exploration": {"eps_init": 1.0, "eps_end": 0.05, "annealing_frames": 100_000},
         # 4 of each 32 replayed transitions are goal steps (RareEventSampler): with uniform
         # replay the goal's +50 is seen once per ~30-70 updates and never learned

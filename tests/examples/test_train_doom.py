@@ -98,7 +98,8 @@ def test_cpu_preset_is_the_documented_design():
     assert cpu["env"]["terminal_frame"] == "black" and cpu["buffer"]["terminal_fraction"] > 0
     assert "terminal_frame" not in paper["env"] and "terminal_fraction" not in paper["buffer"]
     # loss_q trains the encoder in the cpu preset; the paper preset keeps the paper's routing
-    assert cpu["loss"] == {"q_td_weight": 1.0, "double_q": True} and "loss" not in paper
+    assert cpu["loss"] == {"q_td_weight": 1.0, "double_q": True, "gamma": 0.95}
+    assert "loss" not in paper
 
 
 def test_train_doom_resumes_in_chunks(tmp_path, train_doom):

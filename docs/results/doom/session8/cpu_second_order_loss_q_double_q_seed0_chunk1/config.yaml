@@ -50,6 +50,7 @@ loss:
   terminal: stop
   td_trains_encoder: false
   q_td_weight: 1.0
+  double_q: true
 optim:
   lr: 0.00025
   adam_eps: 1.0e-08
@@ -99,7 +100,7 @@ transfer:
 mode: train
 seed: 0
 device: cpu
-output_dir: /work/probes/s8/full_qtd_seed0
+output_dir: /work/probes/s8/full_double_seed0
 metric_window: 5000
 progress: false
 progress_position: 0
