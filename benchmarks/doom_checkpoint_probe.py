@@ -11,10 +11,11 @@ Probes of ``runs/<run>/checkpoint.pt`` (``examples/train_doom.py``):
    > 1) and the others. A model whose reward never learned the goal predicts ~-0.01 at
    the goal steps too (the `preset=cpu` run with the old terminal frame: -0.0095).
 2. **Greedy policy.** ``eval_steps`` greedy steps on the full task (``--greedy-spawn
-   near``: with the goal spawned near the agent, as in probe 1): the goal-reached
-   count and the episodes that ended, the share of each action (``--epsilon``: a
-   random action instead of the greedy one with that probability, as in training), and the spread of Q over actions and time (a
-   flat Q, the same for every action and state, has learned nothing to act on).
+   near``: with the goal spawned near the agent, as in probe 1; ``--epsilon``: a random
+   action instead of the greedy one with that probability, as in training): the
+   goal-reached count and the episodes that ended, the share of each action, and the
+   spread of Q over actions and time (a flat Q, the same for every action and state, has
+   learned nothing to act on).
 
     python benchmarks/doom_checkpoint_probe.py runs/doom_cpu_so_seed0/checkpoint.pt
 """

@@ -251,6 +251,8 @@ def test_double_q_picks_a_star_with_the_online_networks():
         ]
     assert (best_online != best_lagged).any()  # the test tells the two rules apart
     torch.testing.assert_close(out["loss_psi"], (psi - psi_t).pow(2).mean())
+    # the same targets when _targets computes the online phi(s') itself
+    torch.testing.assert_close(loss._targets(loss._read(data)).psi, psi_t)
     assert not torch.allclose(out["loss_psi"], plain(data)["loss_psi"])
     with pytest.raises(TypeError, match="double_q must be a bool"):
         SecondOrderSFLoss(model(), double_q=1)

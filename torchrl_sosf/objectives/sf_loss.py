@@ -498,9 +498,10 @@ class SecondOrderSFLoss(LossModule):
         return _split_batch(both, shape)
 
     @torch.no_grad()
-    def _targets(self, batch: _Batch, online_phi_next: torch.Tensor) -> _Targets:
+    def _targets(self, batch: _Batch, online_phi_next: torch.Tensor | None = None) -> _Targets:
         """Bellman targets from the lagged networks; ``o`` and ``A`` are the online ones
-        (with ``double_q``, ``a*`` is the online networks' choice at ``s'``)."""
+        (with ``double_q``, ``a*`` is the online networks' choice at ``s'``, from
+        ``online_phi_next`` when the caller has it)."""
         op = self.value_operator
         phi_next = self._target("encoder_network")(*batch.next_obs)
         lead = phi_next.shape[:-1]
@@ -516,6 +517,9 @@ class SecondOrderSFLoss(LossModule):
         q_next = self.reward_model.value(psi_next, lambda_next, self.beta, task=batch.task)
         best = q_next.argmax(-1)  # a* of s'
         if self.double_q:  # Double DQN: the online networks pick a*, the lagged ones rate it
+            if online_phi_next is None:
+                with self._online("encoder_network"):
+                    online_phi_next = op.features(*batch.next_obs)
             best = self._online_values(online_phi_next, batch).argmax(-1)
         discount = self.gamma * batch.continuing
         psi_target = phi_next + discount * self._pick(psi_next, best)
