@@ -7,8 +7,9 @@ task and the budget, read from a run's ``config.yaml`` (``--run-config``; defaul
 ``preset=cpu`` values): the env (``builders.make_env``: 4 games in one ``DoomBatchEnv``,
 300-step episodes, the terminal frame, the spawn curriculum applied after every batch), the
 frames, updates per batch, batch size, learning rate, epsilon schedule, target period, buffer
-size and the greedy evaluation (``evaluate_policy``: the full task, no curriculum;
-``--eval-spawn near``: the goal near the agent, the curriculum's first limit).
+size, gamma and Double DQN targets (``loss.gamma``, ``loss.double_q``) and the greedy
+evaluation (``evaluate_policy``: the full task, no curriculum; ``--eval-spawn near``: the
+goal near the agent, the curriculum's first limit).
 ``--terminal-fraction`` replays goal steps as ``buffer.terminal_fraction`` does
 (``RareEventSampler``; default: the run config's).
 
@@ -130,7 +131,8 @@ def main(argv=None) -> list[dict]:
         eps_end=cfg.exploration.eps_end,
         annealing_num_steps=cfg.exploration.annealing_frames,
     )
-    loss_fn = DQNLoss(actor, delay_value=True, loss_function="l2")
+    # Double DQN targets and gamma as the run config's loss (preset=cpu: both on, gamma 0.95)
+    loss_fn = DQNLoss(actor, delay_value=True, loss_function="l2", double_dqn=cfg.loss.double_q)
     loss_fn.make_value_estimator(gamma=cfg.loss.gamma)
     fpb = cfg.collector.frames_per_batch
     updates_per_frame = cfg.optim.updates_per_batch / fpb
@@ -156,6 +158,8 @@ def main(argv=None) -> list[dict]:
         "frames_per_batch": fpb,
         "batch_size": cfg.optim.batch_size,
         "lr": cfg.optim.lr,
+        "gamma": cfg.loss.gamma,
+        "double_dqn": cfg.loss.double_q,
         "target_period_frames": cfg.target.period_frames,
         "eps": [cfg.exploration.eps_init, cfg.exploration.eps_end],
         "annealing_frames": cfg.exploration.annealing_frames,

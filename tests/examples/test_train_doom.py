@@ -228,6 +228,7 @@ def test_doom_dqn_control_runs(tmp_path):
     settings = json.loads(lines[0].removeprefix("settings "))
     assert settings["terminal_frame"] == "black" and settings["terminal_fraction"] == 0.125
     assert settings["curriculum"] == [192.0, 120000] and settings["net"] == "sf"
+    assert settings["gamma"] == 0.95 and settings["double_dqn"] is True  # the preset's loss
     summary = json.loads(lines[-1].removeprefix("summary "))
     # updates from the batch that reaches 256 frames on: 3 batches x 12; evaluations at 192, 384
     assert summary["frames"] == 384 and summary["updates"] == 36

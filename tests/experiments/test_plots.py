@@ -10,8 +10,8 @@ from pathlib import Path
 import matplotlib.image
 import pytest
 
-from torchrl_sosf.experiments import TrainConfig, run
-from torchrl_sosf.experiments.plots import main, plot_run, read_metrics
+from torchrl_sosf.experiments import TrainConfig, plots, run
+from torchrl_sosf.experiments.plots import main, plot_comparison, plot_run, read_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -87,6 +87,40 @@ def test_bad_input_names_the_problem(tmp_path):
     (tmp_path / "metrics.csv").write_text("frames,foo\n1,2\n")
     with pytest.raises(ValueError, match="no reward or loss values"):
         plot_run(tmp_path)
+
+
+def test_comparison_draws_every_run_in_every_panel_it_logged(run_dir, tmp_path, monkeypatch):
+    other = tmp_path / "linear"
+    other.mkdir()
+    (other / "metrics.csv").write_text(
+        "frames,eval/goal_reached,eval/frames\n100,0.0,100\n200,0.5,200\n"
+    )
+    drawn = []
+    real = plots._plot_series
+    monkeypatch.setattr(
+        plots,
+        "_plot_series",
+        lambda ax, frames, m, key, label: (
+            drawn.append((key, label)) or real(ax, frames, m, key, label)
+        ),
+    )
+    path = plot_comparison([run_dir, other / "metrics.csv"], tmp_path, labels=["so", "lin"])
+    assert path == tmp_path / "comparison.png" and matplotlib.image.imread(path).ndim == 3
+    # every panel draws every run that logged its series, and no other
+    assert [k for k, lbl in drawn if lbl == "so"] == [k for k, _ in plots.COMPARISON_PANELS]
+    assert [k for k, lbl in drawn if lbl == "lin"] == ["eval/goal_reached"]
+
+
+def test_comparison_command_and_its_errors(run_dir, tmp_path, capsys):
+    assert main([str(run_dir), str(run_dir), "--labels", "a", "b", "--out", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.split() == [str(tmp_path / "comparison.png")]
+    assert main([str(run_dir), str(run_dir)]) == 2
+    assert "--out: comparing runs needs an output folder" in capsys.readouterr().err
+    assert main([str(run_dir), str(run_dir), "--labels", "a", "--out", str(tmp_path)]) == 2
+    assert "labels: 1 labels for 2 runs" in capsys.readouterr().err
+    (tmp_path / "metrics.csv").write_text("frames,train/loss_psi\n1,0.5\n")
+    with pytest.raises(ValueError, match="none of the runs logged"):
+        plot_comparison([tmp_path], tmp_path / "out")
 
 
 @pytest.mark.parametrize(

@@ -4,6 +4,8 @@ Command line (installed as ``sosf-plot``; also ``python examples/rendering/plot_
 
     sosf-plot runs/<run>                 # writes runs/<run>/plots/*.png
     sosf-plot runs/<run>/metrics.csv --out figures/
+    sosf-plot runs/linear runs/second_order --labels linear second-order --out figures/
+                                         # several runs: figures/comparison.png
 
 Examples:
     >>> import csv, tempfile
@@ -29,7 +31,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-__all__ = ["read_metrics", "plot_run", "main", "LOSS_KEYS", "DIAGNOSTIC_KEYS"]
+__all__ = ["read_metrics", "plot_run", "plot_comparison", "main", "LOSS_KEYS", "DIAGNOSTIC_KEYS"]
 
 LOSS_KEYS = ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction", "loss_q")
 DIAGNOSTIC_KEYS = (
@@ -147,8 +149,7 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
     matplotlib.use("Agg")  # files only, no display needed
     import matplotlib.pyplot as plt
 
-    run = Path(run)
-    csv_path = run if run.suffix == ".csv" else run / "metrics.csv"
+    csv_path = _metrics_csv(run)
     out = Path(out_dir) if out_dir is not None else csv_path.parent / "plots"
     out.mkdir(parents=True, exist_ok=True)
     m = read_metrics(csv_path)
@@ -244,8 +245,102 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
     return written
 
 
+def _metrics_csv(run: str | Path) -> Path:
+    run = Path(run)
+    return run if run.suffix == ".csv" else run / "metrics.csv"
+
+
+COMPARISON_PANELS = (
+    ("eval/goal_reached", "greedy evaluation: goal reached"),
+    ("eval/episode_return", "greedy evaluation: return per episode"),
+    ("train/goal_reached", "training (epsilon-greedy): goal reached"),
+    ("train/episode_return", "training (epsilon-greedy): return per episode"),
+    ("eval/reward_per_step", "greedy evaluation: reward per step"),
+    ("train/reward_per_step", "training: reward per step"),
+)
+"""The panels of ``comparison.png`` (those no run logged are left out)."""
+
+
+def plot_comparison(
+    runs: Sequence[str | Path],
+    out_dir: str | Path,
+    labels: Sequence[str] | None = None,
+    dpi: int = 120,
+) -> Path:
+    r"""Several runs' curves on shared axes (e.g. linear against second-order SF).
+
+    Args:
+        runs: run folders (each holding ``metrics.csv``) or the CSVs themselves.
+        out_dir: where ``comparison.png`` goes.
+        labels: one legend label per run; default each run's folder name.
+        dpi: resolution of the PNG.
+
+    One panel per series of :data:`COMPARISON_PANELS` that some run logged: the
+    success measures (goal reached, return per episode) first, the per-step score last.
+
+    Examples:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> root = Path(tempfile.mkdtemp())
+        >>> for name, rate in (("linear", 0.0), ("second_order", 0.5)):
+        ...     (root / name).mkdir()
+        ...     _ = (root / name / "metrics.csv").write_text(
+        ...         "frames,eval/goal_reached,eval/frames\n"
+        ...         f"1000,0.0,1000\n2000,{rate},2000\n")
+        >>> plot_comparison([root / "linear", root / "second_order"], root).name
+        'comparison.png'
+        >>> plot_comparison([root / "linear"], root, labels=["a", "b"])
+        Traceback (most recent call last):
+        ...
+        ValueError: labels: 2 labels for 1 runs; give one per run
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not runs:
+        raise ValueError("runs: give at least one run folder or metrics.csv")
+    paths = [_metrics_csv(r) for r in runs]
+    labels = [p.parent.name for p in paths] if labels is None else list(labels)
+    if len(labels) != len(paths):
+        raise ValueError(f"labels: {len(labels)} labels for {len(paths)} runs; give one per run")
+    metrics = [read_metrics(p) for p in paths]
+    panels = [
+        (key, name)
+        for key, name in COMPARISON_PANELS
+        if any(_has_data(m.get(key, [])) for m in metrics)
+    ]
+    if not panels:
+        keys = ", ".join(k for k, _ in COMPARISON_PANELS)
+        raise ValueError(f"metrics: none of the runs logged any of {keys}")
+    cols = min(2, len(panels))
+    rows = math.ceil(len(panels) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 3.6 * rows), squeeze=False)
+    for ax, (key, name) in zip(axes.flat, panels):
+        for m, label in zip(metrics, labels):
+            if _has_data(m.get(key, [])):
+                _plot_series(ax, m["frames"], m, key, label)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("frames")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.axis("off")
+    fig.tight_layout()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "comparison.png"
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    r"""``sosf-plot RUN [--out DIR]``: plots a run and prints the PNG paths.
+    r"""``sosf-plot RUN [RUN ...] [--labels L ...] [--out DIR]``: plots, prints the PNG paths.
+
+    One run: its standard plots (:func:`plot_run`). Several runs: their curves on
+    shared axes in ``DIR/comparison.png`` (:func:`plot_comparison`; ``--out`` needed).
 
     A missing folder or a file that is not a run's ``metrics.csv`` prints one
     ``error: ...`` line and exits with status 2 (no traceback).
@@ -267,12 +362,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="sosf-plot", description="Plot a torchrl-sosf run's metrics.csv as PNGs."
     )
-    parser.add_argument("run", help="run folder (holding metrics.csv) or the CSV file")
-    parser.add_argument("--out", default=None, help="output folder (default: <run>/plots)")
+    parser.add_argument(
+        "run", nargs="+", help="run folder (holding metrics.csv) or the CSV file; several: compare"
+    )
+    parser.add_argument(
+        "--out", default=None, help="output folder (one run: default <run>/plots; several: needed)"
+    )
+    parser.add_argument("--labels", nargs="+", default=None, help="legend labels, one per run")
     parser.add_argument("--dpi", type=int, default=120)
     args = parser.parse_args(argv)
     try:
-        paths = plot_run(args.run, args.out, dpi=args.dpi)
+        if len(args.run) > 1 or args.labels is not None:
+            if args.out is None:
+                raise ValueError("--out: comparing runs needs an output folder")
+            paths = [plot_comparison(args.run, args.out, args.labels, dpi=args.dpi)]
+        else:
+            paths = plot_run(args.run[0], args.out, dpi=args.dpi)
     except (FileNotFoundError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
