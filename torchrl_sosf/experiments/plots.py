@@ -106,6 +106,14 @@ def _eval_points(
     return points
 
 
+def _frames_axis(ax) -> None:
+    """Label the x axis ``frames`` with short tick labels (``200k``, not ``200000``)."""
+    from matplotlib.ticker import EngFormatter
+
+    ax.set_xlabel("frames")
+    ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+
+
 def _plot_series(ax, frames: Sequence[float], m: dict, key: str, label: str) -> None:
     """A training series as a line, an evaluation series as its points with markers."""
     if key.startswith("eval"):
@@ -177,7 +185,7 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
         fig, ax = plt.subplots(figsize=(6, 4))
         for key, label in curves:
             _plot_series(ax, frames, m, key, label)
-        ax.set_xlabel("frames")
+        _frames_axis(ax)
         ax.set_ylabel("mean reward per step")
         ax.grid(alpha=0.3)
         ax.legend()
@@ -209,7 +217,7 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
         for ax, (name, series) in zip(axes.flat, panels):
             for key, label in series:
                 _plot_series(ax, frames, m, key, label)
-            ax.set_xlabel("frames")
+            _frames_axis(ax)
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
@@ -221,7 +229,7 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
         for key in losses:
             ax.plot(frames, m[f"train/{key}"], label=key)
         ax.set_yscale("log")
-        ax.set_xlabel("frames")
+        _frames_axis(ax)
         ax.set_ylabel("loss (mean over the batch's updates)")
         ax.grid(alpha=0.3)
         ax.legend()
@@ -322,7 +330,7 @@ def plot_comparison(
             if _has_data(m.get(key, [])):
                 _plot_series(ax, m["frames"], m, key, label)
         ax.set_title(name, fontsize=9)
-        ax.set_xlabel("frames")
+        _frames_axis(ax)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     for ax in list(axes.flat)[len(panels) :]:
