@@ -12,7 +12,8 @@ buffer that stores uint8 pixels and samples float ones. The parameter count is
 printed at start. Configs: examples/configs/train_doom.yaml, env/doom.yaml,
 model/doom_*.yaml; the two presets are defined below.
 
-* ``cpu``: designed to learn on a 2-core laptop CPU in about 90 minutes: z = 32, a
+* ``cpu``: designed for a 2-core laptop CPU, about 90 minutes (it learns to reach a goal
+  near the agent, not yet the full task: docs/results/doom, session 9): z = 32, a
   decoder of the newest frame (the paper's 3 outputs), 4 games in one ``DoomBatchEnv``,
   200k frames, 12 updates per 64 frames, a 15k-transition buffer of uint8 pixels
   (~2.5 GB) of which 4 in each batch of 32 are goal steps (``buffer.terminal_fraction``),
