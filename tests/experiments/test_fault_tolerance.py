@@ -308,7 +308,11 @@ def test_doom_training_survives_its_game_process_being_killed(tmp_path):
     def games() -> list[int]:
         pids = []
         for f in glob.glob(f"/proc/{proc.pid}/task/*/children"):
-            for pid in open(f).read().split():
+            try:  # a thread can exit between the glob and the read
+                children = open(f).read().split()
+            except OSError:
+                continue
+            for pid in children:
                 try:
                     if "vizdoom" in open(f"/proc/{pid}/comm").read():
                         pids.append(int(pid))
