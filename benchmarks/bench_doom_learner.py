@@ -7,6 +7,7 @@ Usage::
     python benchmarks/bench_doom_learner.py --presets paper --device cuda --batch-size 32
     python benchmarks/bench_doom_learner.py --presets cpu --rounds 5 \
         --variants "" "model.channels_last=true" "model.reconstruction=false"
+    python benchmarks/bench_doom_learner.py --presets cpu --rounds 5 --variants "" "loss.n_steps=8"
 
 Each preset's config is composed as ``train_doom.py`` composes it (``preset=...``
 plus any ``--override``), so the model, loss, optimiser and batch size are the
@@ -78,6 +79,9 @@ def setup(preset: str, variant: str, args) -> dict:
     with torch.no_grad():
         data = env.rollout(args.frames, policy, break_when_any_done=False)
     env.close()
+    n_step = builders.make_n_step_returns(cfg, model)  # loss.n_steps > 1: what loss_q reads
+    if n_step is not None:
+        data = n_step(data)
     buffer = builders.make_replay_buffer(cfg)
     buffer.extend(data.exclude(*[k for k in model.out_keys if k != "action"]))
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)

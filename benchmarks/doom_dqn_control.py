@@ -7,7 +7,9 @@ task and the budget, read from a run's ``config.yaml`` (``--run-config``; defaul
 ``preset=cpu`` values): the env (``builders.make_env``: 4 games in one ``DoomBatchEnv``,
 300-step episodes, the terminal frame, the spawn curriculum applied after every batch), the
 frames, updates per batch, batch size, learning rate, epsilon schedule, target period, buffer
-size, gamma and Double DQN targets (``loss.gamma``, ``loss.double_q``) and the greedy
+size, gamma, Double DQN targets and n-step returns (``loss.gamma``, ``loss.double_q``,
+``loss.n_steps``: TorchRL's ``MultiStep`` on each batch, read by ``DQNLoss``'s TD(0)
+estimator through ``steps_to_next_obs``) and the greedy
 evaluation (``evaluate_policy``: the full task, no curriculum; ``--eval-spawn near``: the
 goal near the agent, the curriculum's first limit).
 ``--terminal-fraction`` replays goal steps as ``buffer.terminal_fraction`` does
@@ -41,6 +43,7 @@ from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.postprocs import MultiStep
 from torchrl.modules import MLP, ConvNet, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate
 
@@ -134,6 +137,8 @@ def main(argv=None) -> list[dict]:
     # Double DQN targets and gamma as the run config's loss (preset=cpu: both on, gamma 0.95)
     loss_fn = DQNLoss(actor, delay_value=True, loss_function="l2", double_dqn=cfg.loss.double_q)
     loss_fn.make_value_estimator(gamma=cfg.loss.gamma)
+    # loss.n_steps > 1: n-step targets, as the SF run's loss_q (the stock TorchRL way)
+    n_step = None if cfg.loss.n_steps == 1 else MultiStep(cfg.loss.gamma, cfg.loss.n_steps)
     fpb = cfg.collector.frames_per_batch
     updates_per_frame = cfg.optim.updates_per_batch / fpb
     target = HardUpdate(
@@ -160,6 +165,7 @@ def main(argv=None) -> list[dict]:
         "lr": cfg.optim.lr,
         "gamma": cfg.loss.gamma,
         "double_dqn": cfg.loss.double_q,
+        "n_steps": cfg.loss.n_steps,
         "target_period_frames": cfg.target.period_frames,
         "eps": [cfg.exploration.eps_init, cfg.exploration.eps_end],
         "annealing_frames": cfg.exploration.annealing_frames,
@@ -182,7 +188,8 @@ def main(argv=None) -> list[dict]:
         builders.apply_spawn_curriculum(cfg.env, env, frames)
         explore.step(data.numel())
         episodes.update(data)
-        buffer.extend(data.reshape(-1))
+        # after the episode count: MultiStep rewrites the "next" reward and done in place
+        buffer.extend((data if n_step is None else n_step(data)).reshape(-1))
         if frames >= cfg.collector.init_random_frames:
             for _ in range(cfg.optim.updates_per_batch):
                 loss = loss_fn(buffer.sample())["loss"]

@@ -206,9 +206,13 @@ def test_bench_doom_learner_runs(tmp_path):
         "0",
         "--updates",
         "1",
+        "--variants",
+        "",
+        "loss.n_steps=8",  # its buffer gets the n-step entries that loss_q reads
         tmp_path=tmp_path,
     )
-    assert "| cpu | second_order z=32 z_factor=2 | 360,547 | 32 | joint |" in out
+    assert "| cpu | second_order z=32 z_factor=2 | 360,547 | 32 | joint | as is |" in out
+    assert "| joint | loss.n_steps=8 |" in out
 
 
 @pytest.mark.slow
@@ -222,10 +226,12 @@ def test_doom_dqn_control_runs(tmp_path):
         "eval.steps=20",
         "buffer.size=512",
         "env.num_envs=2",
+        "loss.n_steps=3",  # MultiStep on each batch
         tmp_path=tmp_path,
     )
     lines = out.strip().splitlines()
     settings = json.loads(lines[0].removeprefix("settings "))
+    assert settings["n_steps"] == 3
     assert settings["terminal_frame"] == "black" and settings["terminal_fraction"] == 0.125
     assert settings["curriculum"] == [192.0, 120000] and settings["net"] == "sf"
     assert settings["gamma"] == 0.95 and settings["double_dqn"] is True  # the preset's loss

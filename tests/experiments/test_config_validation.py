@@ -168,6 +168,23 @@ def test_encoder_td_options_need_joint_updates(field, value, message):
     validate(cfg)  # the same value with joint updates is fine
 
 
+def test_n_step_returns_need_loss_q_and_stop_terminals():
+    cfg = TrainConfig()
+    cfg.loss.n_steps = 5
+    with pytest.raises(ConfigError, match=r"loss\.n_steps must be 1 unless loss\.q_td_weight > 0"):
+        validate(cfg)
+    cfg.loss.q_td_weight = 1.0
+    validate(cfg)
+    cfg.loss.terminal = "absorbing"
+    with pytest.raises(
+        ConfigError, match=r"loss\.n_steps must be 1 unless loss\.terminal is 'stop'"
+    ):
+        validate(cfg)
+    cfg.loss.n_steps = 0
+    with pytest.raises(ConfigError, match=r"loss\.n_steps must be a positive integer, got 0"):
+        validate(cfg)
+
+
 def test_q_td_weight_must_be_non_negative():
     cfg = TrainConfig()
     cfg.loss.q_td_weight = -1.0

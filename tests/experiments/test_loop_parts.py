@@ -137,3 +137,64 @@ def test_a_checkpoint_of_the_old_layout_resumes_like_the_new_one(tmp_path, monke
     a = torch.load(ref.checkpoint, weights_only=False)
     b = torch.load(got.checkpoint, weights_only=False)
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+
+
+def test_a_run_with_n_step_returns_stores_them_and_bootstraps_loss_q_from_them(
+    tmp_path, monkeypatch
+):
+    """loss.n_steps=4: the collector's NStepReturns fills the buffer's n_step entries
+    (windows of at most 4 steps, cut at episode ends and batch ends), and the run's
+    loss reads them (q_n_step)."""
+    made = {}
+    real_buffer, real_loss = builders.make_replay_buffer, builders.make_loss
+
+    def buffer(*args, **kwargs):
+        made["buffer"] = real_buffer(*args, **kwargs)
+        return made["buffer"]
+
+    def loss(*args, **kwargs):
+        made["loss"] = real_loss(*args, **kwargs)
+        return made["loss"]
+
+    monkeypatch.setattr(builders, "make_replay_buffer", buffer)
+    monkeypatch.setattr(builders, "make_loss", loss)
+    cfg = _small(tmp_path, 512)
+    cfg.loss.n_steps, cfg.loss.q_td_weight = 4, 1.0
+    rows = _rows(run(cfg).metrics)
+    assert made["loss"].q_n_step and float(rows[-1]["train/loss_q"]) > 0
+    stored = made["buffer"][:]
+    steps = stored["n_step", "steps"].squeeze(-1)
+    assert steps.max() == 4 and steps.min() >= 1 and (steps < 4).any()
+    # a transition that ends its episode is its own, one-step, terminal window
+    term = stored["next", "terminated"].squeeze(-1)
+    assert term.sum() >= 1, int(term.sum())  # 2 goals reached in this seeded run
+    assert (steps[term] == 1).all() and stored["n_step", "terminated"].squeeze(-1)[term].all()
+    one = steps == 1  # a one-step window: its entries are the one-step transition's
+    torch.testing.assert_close(
+        stored["n_step", "observation"][one], stored["next", "observation"][one]
+    )
+
+
+def test_a_doom_buffer_stores_n_step_pixels_as_uint8_and_samples_floats():
+    from tensordict import TensorDict
+
+    cfg = TrainConfig()
+    cfg.env.name, cfg.loss.n_steps, cfg.loss.q_td_weight = "doom", 4, 1.0
+    cfg.optim.batch_size = 4
+    buffer = builders.make_replay_buffer(cfg)
+    pixels = torch.full((8, 12, 84, 84), 255, dtype=torch.uint8)
+    buffer.extend(
+        TensorDict(
+            {
+                "pixels": pixels,
+                ("next", "pixels"): pixels,
+                ("n_step", "pixels"): pixels // 5,
+                ("next", "terminated"): torch.zeros(8, 1, dtype=torch.bool),
+            },
+            [8],
+        )
+    )
+    assert buffer.storage._storage["n_step", "pixels"].dtype == torch.uint8
+    sample = buffer.sample()
+    assert sample["n_step", "pixels"].dtype == torch.float32
+    torch.testing.assert_close(sample["n_step", "pixels"].max().item(), 0.2)

@@ -495,3 +495,91 @@ def test_forward_reads_only_the_observation_keys_with_an_action_mask():
     out = loss(batch())
     for key in ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction"):
         torch.testing.assert_close(out[key], expected[key])
+
+
+def with_n_step(data, k, gamma, seed=1):
+    """``data`` with n-step entries: s_{t+k} random, returns of k random rewards."""
+    g = torch.Generator().manual_seed(seed)
+    n = data.shape[0]
+    out = data.clone()
+    out["n_step", "observation"] = torch.randn(n, N_OBS, generator=g)
+    out["n_step", "reward"] = torch.randn(n, 1, generator=g)
+    out["n_step", "terminated"] = torch.rand(n, 1, generator=g) < 0.25
+    out["n_step", "steps"] = torch.randint(1, k + 1, (n, 1), generator=g)
+    return out
+
+
+@pytest.mark.parametrize("double_q", [False, True])
+def test_q_n_step_target_is_the_n_step_return(double_q):
+    """q_n_step: loss_q = (R_k + gamma^k (1 - term_k) Q^-(s_{t+k}, a*) - Q(s, a))^2; the
+    psi / Lambda losses keep their one-step targets."""
+    op = model()
+    gamma = 0.9
+    loss = SecondOrderSFLoss(op, gamma=gamma, q_td_weight=1.0, q_n_step=True, double_q=double_q)
+    one_step = SecondOrderSFLoss(op, gamma=gamma, q_td_weight=1.0, double_q=double_q)
+    with torch.no_grad():  # online != lagged, so double_q picks its own a*
+        for p in op.psi_head.parameters():
+            p.add_(0.5 * torch.randn_like(p))
+    data = with_n_step(batch(n=64), k=5, gamma=gamma)
+    out = loss(data.clone())
+    with torch.no_grad():
+        s_k = data["n_step", "observation"]
+        phi_l = loss._target("encoder_network")(s_k)
+        psi_l = op.reshape_head(loss._target("psi_network")(phi_l), "psi_head", (64,))
+        lam_l = op.reshape_head(loss._target("lambda_network")(phi_l), "lambda_head", (64,))
+        q_l = op.reward.value(psi_l, lam_l)
+        if double_q:
+            phi = op.features(s_k)
+            best = op.reward.value(op.successor_features(phi), op.second_moments(phi)).argmax(-1)
+        else:
+            best = q_l.argmax(-1)
+        cont = (~data["n_step", "terminated"]).float().squeeze(-1)
+        steps = data["n_step", "steps"].squeeze(-1).float()
+        target = (
+            data["n_step", "reward"].squeeze(-1) + gamma**steps * cont * q_l[torch.arange(64), best]
+        )
+        feats = op.features(data["observation"])
+        taken = data["action"].argmax(-1)
+        q = op.reward.value(op.successor_features(feats), op.second_moments(feats))
+        q = q[torch.arange(64), taken]
+    torch.testing.assert_close(out["loss_q"], (q - target).pow(2).mean())
+    # the priority is the n-step TD error too
+    written = loss(data)  # writes td_error into data
+    torch.testing.assert_close(written["loss_q"], out["loss_q"])
+    torch.testing.assert_close(data["td_error"].squeeze(-1), (q - target).pow(2))
+    ref = one_step(data.clone())
+    for key in ("loss_psi", "loss_lambda", "loss_reward", "loss_reconstruction"):
+        torch.testing.assert_close(out[key], ref[key])
+    assert not torch.allclose(out["loss_q"], ref["loss_q"])
+
+
+def test_q_n_step_with_one_step_entries_is_the_one_step_loss():
+    """Entries that hold the one-step transition (k = 1) give the one-step loss_q."""
+    op = model()
+    data = batch(
+        n=32, terminated=torch.rand(32, 1, generator=torch.Generator().manual_seed(3)) < 0.3
+    )
+    data["n_step", "observation"] = data["next", "observation"]
+    data["n_step", "reward"] = data["next", "reward"]
+    data["n_step", "terminated"] = data["next", "terminated"]
+    data["n_step", "steps"] = torch.ones(32, 1, dtype=torch.long)
+    n_step = SecondOrderSFLoss(op, gamma=0.8, q_td_weight=2.0, q_n_step=True)(data.clone())
+    one = SecondOrderSFLoss(op, gamma=0.8, q_td_weight=2.0)(data.clone())
+    torch.testing.assert_close(n_step["loss_q"], one["loss_q"])
+
+
+def test_q_n_step_errors_name_what_is_missing():
+    with pytest.raises(ValueError, match="q_n_step=True needs q_td_weight > 0"):
+        SecondOrderSFLoss(model(), q_n_step=True)
+    with pytest.raises(ValueError, match="q_n_step=True needs terminal='stop'"):
+        SecondOrderSFLoss(model(), q_td_weight=1.0, q_n_step=True, terminal="absorbing")
+    with pytest.raises(TypeError, match="q_n_step must be a bool"):
+        SecondOrderSFLoss(model(), q_td_weight=1.0, q_n_step=1)
+    loss = SecondOrderSFLoss(model(), q_td_weight=1.0, q_n_step=True)
+    assert ("n_step", "steps") in loss.in_keys and ("n_step", "observation") in loss.in_keys
+    with pytest.raises(KeyError, match=r"no \('n_step', 'observation'\); add .*NStepReturns"):
+        loss(batch())
+    loss.set_keys(n_step="multi")  # entries elsewhere
+    data = with_n_step(batch(), k=3, gamma=0.99)
+    data.rename_key_("n_step", "multi")
+    assert "loss_q" in loss(data).keys()

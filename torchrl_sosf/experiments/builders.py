@@ -15,7 +15,7 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import HardUpdate, SoftUpdate
 from torchrl.record.loggers import Logger, get_logger
 
-from torchrl_sosf.data import RareEventSampler
+from torchrl_sosf.data import NStepReturns, RareEventSampler
 from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig
 from torchrl_sosf.modules import (
     GPIPolicy,
@@ -403,6 +403,7 @@ def make_loss(
         td_trains_encoder=cfg.loss.td_trains_encoder,
         q_td_weight=cfg.loss.q_td_weight,
         double_q=cfg.loss.double_q,
+        q_n_step=cfg.loss.n_steps > 1,
     )
     if cfg.env.name == "doom" and cfg.model.reconstruct == "newest":
         # the decoder outputs the newest frame: PixelReplayTransform writes it
@@ -547,8 +548,37 @@ def _worker_env(cfg: EnvConfig, num_envs: int, seed: int, device) -> EnvBase:
     return make_env(cfg, num_envs=num_envs, seed=seed, device=device)
 
 
+def make_n_step_returns(cfg: TrainConfig, model: SFValueOperator) -> NStepReturns | None:
+    """The collector ``postproc`` of ``loss.n_steps > 1`` (``None`` for one-step TD):
+    :class:`~torchrl_sosf.data.NStepReturns` over the model's observations, with
+    ``loss.gamma``, whose entries ``loss_q`` bootstraps from.
+
+    Examples:
+        >>> cfg = TrainConfig()
+        >>> model = make_model(cfg, make_env(cfg.env, num_envs=1))
+        >>> make_n_step_returns(cfg, model) is None
+        True
+        >>> cfg.loss.n_steps, cfg.loss.q_td_weight = 5, 1.0
+        >>> postproc = make_n_step_returns(cfg, model)
+        >>> postproc.n_steps, postproc.gamma, postproc.observation_keys
+        (5, 0.99, ['observation'])
+    """
+    if cfg.loss.n_steps == 1:
+        return None
+    return NStepReturns(
+        cfg.loss.n_steps, cfg.loss.gamma, observation_keys=list(model.observation_keys)
+    )
+
+
 def make_collector(
-    cfg: TrainConfig, env: EnvBase | None, policy, *, total_frames: int, device=None, seed: int = 0
+    cfg: TrainConfig,
+    env: EnvBase | None,
+    policy,
+    *,
+    total_frames: int,
+    device=None,
+    seed: int = 0,
+    postproc=None,
 ):
     """The collector of ``cfg.collector.backend``; ``total_frames`` is rounded up to whole batches.
 
@@ -560,6 +590,7 @@ def make_collector(
 
     The workers build their own envs (``env`` is ignored); ``update_policy_weights_()``
     sends them the policy's parameters *and buffers* (so the annealed epsilon too).
+    ``postproc`` (e.g. :func:`make_n_step_returns`'s) runs on each collected batch.
 
     Examples:
         >>> cfg = TrainConfig(env=EnvConfig(num_envs=4))
@@ -581,6 +612,7 @@ def make_collector(
             frames_per_batch=per_batch,
             total_frames=total_frames,
             device=device,
+            postproc=postproc,
             # the SF policy is feed-forward: it needs no InitTracker / primers
             auto_register_policy_transforms=False,
         )
@@ -599,6 +631,7 @@ def make_collector(
         # async: one batch = frames_per_batch frames of one worker, the first ready (same
         # batch size, so the same updates per frame)
         sync=c.backend != "multi_async",
+        postproc=postproc,
     )
     if c.backend in ("multi_sync", "multi_async"):
         if c.backend == "multi_sync":
@@ -651,7 +684,9 @@ def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer
     # does not load next to torch 2.13.
     # Doom: store uint8 pixels without the policy outputs, sample float pixels
     newest = NEWEST_FRAME_KEY if cfg.model.reconstruct == "newest" else None
-    transform = PixelReplayTransform(newest_key=newest) if cfg.env.name == "doom" else None
+    # (and the n-step observations of loss.n_steps > 1)
+    pixels = ["pixels"] + ([("n_step", "pixels")] if cfg.loss.n_steps > 1 else [])
+    transform = PixelReplayTransform(pixels, newest_key=newest) if cfg.env.name == "doom" else None
     # buffer.terminal_fraction: a share of each batch among the terminated transitions
     # (Doom: the goal), drawn by RareEventSampler; 0 keeps torchrl's uniform sampler
     fraction = cfg.buffer.terminal_fraction

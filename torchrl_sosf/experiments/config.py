@@ -471,7 +471,7 @@ class LossConfig:
     Examples:
         >>> LossConfig()
         LossConfig(gamma=0.99, loss_function='l2', terminal='stop', td_trains_encoder=False,
-                   q_td_weight=0.0, double_q=False)
+                   q_td_weight=0.0, double_q=False, n_steps=1)
         >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
         Traceback (most recent call last):
         ...
@@ -503,6 +503,12 @@ class LossConfig:
         False,
         "Double DQN targets: the online networks pick a* at s', the lagged ones rate it "
         "(not the paper's)",
+    )
+    n_steps: int = setting(
+        1,
+        "n-step returns for loss_q (NStepReturns, a collector postproc; the psi / Lambda "
+        "TD losses stay one-step): 1 is one-step TD; > 1 needs loss.q_td_weight > 0",
+        low=1,
     )
 
 
@@ -916,6 +922,11 @@ def validate(cfg: Any) -> None:
         fail(  # loss_q belongs to neither alternating group
             "loss.q_td_weight", "0 unless optim.update_scheme is 'joint'"
         )
+    if _get(cfg, "loss.n_steps") > 1:
+        if _get(cfg, "loss.q_td_weight") == 0:
+            fail("loss.n_steps", "1 unless loss.q_td_weight > 0 (only loss_q uses n-step returns)")
+        if _get(cfg, "loss.terminal") != "stop":
+            fail("loss.n_steps", "1 unless loss.terminal is 'stop'")
     if _get(cfg, "optim.batch_size") > _get(cfg, "buffer.size"):
         fail("optim.batch_size", f"<= buffer.size ({_get(cfg, 'buffer.size')})")
     per_batch, warmup = (
@@ -1034,7 +1045,7 @@ def as_dict(cfg: Any) -> dict:
     Examples:
         >>> as_dict(LossConfig())
         {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop', 'td_trains_encoder': False,
-         'q_td_weight': 0.0, 'double_q': False}
+         'q_td_weight': 0.0, 'double_q': False, 'n_steps': 1}
         >>> d = as_dict(TrainConfig())
         >>> d["env"]["num_envs"], d["optim"]["lr"]
         (64, 0.001)

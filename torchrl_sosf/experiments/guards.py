@@ -274,6 +274,11 @@ def check_memory(cfg: TrainConfig, env: Any, available: int | None = None, devic
     fake = env.fake_tensordict()
     per = sum(v.numel() * v.element_size() for v in fake.values(True, True)) // max(fake.numel(), 1)
     per += 32  # the collector's trajectory ids and the like
+    if cfg.loss.n_steps > 1:  # NStepReturns stores s_{t+k} beside s'
+        nxt = fake.get("next")
+        per += sum(
+            v.numel() * v.element_size() for k, v in nxt.items(True, True) if "reward" not in k
+        ) // max(fake.numel(), 1)
     buffer_bytes = cfg.buffer.size * per
     batch_bytes = 8 * cfg.optim.batch_size * per
     if available is None:

@@ -327,7 +327,14 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
     builders.apply_spawn_curriculum(cfg.env, env, saved["frames"] if saved is not None else 0)
     if remaining > 0:
         collector = builders.make_collector(
-            cfg, env, policy, total_frames=remaining, device=device, seed=cfg.seed
+            cfg,
+            env,
+            policy,
+            total_frames=remaining,
+            device=device,
+            seed=cfg.seed,
+            # loss.n_steps > 1: the n-step returns that loss_q bootstraps from
+            postproc=builders.make_n_step_returns(cfg, model),
         )
     buffer = builders.make_replay_buffer(cfg, device=device)
     run_name = f"{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}_seed{cfg.seed}"

@@ -44,6 +44,15 @@ class _Batch(NamedTuple):
     taken: torch.Tensor  # [*B] index of the action taken
     weights: torch.Tensor | None  # [*B] importance weights, if any
     task: torch.Tensor | None = None  # [*B] task id (policy and reward row), multi-task only
+    n_step: _NStep | None = None  # the n-step entries, with q_n_step only
+
+
+class _NStep(NamedTuple):
+    """The n-step entries of :class:`~torchrl_sosf.data.NStepReturns`."""
+
+    obs: list[torch.Tensor]  # s_{t+k}, in the operator's in_keys order
+    reward: torch.Tensor  # [*B] sum_{i<k} gamma^i r_{t+i}
+    discount: torch.Tensor  # [*B] gamma^k, 0 where s_{t+k} is terminal
 
 
 class _Targets(NamedTuple):
@@ -68,7 +77,9 @@ class SecondOrderSFLoss(LossModule):
       with the paper's sign; Section 4.4's ``+`` is a typo);
     * ``loss_q`` (only with ``q_td_weight > 0``, not the paper's): ``q_td_weight *
       (r + gamma (1 - terminated) Q^-(s', a*) - Q(s, a))^2`` for the implied ``Q(s,
-      a) = psi^T o + beta tr(A Lambda)``, a DQN's TD loss on the same value.
+      a) = psi^T o + beta tr(A Lambda)``, a DQN's TD loss on the same value; with
+      ``q_n_step=True`` its target is the n-step return ``R_k + gamma^k (1 -
+      terminated_k) Q^-(s_{t+k}, a*)`` (:class:`~torchrl_sosf.data.NStepReturns`).
 
     where ``a* = argmax_a psi^-(s', a)^T o + beta tr(A Lambda^-(s', a))`` and the
     ``-`` superscript marks the lagged target parameters of encoder, psi and Lambda
@@ -159,6 +170,15 @@ class SecondOrderSFLoss(LossModule):
             ``a*`` make the targets. Lowers the overestimation a max over noisy values
             builds up (e.g. in states the agent can stay in). Defaults to ``False``
             (the paper's: ``a*`` of the lagged networks).
+        q_n_step (bool): ``loss_q`` (and the priority) bootstrap from the n-step
+            entries under ``n_step`` that :class:`~torchrl_sosf.data.NStepReturns`
+            writes (a collector ``postproc``, built with this loss's ``gamma``):
+            ``R_k + gamma^k (1 - terminated_k) Q^-(s_{t+k}, a*)``. A goal's reward then
+            reaches the value ``k`` steps back per target copy, not one. The psi /
+            Lambda TD losses and the reward regression stay one-step (an n-step psi
+            target would need ``phi`` of every state in between). Needs
+            ``q_td_weight > 0`` and ``terminal="stop"``. Defaults to ``False``
+            (one-step).
 
     Examples:
         >>> import torch
@@ -205,6 +225,9 @@ class SecondOrderSFLoss(LossModule):
             task_id (NestedKey): task of each transition (multi-task operators),
                 read at the root or under ``"next"``. Defaults to the operator's
                 ``keys.task_id`` (``"task_id"``).
+            n_step (NestedKey): where the n-step entries are (``q_n_step=True``):
+                the observations, ``"reward"``, ``"terminated"`` and ``"steps"``
+                under it. Defaults to ``"n_step"``.
         """
 
         action: NestedKey = "action"
@@ -215,6 +238,7 @@ class SecondOrderSFLoss(LossModule):
         priority: NestedKey = "td_error"
         priority_weight: NestedKey = "priority_weight"
         task_id: NestedKey = "task_id"
+        n_step: NestedKey = "n_step"
 
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
@@ -244,6 +268,7 @@ class SecondOrderSFLoss(LossModule):
         td_trains_encoder: bool = False,
         q_td_weight: float = 0.0,
         double_q: bool = False,
+        q_n_step: bool = False,
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
@@ -274,6 +299,18 @@ class SecondOrderSFLoss(LossModule):
         if not isinstance(double_q, bool):
             raise TypeError(f"double_q must be a bool, got {double_q!r}")
         self.double_q = double_q
+        if not isinstance(q_n_step, bool):
+            raise TypeError(f"q_n_step must be a bool, got {q_n_step!r}")
+        if q_n_step and self.q_td_weight == 0:
+            raise ValueError(
+                "q_n_step=True needs q_td_weight > 0: only loss_q uses the n-step returns"
+            )
+        if q_n_step and terminal == "absorbing":
+            raise ValueError(
+                "q_n_step=True needs terminal='stop': an absorbing terminal inside the n-step "
+                "window would repeat its reward forever, which NStepReturns does not sum"
+            )
+        self.q_n_step = q_n_step
         self.__dict__["_transfer_loss"] = None  # set by the deprecated transfer_mode()
 
         # Kept outside the module tree: its parameters live in the functional
@@ -315,8 +352,15 @@ class SecondOrderSFLoss(LossModule):
             ]
             if op.num_policies is not None:
                 keys.append(self.tensor_keys.task_id)
+            if self.q_n_step:
+                keys += [self._n_step_key(k) for k in (*op.observation_keys, *_N_STEP_ENTRIES)]
             self._in_keys = list(dict.fromkeys(keys))
         return self._in_keys
+
+    def _n_step_key(self, key: NestedKey) -> tuple:
+        prefix = self.tensor_keys.n_step
+        prefix = prefix if isinstance(prefix, tuple) else (prefix,)
+        return (*prefix, *(key if isinstance(key, tuple) else (key,)))
 
     def make_value_estimator(self, value_type=None, **hyperparams):
         raise NotImplementedError(
@@ -486,6 +530,25 @@ class SecondOrderSFLoss(LossModule):
             task=None
             if op.num_policies is None
             else _read_task(tensordict, keys.task_id, op.num_policies, "policies"),
+            n_step=self._read_n_step(tensordict) if self.q_n_step else None,
+        )
+
+    def _read_n_step(self, tensordict: TensorDictBase) -> _NStep:
+        shape = tensordict.shape
+        for name in (*self.value_operator.observation_keys, *_N_STEP_ENTRIES):
+            if self._n_step_key(name) not in tensordict.keys(True):
+                raise KeyError(
+                    f"{type(self).__name__}(q_n_step=True): the batch has no "
+                    f"{self._n_step_key(name)}; add torchrl_sosf.data.NStepReturns(n_steps, "
+                    f"gamma={self.gamma}) as the collector's postproc"
+                )
+        get = lambda name: tensordict.get(self._n_step_key(name)).reshape(shape)  # noqa: E731
+        reward = get("reward")
+        continuing = (~get("terminated").bool()).to(reward.dtype)
+        return _NStep(
+            obs=[tensordict.get(self._n_step_key(k)) for k in self.value_operator.observation_keys],
+            reward=reward,
+            discount=self.gamma ** get("steps").to(reward.dtype) * continuing,
         )
 
     def _online_features(self, batch: _Batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -502,32 +565,18 @@ class SecondOrderSFLoss(LossModule):
         """Bellman targets from the lagged networks; ``o`` and ``A`` are the online ones
         (with ``double_q``, ``a*`` is the online networks' choice at ``s'``, from
         ``online_phi_next`` when the caller has it)."""
-        op = self.value_operator
-        phi_next = self._target("encoder_network")(*batch.next_obs)
-        lead = phi_next.shape[:-1]
-        psi_next = op.reshape_head(self._target("psi_network")(phi_next), "psi_head", lead)
-        lambda_next = None
-        if self.has_lambda:
-            raw = self._target("lambda_network")(phi_next)
-            lambda_next = op.reshape_head(raw, "lambda_head", lead)
-        if batch.task is not None:  # policy k of task k, under reward row k
-            psi_next = op.select_policy(psi_next, batch.task)
-            if lambda_next is not None:
-                lambda_next = op.select_policy(lambda_next, batch.task)
-        q_next = self.reward_model.value(psi_next, lambda_next, self.beta, task=batch.task)
-        best = q_next.argmax(-1)  # a* of s'
-        if self.double_q:  # Double DQN: the online networks pick a*, the lagged ones rate it
-            if online_phi_next is None:
-                with self._online("encoder_network"):
-                    online_phi_next = op.features(*batch.next_obs)
-            best = self._online_values(online_phi_next, batch).argmax(-1)
+        phi_next, psi_next, lambda_next, q_best, best = self._bootstrap(
+            batch.next_obs, batch, online_phi_next
+        )
         discount = self.gamma * batch.continuing
         psi_target = phi_next + discount * self._pick(psi_next, best)
         lambda_target = None
         if self.has_lambda:
             lambda_target = packed_outer(phi_next) + discount * self._pick(lambda_next, best)
-        q_best = q_next.gather(-1, best.unsqueeze(-1)).squeeze(-1)
         q_target = batch.reward + self.gamma * batch.continuing.squeeze(-1) * q_best
+        if batch.n_step is not None:  # q_n_step: R_k + gamma^k (1 - terminated_k) Q^-(s_{t+k})
+            q_best_k = self._bootstrap(batch.n_step.obs, batch)[3]
+            q_target = batch.n_step.reward + batch.n_step.discount * q_best_k
         if self.terminal == "absorbing":  # a terminal s' repeats forever
             ended = batch.continuing == 0
             forever = 1.0 / (1.0 - self.gamma)
@@ -536,6 +585,30 @@ class SecondOrderSFLoss(LossModule):
                 lambda_target = torch.where(ended, packed_outer(phi_next) * forever, lambda_target)
             q_target = torch.where(ended.squeeze(-1), batch.reward * forever, q_target)
         return _Targets(psi=psi_target, lambda_=lambda_target, q=q_target)
+
+    def _bootstrap(self, obs: list[torch.Tensor], batch: _Batch, online_phi=None):
+        """The lagged networks at ``obs`` (``s'``, or ``s_{t+k}``): ``phi^-``, ``psi^-``,
+        ``Lambda^-`` of every action, ``Q^-(obs, a*)`` and ``a*`` (with ``double_q``, the
+        online networks' choice, from ``online_phi`` when the caller has it)."""
+        op = self.value_operator
+        phi = self._target("encoder_network")(*obs)
+        lead = phi.shape[:-1]
+        psi = op.reshape_head(self._target("psi_network")(phi), "psi_head", lead)
+        lam = None
+        if self.has_lambda:
+            lam = op.reshape_head(self._target("lambda_network")(phi), "lambda_head", lead)
+        if batch.task is not None:  # policy k of task k, under reward row k
+            psi = op.select_policy(psi, batch.task)
+            if lam is not None:
+                lam = op.select_policy(lam, batch.task)
+        q = self.reward_model.value(psi, lam, self.beta, task=batch.task)
+        best = q.argmax(-1)
+        if self.double_q:  # Double DQN: the online networks pick a*, the lagged ones rate it
+            if online_phi is None:
+                with self._online("encoder_network"):
+                    online_phi = op.features(*obs)
+            best = self._online_values(online_phi, batch).argmax(-1)
+        return phi, psi, lam, q.gather(-1, best.unsqueeze(-1)).squeeze(-1), best
 
     def _online_values(self, phi: torch.Tensor, batch: _Batch) -> torch.Tensor:
         """Q [*B, A] of each transition's policy from the online heads (no gradient)."""
@@ -619,6 +692,10 @@ class SecondOrderSFLoss(LossModule):
             out["lambda_trace"] = packed_diagonal(lam).sum(-1).mean()
         out["reward_error"] = (reward_pred - batch.reward).abs().mean()
         out["psi_norm"] = psi.norm(dim=-1).mean()
+
+
+# what NStepReturns writes beside the observations (q_n_step)
+_N_STEP_ENTRIES = ("reward", "terminated", "steps")
 
 
 def _cat_batch(first: torch.Tensor, second: torch.Tensor, batch_ndim: int) -> torch.Tensor:
