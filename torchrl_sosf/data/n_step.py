@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 
 __all__ = ["NStepReturns"]
@@ -95,9 +95,8 @@ class NStepReturns(nn.Module):
         self.out_key = out_key
         self.restart_key = restart_key
 
-    def _out(self, key: NestedKey) -> tuple:
-        prefix = self.out_key if isinstance(self.out_key, tuple) else (self.out_key,)
-        return (*prefix, *(key if isinstance(key, tuple) else (key,)))
+    def _out(self, key: NestedKey) -> NestedKey:
+        return unravel_key((self.out_key, key))
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -126,7 +125,7 @@ class NStepReturns(nn.Module):
             open_ = take & ~done[:, at]
         rows = torch.arange(flat.shape[0], device=reward.device).unsqueeze(-1)
         for key in self.observation_keys:
-            value = flat.get(("next", *(key if isinstance(key, tuple) else (key,))))
+            value = flat.get(unravel_key(("next", key)))
             tensordict.set(self._out(key), value[rows, last].reshape(*shape, *value.shape[2:]))
         tensordict.set(self._out("reward"), total.reshape(*shape, 1))
         tensordict.set(self._out("terminated"), terminated[rows, last].reshape(*shape, 1))

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import dispatch
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
@@ -357,10 +357,8 @@ class SecondOrderSFLoss(LossModule):
             self._in_keys = list(dict.fromkeys(keys))
         return self._in_keys
 
-    def _n_step_key(self, key: NestedKey) -> tuple:
-        prefix = self.tensor_keys.n_step
-        prefix = prefix if isinstance(prefix, tuple) else (prefix,)
-        return (*prefix, *(key if isinstance(key, tuple) else (key,)))
+    def _n_step_key(self, key: NestedKey) -> NestedKey:
+        return unravel_key((self.tensor_keys.n_step, key))
 
     def make_value_estimator(self, value_type=None, **hyperparams):
         raise NotImplementedError(
