@@ -12,6 +12,8 @@ size, gamma, Double DQN targets and n-step returns (``loss.gamma``, ``loss.doubl
 estimator through ``steps_to_next_obs``) and the greedy
 evaluation (``evaluate_policy``: the full task, no curriculum; ``--eval-spawn near``: the
 goal near the agent, the curriculum's first limit).
+``exploration.kind=ez_greedy`` holds random actions as the SF run would (the project's
+``EzGreedyModule``, a subclass of TorchRL's ``EGreedyModule``); the default is ``EGreedyModule``.
 ``--terminal-fraction`` replays goal steps as ``buffer.terminal_fraction`` does
 (``RareEventSampler``; default: the run config's).
 
@@ -51,6 +53,7 @@ from torchrl_sosf.data import RareEventSampler
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.episodes import EpisodeReturns
 from torchrl_sosf.experiments.loop import evaluate_policy, to_config
+from torchrl_sosf.modules import EzGreedyModule
 
 
 def cpu_preset_config(overrides: list[str] = ()):
@@ -128,12 +131,25 @@ def main(argv=None) -> list[dict]:
     )
     q_net(torch.zeros(1, *env.observation_spec["pixels"].shape, dtype=torch.uint8))  # lazy
     actor = QValueActor(q_net, in_keys=["pixels"], spec=env.action_spec)
-    explore = EGreedyModule(
-        env.action_spec,
+    schedule = dict(
         eps_init=cfg.exploration.eps_init,
         eps_end=cfg.exploration.eps_end,
         annealing_num_steps=cfg.exploration.annealing_frames,
     )
+    if cfg.exploration.kind == "ez_greedy":  # the run's exploration, if it held its actions
+        explore = EzGreedyModule(
+            env.action_spec,
+            **schedule,
+            mu=cfg.exploration.ez_mu,
+            max_duration=cfg.exploration.ez_max_duration,
+        )
+    elif cfg.exploration.kind == "egreedy":
+        explore = EGreedyModule(env.action_spec, **schedule)
+    else:
+        raise SystemExit(
+            f"exploration.kind must be 'egreedy' or 'ez_greedy' for the DQN control (it has "
+            f"no Lambda); got {cfg.exploration.kind!r}"
+        )
     # Double DQN targets and gamma as the run config's loss (preset=cpu: both on, gamma 0.95)
     loss_fn = DQNLoss(actor, delay_value=True, loss_function="l2", double_dqn=cfg.loss.double_q)
     loss_fn.make_value_estimator(gamma=cfg.loss.gamma)
@@ -167,12 +183,14 @@ def main(argv=None) -> list[dict]:
         "double_dqn": cfg.loss.double_q,
         "n_steps": cfg.loss.n_steps,
         "target_period_frames": cfg.target.period_frames,
+        "exploration": cfg.exploration.kind,
         "eps": [cfg.exploration.eps_init, cfg.exploration.eps_end],
         "annealing_frames": cfg.exploration.annealing_frames,
         "buffer": cfg.buffer.size,
         "terminal_fraction": fraction,
         "terminal_frame": cfg.env.terminal_frame,
         "curriculum": [cfg.env.goal_distance_start, cfg.env.goal_distance_frames],
+        "goal_distance_metric": cfg.env.goal_distance_metric,
         "num_envs": cfg.env.num_envs,
         "net": args.net,
         "eval_spawn": args.eval_spawn,

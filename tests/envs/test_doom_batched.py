@@ -184,3 +184,60 @@ def test_max_goal_distance_limits_spawns_and_keeps_the_default_stream():
     finally:
         for e in (near, ref, free):
             e.close()
+
+
+def test_path_distance_closed_forms():
+    """FourRoomsLayout.path_distance: a straight line in a room, else via door centres."""
+    import math
+
+    from torchrl_sosf.envs.doom import four_rooms_layout
+
+    layout = four_rooms_layout()
+    centre = {d.rooms: d.rect.center for d in layout.doors}
+    a, b = (100.0, 480.0), (800.0, 800.0)  # room 0 near the door to room 2; room 3
+    assert layout.path_distance(a, (300.0, 200.0)) == math.dist(a, (300.0, 200.0))
+    # adjacent rooms: through the one door between them, not through the wall
+    c = (700.0, 100.0)  # room 1
+    assert layout.path_distance(a, c) == pytest.approx(
+        math.dist(a, centre[(0, 1)]) + math.dist(centre[(0, 1)], c)
+    )
+    # diagonal rooms: the shorter of the two routes (via room 2 here: a is by its door)
+    via_2 = math.dist(a, centre[(0, 2)]) + math.dist(centre[(0, 2)], centre[(2, 3)])
+    via_2 += math.dist(centre[(2, 3)], b)
+    via_1 = math.dist(a, centre[(0, 1)]) + math.dist(centre[(0, 1)], centre[(1, 3)])
+    via_1 += math.dist(centre[(1, 3)], b)
+    assert via_2 < via_1
+    assert layout.path_distance(a, b) == pytest.approx(via_2)
+    assert layout.path_distance(b, a) == pytest.approx(via_2)
+    with pytest.raises(ValueError, match="is in no room"):
+        layout.path_distance((528.0, 256.0), a)  # inside a door
+
+
+def test_path_metric_limits_the_walk_to_the_goal():
+    """goal_distance_metric='path': the spawn limits measure the walk through the doors,
+    so under a small limit the goal is in the agent's room or just behind a door."""
+    from torchrl_sosf.envs.doom import DoomEnv
+
+    with pytest.raises(ValueError, match="goal_distance_metric must be one of"):
+        DoomEnv(seed=0, goal_distance_metric="manhattan")
+    env = DoomEnv(seed=3, goal_distance_metric="path", max_goal_distance=450.0)
+    try:
+        layout, crossed = env.layout, 0
+        for _ in range(40):
+            env.reset()
+            agent, goal = env.agent_start[:2], env.goal_position
+            # a straight-line limit of 450 would put some goals behind a wall, > 450 away
+            # (agent_start is the engine's position, within a unit of the drawn one)
+            assert 127.0 <= layout.path_distance(agent, goal) <= 451.0
+            crossed += layout.room_of(*agent) != layout.room_of(*goal)
+        assert crossed > 0  # the goal may be behind a door, if the agent is near it
+    finally:
+        env.close()
+
+
+def test_path_metric_needs_the_generated_layout(tmp_path):
+    from torchrl_sosf.envs.doom import DoomEnv, generate_four_rooms_wad
+
+    wad = generate_four_rooms_wad(tmp_path)
+    with pytest.raises(ValueError, match="needs the generated 'four_rooms' layout"):
+        DoomEnv(wad, seed=0, goal_distance_metric="path", spawn_regions=[(64, 64, 448, 448)])

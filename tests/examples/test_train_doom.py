@@ -118,19 +118,22 @@ def test_train_doom_resumes_in_chunks(tmp_path, train_doom):
 
 
 def test_train_doom_linear_model_choice(tmp_path, train_doom):
-    """preset=cpu model=doom_cpu_linear: the 3-layer encoder, no Lambda head."""
+    """preset=cpu model=doom_cpu_linear: the 3-layer encoder, no Lambda head; a linear
+    model explores with ez_greedy too (it needs no Lambda)."""
     out = tmp_path / "run"
     proc = train_doom(
         "preset=cpu",
         "model=doom_cpu_linear",
         *TINY,
-        "collector.init_random_frames=256",
+        "collector.init_random_frames=128",
+        "exploration.kind=ez_greedy",
         f"output_dir={out}",
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
     assert ckpt["config"]["model"]["beta"] == 0.0
+    assert ckpt["config"]["exploration"]["kind"] == "ez_greedy"
     assert "encoder.conv.4.weight" in ckpt["model"]  # third conv layer
     assert not any(k.startswith("lambda_head") for k in ckpt["model"])
 
@@ -227,11 +230,12 @@ def test_doom_dqn_control_runs(tmp_path):
         "buffer.size=512",
         "env.num_envs=2",
         "loss.n_steps=3",  # MultiStep on each batch
+        "exploration.kind=ez_greedy",  # held random actions, as an SF run with this kind
         tmp_path=tmp_path,
     )
     lines = out.strip().splitlines()
     settings = json.loads(lines[0].removeprefix("settings "))
-    assert settings["n_steps"] == 3
+    assert settings["n_steps"] == 3 and settings["exploration"] == "ez_greedy"
     assert settings["terminal_frame"] == "black" and settings["terminal_fraction"] == 0.125
     assert settings["curriculum"] == [192.0, 120000] and settings["net"] == "sf"
     assert settings["gamma"] == 0.95 and settings["double_dqn"] is True  # the preset's loss
@@ -293,5 +297,21 @@ def test_spawn_curriculum_config_and_builder(monkeypatch, tmp_path):
         assert 200.0 < mid < 1400.0 and env.base_env.games[1].max_goal_distance == mid
         assert builders.apply_spawn_curriculum(c, env, 1000) is None
         assert env.base_env.max_goal_distance is None
+    finally:
+        env.close()
+    # env.goal_distance_metric=path: the games measure the walk through the doors, and
+    # the curriculum grows to the longest such walk between two spawn-region corners
+    with pytest.raises(ConfigError, match="env.goal_distance_metric must be one of"):
+        validate(cfg(goal_distance_metric="manhattan"))
+    c.goal_distance_metric = "path"
+    env = builders.make_env(c, seed=0)
+    try:
+        game = env.base_env.games[0]
+        assert game.goal_distance_metric == "path"
+        corners = [(x, y) for r in game.spawn_regions for x in (r.x0, r.x1) for y in (r.y0, r.y1)]
+        full = max(game.layout.path_distance(a, b) for a in corners for b in corners)
+        assert full > 1380.0  # the straight line across the map is 1,312
+        mid = builders.apply_spawn_curriculum(c, env, 500)
+        assert mid == pytest.approx(200.0 + (full - 200.0) / 2)
     finally:
         env.close()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
@@ -157,6 +156,7 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
         goal_item=cfg.goal_item,
         goal_item_radius=float(cfg.goal_item_radius),
         min_goal_distance=float(cfg.min_goal_distance),
+        goal_distance_metric=cfg.goal_distance_metric,
         remove_map_pickups=cfg.remove_map_pickups,
         terminal_frame=cfg.terminal_frame,
     )
@@ -228,9 +228,11 @@ def apply_spawn_curriculum(cfg: EnvConfig, env: EnvBase | None, frames: int) -> 
     if cfg.name != "doom" or cfg.goal_distance_start is None or env is None:
         return None
     game = getattr(env, "base_env", env)  # inside a RestartingEnv (a new one after a restart)
-    regions = (game.games[0] if hasattr(game, "games") else game).spawn_regions
+    first = game.games[0] if hasattr(game, "games") else game
+    regions = first.spawn_regions
     corners = [(x, y) for r in regions for x in (r.x0, r.x1) for y in (r.y0, r.y1)]
-    full = max(math.dist(a, b) for a in corners for b in corners)
+    # in the env's metric (env.goal_distance_metric: a straight line or a walk through doors)
+    full = max(first.goal_distance(a, b) for a in corners for b in corners)
     limit = spawn_curriculum_limit(cfg, frames, full)
     game.set_max_goal_distance(limit)
     return limit
@@ -465,7 +467,9 @@ def make_exploration(cfg: TrainConfig, model: SFValueOperator, *, frames: int | 
     """``(policy, module)``: the actor (:func:`make_actor`: the operator, or a
     ``GPIPolicy`` in a multi-task transfer) followed by the ``exploration.kind`` module.
 
-    ``egreedy``: TorchRL's ``EGreedyModule``; ``lambda_<noise>``:
+    ``egreedy``: TorchRL's ``EGreedyModule``; ``ez_greedy``:
+    :class:`~torchrl_sosf.modules.EzGreedyModule` (random actions held for a
+    zeta-distributed number of steps); ``lambda_<noise>``:
     :class:`~torchrl_sosf.modules.LambdaNoiseExploration`; ``variance_bonus``:
     :class:`~torchrl_sosf.modules.VarianceBonusExploration`. All anneal over
     ``exploration.annealing_frames`` (or ``frames``).
@@ -480,6 +484,11 @@ def make_exploration(cfg: TrainConfig, model: SFValueOperator, *, frames: int | 
         >>> cfg.exploration.kind = "lambda_gaussian"
         >>> type(make_exploration(cfg, model)[1]).__name__
         'LambdaNoiseExploration'
+        >>> cfg.exploration.kind = "ez_greedy"
+        >>> explore = make_exploration(cfg, model)[1]
+        >>> type(explore).__name__, explore.mu, explore.max_duration
+        ('EzGreedyModule', 2.0, 100)
+        >>> cfg.exploration.kind = "lambda_gaussian"
         >>> cfg.model.beta = 0.0  # a linear SF model has no Lambda to perturb
         >>> make_exploration(cfg, make_model(cfg, env))
         Traceback (most recent call last):
@@ -489,7 +498,7 @@ def make_exploration(cfg: TrainConfig, model: SFValueOperator, *, frames: int | 
     """
     e = cfg.exploration
     actor = make_actor(cfg, model)
-    if e.kind != "egreedy":
+    if e.kind not in ("egreedy", "ez_greedy"):
         from torchrl_sosf.modules import LambdaNoiseExploration, VarianceBonusExploration
 
         if model.beta == 0:
@@ -515,12 +524,19 @@ def make_exploration(cfg: TrainConfig, model: SFValueOperator, *, frames: int | 
                 annealing_num_steps=steps,
             )
         return TensorDictSequential(actor, explore), explore
-    explore = EGreedyModule(
-        actor.action_spec,
+    schedule = dict(
         eps_init=float(e.eps_init),
         eps_end=float(e.eps_end),
         annealing_num_steps=int(e.annealing_frames if frames is None else frames),
     )
+    if e.kind == "ez_greedy":
+        from torchrl_sosf.modules import EzGreedyModule
+
+        explore = EzGreedyModule(
+            actor.action_spec, **schedule, mu=float(e.ez_mu), max_duration=int(e.ez_max_duration)
+        )
+    else:
+        explore = EGreedyModule(actor.action_spec, **schedule)
     return TensorDictSequential(actor, explore), explore
 
 

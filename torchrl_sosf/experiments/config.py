@@ -71,6 +71,7 @@ __all__ = [
 ENV_NAMES: tuple[str, ...] = ("axes", "reacher", "doom")
 EXPLORATION_KINDS: tuple[str, ...] = (
     "egreedy",  # TorchRL's EGreedyModule
+    "ez_greedy",  # EzGreedyModule: random actions held for a zeta-distributed time
     *(f"lambda_{noise}" for noise in LAMBDA_NOISES),  # LambdaNoiseExploration(noise=...)
     "variance_bonus",  # VarianceBonusExploration
 )
@@ -361,6 +362,13 @@ class EnvConfig:
         low=0,
         only_env="doom",
     )
+    goal_distance_metric: str = setting(
+        "euclidean",
+        "Doom: what the goal's spawn distances measure: euclidean (a straight line, through "
+        "walls) or path (walking through the doors; four_rooms only)",
+        choices=("euclidean", "path"),
+        only_env="doom",
+    )
     min_goal_distance: float = setting(
         128.0, "Doom: least agent-goal distance at spawn (map units)", low=0, only_env="doom"
     )
@@ -634,8 +642,9 @@ class ExplorationConfig:
 
     kind: str = setting(
         "egreedy",
-        "egreedy, lambda_* (LambdaNoiseExploration, Section 4.6) or variance_bonus "
-        "(VarianceBonusExploration, docs/exploration.md)",
+        "egreedy, ez_greedy (EzGreedyModule: temporally-extended epsilon-greedy), lambda_* "
+        "(LambdaNoiseExploration, Section 4.6) or variance_bonus (VarianceBonusExploration, "
+        "docs/exploration.md)",
         choices=EXPLORATION_KINDS,
     )
     eps_init: float = setting(1.0, "epsilon at the start", low=0, high=1)
@@ -651,6 +660,10 @@ class ExplorationConfig:
     alpha_end: float = setting(0.1, "lambda_*: the noise scale at the end", low=0)
     kappa_init: float = setting(1.0, "variance_bonus: weight of the reward-std bonus", low=0)
     kappa_end: float = setting(0.0, "variance_bonus: the weight at the end", low=0)
+    ez_mu: float = setting(
+        2.0, "ez_greedy: exponent of the zeta law of the hold durations (larger: shorter)", low=0
+    )
+    ez_max_duration: int = setting(100, "ez_greedy: the longest hold of a random action", low=1)
 
 
 @dataclass

@@ -12,6 +12,7 @@ from torchrl_sosf.modules.exploration import (
     VarianceBonusExploration,
     occupancy_covariance,
 )
+from torchrl_sosf.modules.ez_greedy import EzGreedyModule
 from torchrl_sosf.modules.gpi import GPIPolicy
 from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.models import (
@@ -59,4 +60,5 @@ __all__ = [
     "LambdaNoiseExploration",
     "VarianceBonusExploration",
     "occupancy_covariance",
+    "EzGreedyModule",
 ]

@@ -533,21 +533,22 @@ class SecondOrderSFLoss(LossModule):
 
     def _read_n_step(self, tensordict: TensorDictBase) -> _NStep:
         shape = tensordict.shape
-        for name in (*self.value_operator.observation_keys, *_N_STEP_ENTRIES):
-            if self._n_step_key(name) not in tensordict.keys(True):
+
+        def get(name):
+            value = tensordict.get(self._n_step_key(name), None)
+            if value is None:
                 raise KeyError(
                     f"{type(self).__name__}(q_n_step=True): the batch has no "
                     f"{self._n_step_key(name)}; add torchrl_sosf.data.NStepReturns(n_steps, "
                     f"gamma={self.gamma}) as the collector's postproc"
                 )
-        get = lambda name: tensordict.get(self._n_step_key(name)).reshape(shape)  # noqa: E731
-        reward = get("reward")
-        continuing = (~get("terminated").bool()).to(reward.dtype)
-        return _NStep(
-            obs=[tensordict.get(self._n_step_key(k)) for k in self.value_operator.observation_keys],
-            reward=reward,
-            discount=self.gamma ** get("steps").to(reward.dtype) * continuing,
-        )
+            return value
+
+        obs = [get(k) for k in self.value_operator.observation_keys]
+        reward = get("reward").reshape(shape)
+        continuing = (~get("terminated").reshape(shape).bool()).to(reward.dtype)
+        steps = get("steps").reshape(shape).to(reward.dtype)
+        return _NStep(obs=obs, reward=reward, discount=self.gamma**steps * continuing)
 
     def _online_features(self, batch: _Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """Online ``phi(s)`` and ``phi(s')``, in one encoder call."""

@@ -46,6 +46,7 @@ ACTIONS = ("forward", "turn_left", "turn_right", "use")
 """The four discrete actions, in the order of the one-hot action vector."""
 
 SCENARIOS = ("four_rooms",)
+GOAL_DISTANCE_METRICS = ("euclidean", "path")
 """Built-in scenarios; any path to a ``.wad`` file is accepted too."""
 
 GOALS = ("exit", "item", "variable:NAME", "item_count", "('game_variable', NAME)")
@@ -182,6 +183,11 @@ class DoomEnv(EnvBase):
         max_goal_distance (float, optional): largest distance between them (a spawn
             curriculum starts small and grows it, see :meth:`set_max_goal_distance`);
             ``None``: no limit, the paper's spawns. Default ``None``.
+        goal_distance_metric (str): what the two limits measure: ``"euclidean"``
+            (default, a straight line through walls) or ``"path"`` (the walking distance
+            through the doors, :meth:`FourRoomsLayout.path_distance`; ``"four_rooms"``
+            only). With ``"path"`` a small limit puts the goal in the next room only when
+            the agent spawns near the door between them.
         remove_map_pickups (bool): with ``goal_spawn="random"``, play a copy of the
             map without its own pickups (every ``Inventory`` thing: ammo, health,
             armour, keys, weapons), so that only the summoned item can be the goal.
@@ -239,6 +245,7 @@ class DoomEnv(EnvBase):
         goal_item_radius: float = 20.0,
         min_goal_distance: float = 128.0,
         max_goal_distance: float | None = None,
+        goal_distance_metric: str = "euclidean",
         remove_map_pickups: bool = False,
         terminal_frame: str = "last",
         layout: FourRoomsLayout | None = None,
@@ -270,6 +277,17 @@ class DoomEnv(EnvBase):
         self._init_goal_item(goal_item, goal_item_radius, min_goal_distance)
         self.max_goal_distance: float | None = None
         self.set_max_goal_distance(max_goal_distance)
+        if goal_distance_metric not in GOAL_DISTANCE_METRICS:
+            raise ValueError(
+                f"goal_distance_metric must be one of {GOAL_DISTANCE_METRICS}; got "
+                f"{goal_distance_metric!r}"
+            )
+        if goal_distance_metric == "path" and self.layout is None:
+            raise ValueError(
+                "goal_distance_metric='path' needs the generated 'four_rooms' layout (its "
+                "doors); use 'euclidean' for a custom WAD"
+            )
+        self.goal_distance_metric = goal_distance_metric
         if terminal_frame not in TERMINAL_FRAMES:
             raise ValueError(
                 f"terminal_frame must be one of {TERMINAL_FRAMES}; got {terminal_frame!r}"
@@ -656,6 +674,19 @@ class DoomEnv(EnvBase):
         y = float(self._rng.uniform(region.y0, region.y1))
         return x, y
 
+    def goal_distance(self, a: tuple[float, float], b: tuple[float, float]) -> float:
+        """The distance the goal's spawn limits measure (``goal_distance_metric``).
+
+        Examples:
+            >>> env = DoomEnv(seed=0, goal_distance_metric="path")
+            >>> env.goal_distance((428, 100), (628, 100)) > 200  # around the wall
+            True
+            >>> env.close()
+        """
+        if self.goal_distance_metric == "path":
+            return self.layout.path_distance(a, b)
+        return math.dist(a, b)
+
     def _draw_spawns(self):
         """Agent ``(x, y, angle)`` and goal ``(x, y)`` of the next episode (or ``None``)."""
         agent = goal = None
@@ -668,7 +699,7 @@ class DoomEnv(EnvBase):
                 goal = self._sample_point()
                 if agent is None:
                     break
-                d = math.dist(goal, agent[:2])
+                d = self.goal_distance(goal, agent[:2])
                 if d >= self.min_goal_distance and (far is None or d <= far):
                     break
             else:

@@ -19,6 +19,7 @@ room 1 south-east, room 2 north-west and room 3 north-east.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import struct
 import tempfile
@@ -176,6 +177,55 @@ class FourRoomsLayout:
             if room.rect.contains(x, y):
                 return room.index
         return None
+
+    def path_distance(self, a: tuple[float, float], b: tuple[float, float]) -> float:
+        """Walking distance from ``a`` to ``b``: straight within a room, else through
+        the centres of the doors on the shortest route (Dijkstra over the doors).
+
+        A spawn curriculum on this distance puts the goal behind a door only when the
+        agent spawns near that door; the straight-line distance ignores the walls.
+
+        Examples:
+            >>> layout = four_rooms_layout()
+            >>> layout.path_distance((100, 100), (400, 500))  # one room: a straight line
+            500.0
+            >>> layout.path_distance((428, 256), (628, 256))  # through the door at (528, 256)
+            200.0
+            >>> round(layout.path_distance((428, 100), (628, 100)), 1)  # not 200 through the wall
+            370.6
+            >>> round(layout.path_distance((256, 256), (800, 800)), 1)  # two doors
+            928.7
+            >>> layout.path_distance((528, 600), (100, 100))
+            Traceback (most recent call last):
+            ...
+            ValueError: path_distance: (528, 600) is in no room (a wall or a door)
+        """
+        rooms = []
+        for point in (a, b):
+            room = self.room_of(*point)
+            if room is None:
+                raise ValueError(f"path_distance: {tuple(point)} is in no room (a wall or a door)")
+            rooms.append(room)
+        if rooms[0] == rooms[1]:
+            return math.dist(a, b)
+        # Dijkstra from a over the door centres; a door joins its two rooms
+        centres = [door.rect.center for door in self.doors]
+        best = {
+            i: math.dist(a, centres[i]) for i, d in enumerate(self.doors) if rooms[0] in d.rooms
+        }
+        done: set[int] = set()
+        result = math.inf
+        while len(done) < len(best):
+            i = min((k for k in best if k not in done), key=best.__getitem__)
+            done.add(i)
+            if rooms[1] in self.doors[i].rooms:
+                result = min(result, best[i] + math.dist(centres[i], b))
+            for j, other in enumerate(self.doors):
+                if j != i and set(other.rooms) & set(self.doors[i].rooms):
+                    step = best[i] + math.dist(centres[i], centres[j])
+                    if step < best.get(j, math.inf):
+                        best[j] = step
+        return result
 
 
 def four_rooms_layout(
