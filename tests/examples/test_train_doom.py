@@ -191,6 +191,23 @@ def _run_bench(name: str, *args: str, tmp_path: Path) -> str:
 
 
 @pytest.mark.slow
+def test_doom_random_exploration_runs(tmp_path):
+    """The random-exploration diagnostic: one step never leaves the spawn room (the spawn
+    regions keep 64 units from the walls); the path-metric spawns run too."""
+    out = _run_bench(
+        "doom_random_exploration.py",
+        *("--episodes", "3", "--steps", "1", "--mu", "2", "--metric", "path", "--limit", "300"),
+        tmp_path=tmp_path,
+    )
+    assert "3 episodes of 1 steps, metric path, limit 300.0" in out
+    rows = [line for line in out.splitlines() if line.startswith("| uniform") or "ez mu=2" in line]
+    assert len(rows) == 2
+    for row in rows:
+        reached, left, rooms = (cell.strip() for cell in row.split("|")[2:5])
+        assert (left, rooms) == ("0%", "1.00") and reached in ("0%", "33%", "67%", "100%")
+
+
+@pytest.mark.slow
 def test_bench_doom_env_runs(tmp_path):
     out = _run_bench("bench_doom_env.py", "--steps", "30", "--repeats", "1", tmp_path=tmp_path)
     assert "| make_doom_env(fast=True, pixels_dtype=torch.uint8) |" in out

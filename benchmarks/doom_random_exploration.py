@@ -1,0 +1,101 @@
+"""How far does random exploration get on the four-room Doom task? Rooms visited per episode.
+
+Plays ``--episodes`` episodes of ``--steps`` agent steps of the full task (random agent and
+goal spawns, no curriculum, action repeat 5) with policies that ignore the screen:
+
+* ``uniform``: a uniform random action at every step (epsilon-greedy at epsilon 1);
+* ``ez mu=M``: :class:`~torchrl_sosf.modules.EzGreedyModule` at epsilon 1, a random
+  action held for ``n ~ zeta(M)`` steps (``--mu``, one row each).
+
+and prints, per policy, the share of episodes that reached the goal, that left the room
+the agent spawned in, and the mean number of rooms visited (positions from the env's
+``"position"`` entry, rooms from :meth:`FourRoomsLayout.room_of`). With ``--metric path
+--limit D`` the goal spawns within ``D`` units of walk (the curriculum's spawns).
+
+    python benchmarks/doom_random_exploration.py --episodes 30
+    python benchmarks/doom_random_exploration.py --episodes 30 --metric path --limit 450
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import OneHot
+from torchrl.modules import EGreedyModule
+
+from torchrl_sosf.envs.doom import DoomEnv
+from torchrl_sosf.modules import EzGreedyModule
+
+
+def play(env: DoomEnv, explore, episodes: int, steps: int) -> dict[str, float]:
+    """Episodes of ``explore`` at epsilon 1; goal reached, start room left, rooms visited."""
+    layout = env.layout
+    greedy = torch.nn.functional.one_hot(torch.tensor([0]), 4)  # replaced at epsilon 1
+    reached = left = rooms_total = 0
+    for _ in range(episodes):
+        td = env.reset()
+        start = layout.room_of(*td["position"][:2].tolist())
+        rooms = {start}
+        for _ in range(steps):
+            td["action"] = explore(TensorDict(action=greedy.clone(), batch_size=[1]))["action"][0]
+            nxt = env.step(td)["next"]
+            rooms.add(layout.room_of(*nxt["position"][:2].tolist()))
+            if nxt["done"].item():
+                reached += bool(nxt["terminated"].item())
+                break
+            td = nxt
+        rooms.discard(None)  # steps inside a door sector
+        left += len(rooms) > 1
+        rooms_total += len(rooms)
+    return {
+        "goal_reached": reached / episodes,
+        "left_start_room": left / episodes,
+        "mean_rooms": rooms_total / episodes,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=30)
+    parser.add_argument("--steps", type=int, default=300, help="agent steps per episode")
+    parser.add_argument("--mu", type=float, nargs="*", default=[2.0, 1.5])
+    parser.add_argument("--metric", choices=("euclidean", "path"), default="euclidean")
+    parser.add_argument("--limit", type=float, default=None, help="max goal distance")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    env = DoomEnv(
+        seed=args.seed,
+        terminal_frame="black",
+        goal_distance_metric=args.metric,
+        max_goal_distance=args.limit,
+    )
+    policies = [("uniform", EGreedyModule(OneHot(4), eps_init=1.0, eps_end=1.0))]
+    for mu in args.mu:
+        policies.append(
+            (f"ez mu={mu:g}", EzGreedyModule(OneHot(4), eps_init=1.0, eps_end=1.0, mu=mu))
+        )
+    print(
+        f"{args.episodes} episodes of {args.steps} steps, metric {args.metric}, limit {args.limit}"
+    )
+    print("| policy | goal reached | left the start room | rooms visited (mean) | wall |")
+    print("|---|---:|---:|---:|---:|")
+    try:
+        for name, explore in policies:
+            torch.manual_seed(args.seed)
+            t0 = time.perf_counter()
+            r = play(env, explore, args.episodes, args.steps)
+            print(
+                f"| {name} | {r['goal_reached']:.0%} | {r['left_start_room']:.0%} | "
+                f"{r['mean_rooms']:.2f} | {time.perf_counter() - t0:.0f} s |",
+                flush=True,
+            )
+    finally:
+        env.close()
+
+
+if __name__ == "__main__":
+    main()
