@@ -80,13 +80,16 @@ class EzGreedyModule(EGreedyModule):
         >>> from torchrl.data import OneHot
         >>> torch.manual_seed(0)  # doctest: +ELLIPSIS
         <torch._C.Generator object at ...>
-        >>> explore = EzGreedyModule(OneHot(4), eps_init=1.0, eps_end=1.0, mu=0.0, max_duration=3)
-        >>> greedy = torch.tensor([[1, 0, 0, 0]] * 2)
-        >>> actions = [explore(TensorDict(action=greedy.clone(), batch_size=[2]))["action"]
-        ...            for _ in range(6)]
-        >>> held = explore.remaining  # steps each env still repeats its random action
-        >>> held.shape, bool((held >= 0).all() and (held <= 2).all())
-        (torch.Size([2]), True)
+        >>> explore = EzGreedyModule(OneHot(4), eps_init=1.0, eps_end=1.0, mu=0.0, max_duration=4)
+        >>> greedy = TensorDict(action=torch.tensor([[1, 0, 0, 0]]), batch_size=[1])
+        >>> actions, left = [], []
+        >>> for _ in range(10):  # eps = 1: random actions only, each held 1-4 steps
+        ...     actions.append(explore(greedy.clone())["action"].argmax(-1).item())
+        ...     left.append(explore.remaining.item())  # steps the hold still has to run
+        >>> actions
+        [3, 3, 0, 0, 2, 0, 1, 1, 1, 1]
+        >>> left
+        [1, 0, 1, 0, 0, 0, 0, 2, 1, 0]
         >>> EzGreedyModule(OneHot(4), max_duration=0)
         Traceback (most recent call last):
         ...

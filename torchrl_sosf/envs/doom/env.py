@@ -46,8 +46,10 @@ ACTIONS = ("forward", "turn_left", "turn_right", "use")
 """The four discrete actions, in the order of the one-hot action vector."""
 
 SCENARIOS = ("four_rooms",)
-GOAL_DISTANCE_METRICS = ("euclidean", "path")
 """Built-in scenarios; any path to a ``.wad`` file is accepted too."""
+
+GOAL_DISTANCE_METRICS = ("euclidean", "path")
+"""What ``min_goal_distance`` / ``max_goal_distance`` measure (see :class:`DoomEnv`)."""
 
 GOALS = ("exit", "item", "variable:NAME", "item_count", "('game_variable', NAME)")
 """Allowed goal rules (see :class:`DoomEnv`); ``"item"`` = ``"item_count"``,
