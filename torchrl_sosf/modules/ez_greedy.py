@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, expand_as_right
 from torchrl.data import Composite, TensorSpec
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import EGreedyModule
@@ -162,17 +162,11 @@ class EzGreedyModule(EGreedyModule):
             if spec.shape != action.shape:
                 spec = spec.expand(action.shape)
             fresh = spec.rand().to(action.device)
-            mask = _as_right(start, action)
-            self.held = torch.where(mask, fresh, self.held)
+            self.held = torch.where(expand_as_right(start, action), fresh, self.held)
             durations = self._sample_durations(int(start.sum()), device)
             self.remaining = self.remaining.masked_scatter(start, durations)
         random = holding | start
-        action = torch.where(_as_right(random, action), self.held, action)
+        action = torch.where(expand_as_right(random, action), self.held, action)
         self.remaining = torch.where(random, self.remaining - 1, self.remaining)
         action_td.set(key, action)
         return tensordict
-
-
-def _as_right(mask: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-    """``mask`` of shape ``batch`` viewed as ``batch + (1,) * extra`` to broadcast on ``like``."""
-    return mask.reshape(mask.shape + (1,) * (like.dim() - mask.dim())).to(like.device)
