@@ -191,6 +191,7 @@ def main(argv=None) -> list[dict]:
         "terminal_frame": cfg.env.terminal_frame,
         "curriculum": [cfg.env.goal_distance_start, cfg.env.goal_distance_frames],
         "goal_distance_metric": cfg.env.goal_distance_metric,
+        "door_mode": cfg.env.door_mode,
         "num_envs": cfg.env.num_envs,
         "net": args.net,
         "eval_spawn": args.eval_spawn,

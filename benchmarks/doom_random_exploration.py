@@ -10,10 +10,12 @@ goal spawns, no curriculum, action repeat 5) with policies that ignore the scree
 and prints, per policy, the share of episodes that reached the goal, that left the room
 the agent spawned in, and the mean number of rooms visited (positions from the env's
 ``"position"`` entry, rooms from :meth:`FourRoomsLayout.room_of`). With ``--metric path
---limit D`` the goal spawns within ``D`` units of walk (the curriculum's spawns).
+--limit D`` the goal spawns within ``D`` units of walk (the curriculum's spawns); with
+``--door-mode none`` the rooms are joined by open doorways (a control for the doors).
 
     python benchmarks/doom_random_exploration.py --episodes 30
     python benchmarks/doom_random_exploration.py --episodes 30 --metric path --limit 450
+    python benchmarks/doom_random_exploration.py --episodes 30 --door-mode none
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from tensordict import TensorDict
 from torchrl.data import OneHot
 from torchrl.modules import EGreedyModule
 
-from torchrl_sosf.envs.doom import DoomEnv
+from torchrl_sosf.envs.doom import DOOR_MODES, DoomEnv, four_rooms_layout
 from torchrl_sosf.modules import EzGreedyModule
 
 
@@ -64,6 +66,7 @@ def main() -> None:
     parser.add_argument("--mu", type=float, nargs="*", default=[2.0, 1.5])
     parser.add_argument("--metric", choices=("euclidean", "path"), default="euclidean")
     parser.add_argument("--limit", type=float, default=None, help="max goal distance")
+    parser.add_argument("--door-mode", choices=DOOR_MODES, default="raise")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
@@ -72,6 +75,7 @@ def main() -> None:
         terminal_frame="black",
         goal_distance_metric=args.metric,
         max_goal_distance=args.limit,
+        layout=four_rooms_layout(door_mode=args.door_mode),
     )
     policies = [("uniform", EGreedyModule(OneHot(4), eps_init=1.0, eps_end=1.0))]
     for mu in args.mu:
@@ -79,7 +83,8 @@ def main() -> None:
             (f"ez mu={mu:g}", EzGreedyModule(OneHot(4), eps_init=1.0, eps_end=1.0, mu=mu))
         )
     print(
-        f"{args.episodes} episodes of {args.steps} steps, metric {args.metric}, limit {args.limit}"
+        f"{args.episodes} episodes of {args.steps} steps, metric {args.metric}, limit "
+        f"{args.limit}, doors {args.door_mode}"
     )
     print("| policy | goal reached | left the start room | rooms visited (mean) | wall |")
     print("|---|---:|---:|---:|---:|")

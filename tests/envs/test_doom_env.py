@@ -143,7 +143,7 @@ def test_spawn_regions_inside_rooms():
                 and door.rect.y0 < region.y1
                 and region.y0 < door.rect.y1
             )
-    with pytest.raises(ValueError, match="door_mode"):
+    with pytest.raises(ValueError, match="door_mode must be one of 'raise', 'open', 'none'"):
         four_rooms_layout(door_mode="slide")
     with pytest.raises(ValueError, match="spawn_margin"):
         four_rooms_layout(spawn_margin=10)
@@ -195,6 +195,25 @@ def test_door_opens_both_ways():
         for _ in range(12):
             td = _act(env, td, FORWARD)
         assert layout.room_of(*_pos(env)) == 0, _pos(env)
+    finally:
+        env.close()
+
+
+def test_doorway_needs_no_use():
+    """door_mode='none': open doorways, no door line to use; walking east from the map's
+    start crosses into room 1 without USE (the paper's closed door stops it, above)."""
+    layout = four_rooms_layout(door_mode="none")
+    m = _parse_udmf(build_textmap(layout))
+    assert not [ln for ln in m["linedef"] if "special" in ln or "playeruse" in ln]
+    door_sectors = m["sector"][len(layout.rooms) :]
+    assert [s["heightceiling"] for s in door_sectors] == [str(layout.ceiling)] * 4
+    env = DoomEnv(agent_spawn="map", goal_spawn="map", layout=layout, seed=0)
+    try:
+        td = env.reset()
+        assert layout.room_of(*_pos(env)) == 0
+        for _ in range(12):
+            td = _act(env, td, FORWARD)
+        assert layout.room_of(*_pos(env)) == 1, _pos(env)
     finally:
         env.close()
 

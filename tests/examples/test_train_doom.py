@@ -171,6 +171,27 @@ def test_builder_passes_the_terminal_frame(monkeypatch, tmp_path):
         env.close()
 
 
+def test_builder_passes_the_door_mode(monkeypatch, tmp_path):
+    """env.door_mode reaches every game's layout (default: the paper's closing doors);
+    another map than the generated one refuses it by name."""
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig, validate
+
+    monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
+    assert EnvConfig().door_mode == "raise"
+    env = builders.make_env(EnvConfig(name="doom", num_envs=2, door_mode="none"), seed=3)
+    try:
+        assert [g.layout.door_mode for g in env.base_env.games] == ["none", "none"]
+    finally:
+        env.close()
+    cfg = TrainConfig(env=EnvConfig(name="doom", door_mode="none", scenario="my_map.wad"))
+    with pytest.raises(ConfigError, match="env.door_mode must be 'raise' unless env.scenario"):
+        validate(cfg)
+    cfg = TrainConfig(env=EnvConfig(name="doom", door_mode="slide"))
+    with pytest.raises(ConfigError, match="env.door_mode must be one of"):
+        validate(cfg)
+
+
 def _run_bench(name: str, *args: str, tmp_path: Path) -> str:
     env = dict(
         os.environ,
@@ -193,13 +214,14 @@ def _run_bench(name: str, *args: str, tmp_path: Path) -> str:
 @pytest.mark.slow
 def test_doom_random_exploration_runs(tmp_path):
     """The random-exploration diagnostic: one step never leaves the spawn room (the spawn
-    regions keep 64 units from the walls); the path-metric spawns run too."""
+    regions keep 64 units from the walls); the path-metric spawns and doorways run too."""
     out = _run_bench(
         "doom_random_exploration.py",
         *("--episodes", "3", "--steps", "1", "--mu", "2", "--metric", "path", "--limit", "300"),
+        *("--door-mode", "none"),
         tmp_path=tmp_path,
     )
-    assert "3 episodes of 1 steps, metric path, limit 300.0" in out
+    assert "3 episodes of 1 steps, metric path, limit 300.0, doors none" in out
     rows = [line for line in out.splitlines() if line.startswith("| uniform") or "ez mu=2" in line]
     assert len(rows) == 2
     for row in rows:

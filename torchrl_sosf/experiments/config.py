@@ -369,6 +369,13 @@ class EnvConfig:
         choices=("euclidean", "path"),
         only_env="doom",
     )
+    door_mode: str = setting(
+        "raise",
+        "Doom four_rooms: raise (the paper's doors: USE opens one, it closes again), open "
+        "(stays open once used) or none (open doorways: a control, not the paper's task)",
+        choices=("raise", "open", "none"),
+        only_env="doom",
+    )
     min_goal_distance: float = setting(
         128.0, "Doom: least agent-goal distance at spawn (map units)", low=0, only_env="doom"
     )
@@ -957,6 +964,8 @@ def validate(cfg: Any) -> None:
             "collector.frames_per_batch",
             f"a multiple of env.num_envs ({_get(cfg, 'env.num_envs')})",
         )
+    if _get(cfg, "env.door_mode") != "raise" and _get(cfg, "env.scenario") != "four_rooms":
+        fail("env.door_mode", "'raise' unless env.scenario is 'four_rooms' (the generated map)")
     backend = _get(cfg, "collector.backend")
     workers = _get(cfg, "collector.num_workers")
     if _get(cfg, "env.goal_distance_start") is None:

@@ -18,6 +18,7 @@ goal_spawn: null  # random (summon goal_item) | map | null (random for four_room
 spawn_regions: null  # [[x0, y0, x1, y1], ...] in map units, for random spawns in a .wad
 goal_item: SOSFGoal  # actor class summoned by goal_spawn=random (e.g. Clip, Medikit)
 goal_item_radius: 20.0  # its Radius (summon places it 2 * radius + 16 ahead of the player)
+door_mode: raise  # four_rooms: raise (the paper's: USE opens, it closes) | open | none (doorways; a control)
 min_goal_distance: 128.0
 remove_map_pickups: false  # goal_spawn=random: play the map without its own pickups
 terminal_frame: last  # last (the frame before the goal, as the engine leaves it) | black (all zeros)

@@ -20,6 +20,7 @@ from torchrl_sosf.envs.doom.batched import DoomBatchEnv
 from torchrl_sosf.envs.doom.env import ACTIONS, DoomEnv
 from torchrl_sosf.envs.doom.factory import make_doom_env
 from torchrl_sosf.envs.doom.scenario import (
+    DOOR_MODES,
     GOAL_CLASS,
     Door,
     FourRoomsLayout,
@@ -42,6 +43,7 @@ __all__ = [
     "make_doom_env",
     "TorchResize",
     "GOAL_CLASS",
+    "DOOR_MODES",
     "Door",
     "FourRoomsLayout",
     "Rect",

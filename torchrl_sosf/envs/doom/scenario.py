@@ -25,6 +25,7 @@ import struct
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from torchrl_sosf._validation import check_int
 
@@ -35,6 +36,7 @@ __all__ = [
     "Door",
     "FourRoomsLayout",
     "four_rooms_layout",
+    "DOOR_MODES",
     "build_textmap",
     "build_decorate",
     "build_wad_bytes",
@@ -59,6 +61,8 @@ _DOOR_FLAT = "FLAT23"
 # Linedef specials (Hexen/ZDoom numbering).
 _DOOR_RAISE = 12  # Door_Raise(tag, speed, delay, lighttag): opens, waits, closes.
 _DOOR_OPEN = 11  # Door_Open(tag, speed, lighttag): opens and stays open.
+DOOR_MODES = ("raise", "open", "none")
+"""``four_rooms_layout(door_mode=...)``: a closing door, a door that stays open, no door."""
 
 
 @dataclass(frozen=True)
@@ -248,7 +252,9 @@ def four_rooms_layout(
         spawn_margin: distance between a spawn region and the room walls.
         ceiling: ceiling height of the rooms.
         door_mode: ``"raise"`` (``Door_Raise``: the door closes again after
-            ``door_delay`` tics) or ``"open"`` (``Door_Open``: stays open).
+            ``door_delay`` tics), ``"open"`` (``Door_Open``: stays open once used) or
+            ``"none"`` (no door: an open doorway, a control for the doors' part in the
+            task's difficulty; the paper's doors have to be opened).
         door_speed: door speed in 1/8 map units per tic.
         door_delay: tics a raised door waits before closing (``"raise"`` only).
         light: sector light level (0-255).
@@ -262,15 +268,16 @@ def four_rooms_layout(
         >>> four_rooms_layout(door_mode="slide")
         Traceback (most recent call last):
         ...
-        ValueError: door_mode must be one of 'raise', 'open'; got 'slide'
+        ValueError: door_mode must be one of 'raise', 'open', 'none'; got 'slide'
     """
     check_int("room_size", room_size, 256, 4096)
     check_int("wall", wall, 8, 256)
     check_int("door_width", door_width, 64, room_size - 64)
     check_int("spawn_margin", spawn_margin, 56, room_size // 2 - 8)
     check_int("ceiling", ceiling, 64, 1024)
-    if door_mode not in ("raise", "open"):
-        raise ValueError(f"door_mode must be one of 'raise', 'open'; got {door_mode!r}")
+    if door_mode not in DOOR_MODES:
+        allowed = ", ".join(repr(m) for m in DOOR_MODES)
+        raise ValueError(f"door_mode must be one of {allowed}; got {door_mode!r}")
     check_int("door_speed", door_speed, 1, 255)
     check_int("door_delay", door_delay, 0, 65535)
     check_int("light", light, 0, 255)
@@ -449,16 +456,18 @@ def build_textmap(layout: FourRoomsLayout) -> str:
         )
         for room in layout.rooms
     ]
+    doorway = layout.door_mode == "none"
     door_sectors = [
         m.sector(
             heightfloor=0,
-            heightceiling=0,  # closed
+            heightceiling=layout.ceiling if doorway else 0,  # a doorway, or a closed door
             texturefloor=_DOOR_FLAT,
             textureceiling=_DOOR_FLAT,
             lightlevel=layout.light,
         )
         for _ in layout.doors
     ]
+    special: dict[str, Any] = {}  # "none": a plain two-sided line, nothing to use
     if layout.door_mode == "raise":
         special = {
             "special": _DOOR_RAISE,
@@ -466,9 +475,10 @@ def build_textmap(layout: FourRoomsLayout) -> str:
             "arg1": layout.door_speed,
             "arg2": layout.door_delay,
         }
-    else:
+    elif layout.door_mode == "open":
         special = {"special": _DOOR_OPEN, "arg0": 0, "arg1": layout.door_speed}
-    special.update(playeruse=True, repeatspecial=True)
+    if special:
+        special.update(playeruse=True, repeatspecial=True)
 
     for room in layout.rooms:
         sec = room_sectors[room.index]
