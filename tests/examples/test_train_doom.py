@@ -174,11 +174,19 @@ def test_builder_passes_the_terminal_frame(monkeypatch, tmp_path):
 def test_builder_passes_the_door_mode(monkeypatch, tmp_path):
     """env.door_mode reaches every game's layout (default: the paper's closing doors);
     another map than the generated one refuses it by name."""
+    from torchrl_sosf.envs.doom import DOOR_MODES
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig, validate
+    from torchrl_sosf.experiments.config import (
+        ConfigError,
+        EnvConfig,
+        TrainConfig,
+        _settings,
+        validate,
+    )
 
     monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
     assert EnvConfig().door_mode == "raise"
+    assert _settings(TrainConfig)["env.door_mode"].choices == DOOR_MODES  # one list of modes
     env = builders.make_env(EnvConfig(name="doom", num_envs=2, door_mode="none"), seed=3)
     try:
         assert [g.layout.door_mode for g in env.base_env.games] == ["none", "none"]
