@@ -29,6 +29,7 @@ from torchrl.data import OneHot
 from torchrl.modules import EGreedyModule
 
 from torchrl_sosf.envs.doom import DOOR_MODES, DoomEnv, four_rooms_layout
+from torchrl_sosf.envs.options import GOAL_DISTANCE_METRICS
 from torchrl_sosf.modules import EzGreedyModule
 
 
@@ -64,7 +65,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--steps", type=int, default=300, help="agent steps per episode")
     parser.add_argument("--mu", type=float, nargs="*", default=[2.0, 1.5])
-    parser.add_argument("--metric", choices=("euclidean", "path"), default="euclidean")
+    parser.add_argument("--metric", choices=GOAL_DISTANCE_METRICS, default="euclidean")
     parser.add_argument("--limit", type=float, default=None, help="max goal distance")
     parser.add_argument("--door-mode", choices=DOOR_MODES, default="raise")
     parser.add_argument("--seed", type=int, default=0)

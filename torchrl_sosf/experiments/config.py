@@ -34,7 +34,7 @@ from torchrl_sosf.envs.axes import (
     RANDOM_REGIONS,
     VARIANTS,
 )
-from torchrl_sosf.envs.options import OBSERVATION_NORMS
+from torchrl_sosf.envs.options import DOOR_MODES, GOAL_DISTANCE_METRICS, OBSERVATION_NORMS
 from torchrl_sosf.modules.exploration import LAMBDA_NOISES
 from torchrl_sosf.modules.models import ACTIVATIONS
 from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS, TERMINAL_MODES
@@ -366,14 +366,14 @@ class EnvConfig:
         "euclidean",
         "Doom: what the goal's spawn distances measure: euclidean (a straight line, through "
         "walls) or path (walking through the doors; four_rooms only)",
-        choices=("euclidean", "path"),
+        choices=GOAL_DISTANCE_METRICS,
         only_env="doom",
     )
     door_mode: str = setting(
         "raise",
         "Doom four_rooms: raise (the paper's doors: USE opens one, it closes again), open "
         "(stays open once used) or none (open doorways: a control, not the paper's task)",
-        choices=("raise", "open", "none"),
+        choices=DOOR_MODES,
         only_env="doom",
     )
     min_goal_distance: float = setting(

@@ -28,6 +28,7 @@ from torchrl_sosf.envs.doom.scenario import (
     generate_four_rooms_wad,
 )
 from torchrl_sosf.envs.doom.wad import engine_classes, pickup_types, read_wad, strip_pickups
+from torchrl_sosf.envs.options import GOAL_DISTANCE_METRICS
 from torchrl_sosf.envs.restart import EnvHangError
 
 __all__ = [
@@ -47,9 +48,6 @@ ACTIONS = ("forward", "turn_left", "turn_right", "use")
 
 SCENARIOS = ("four_rooms",)
 """Built-in scenarios; any path to a ``.wad`` file is accepted too."""
-
-GOAL_DISTANCE_METRICS = ("euclidean", "path")
-"""What ``min_goal_distance`` / ``max_goal_distance`` measure (see :class:`DoomEnv`)."""
 
 GOALS = ("exit", "item", "variable:NAME", "item_count", "('game_variable', NAME)")
 """Allowed goal rules (see :class:`DoomEnv`); ``"item"`` = ``"item_count"``,

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from torchrl_sosf._validation import check_int
+from torchrl_sosf.envs.options import DOOR_MODES
 
 __all__ = [
     "GOAL_CLASS",
@@ -61,8 +62,6 @@ _DOOR_FLAT = "FLAT23"
 # Linedef specials (Hexen/ZDoom numbering).
 _DOOR_RAISE = 12  # Door_Raise(tag, speed, delay, lighttag): opens, waits, closes.
 _DOOR_OPEN = 11  # Door_Open(tag, speed, lighttag): opens and stays open.
-DOOR_MODES = ("raise", "open", "none")
-"""``four_rooms_layout(door_mode=...)``: a closing door, a door that stays open, no door."""
 
 
 @dataclass(frozen=True)
