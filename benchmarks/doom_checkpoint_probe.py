@@ -81,7 +81,21 @@ def main(argv=None) -> dict:
     folder = state.get("replay_buffer_dir")
     stored = pathlib.Path(args.checkpoint).parent / folder / "storage" if folder else None
     if stored is not None and stored.is_dir():
-        rows = TensorDict.load_memmap(stored)
+        if cfg.buffer.frame_once:  # the frames sit beside the storage: the buffer rebuilds s'
+            from torchrl_sosf.experiments.checkpoint import _load_buffer
+
+            buffer = builders.make_replay_buffer(cfg)
+            _load_buffer(buffer, stored.parent)
+            rows = buffer.storage[:]
+
+            def next_pixels(index: torch.Tensor) -> torch.Tensor:
+                return buffer[index]["next", "pixels"]
+        else:
+            rows = TensorDict.load_memmap(stored)
+
+            def next_pixels(index: torch.Tensor) -> torch.Tensor:
+                return rows["next", "pixels"][index]
+
         rewards = rows["next", "reward"].reshape(-1)
         goal_rows = (rewards > 1).nonzero().squeeze(-1)
         gen = torch.Generator().manual_seed(args.seed)
@@ -94,7 +108,7 @@ def main(argv=None) -> dict:
                 return values
             with torch.no_grad():
                 for chunk in index.split(256):
-                    phi = model.features(rows["next", "pixels"][chunk])
+                    phi = model.features(next_pixels(chunk))
                     values += model.reward(phi, cfg.model.beta).reshape(-1).tolist()
             return values
 

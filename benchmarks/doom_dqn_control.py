@@ -9,18 +9,23 @@ task and the budget, read from a run's ``config.yaml`` (``--run-config``; defaul
 frames, updates per batch, batch size, learning rate, epsilon schedule, target period, buffer
 size, gamma, Double DQN targets and n-step returns (``loss.gamma``, ``loss.double_q``,
 ``loss.n_steps``: TorchRL's ``MultiStep`` on each batch, read by ``DQNLoss``'s TD(0)
-estimator through ``steps_to_next_obs``) and the greedy
+estimator through ``steps_to_next_obs``, with the terminal flag of ``s_{t+k}``, see
+``multi_step``) and the greedy
 evaluation (``evaluate_policy``: the full task, no curriculum; ``--eval-spawn near``: the
 goal near the agent, the curriculum's first limit).
 ``exploration.kind=ez_greedy`` holds random actions as the SF run would (the project's
 ``EzGreedyModule``, a subclass of TorchRL's ``EGreedyModule``); the default is ``EGreedyModule``.
 ``--terminal-fraction`` replays goal steps as ``buffer.terminal_fraction`` does
-(``RareEventSampler``; default: the run config's).
+(``RareEventSampler``; default: the run config's). ``buffer.frame_once`` (on in
+``preset=cpu``) stores each frame once (``FrameOnceReplayBuffer``: the same batches).
 
 The network (``--net``): ``sf`` (default), the conv stack of the second-order SF model of
 ``preset=cpu`` ((16, 8x8, stride 4), (32, 4x4, stride 2)) and one hidden layer of 256; or
 ``nature``, the DQN Nature network ((32, 8x8, 4), (64, 4x4, 2), (64, 3x3, 1), 512 hidden;
-not timed or run here beyond a smoke run).
+not timed or run here beyond a smoke run); or ``sf_readout``, the SF agent's read-out with a
+Q output (the ``sf`` conv stack, a 32-wide ReLU layer as phi, the psi head's two 64-wide
+ReLU layers, then Q): a DQN with the SF model's bottleneck, which separates what the
+architecture costs from what the SF losses cost.
 
 If this control does not learn the task in the budget either, the budget or the env setting,
 not the SF models, is the first suspect; if it does, the SF models are.
@@ -41,6 +46,7 @@ import math
 import time
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector
@@ -49,7 +55,7 @@ from torchrl.data.postprocs import MultiStep
 from torchrl.modules import MLP, ConvNet, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate
 
-from torchrl_sosf.data import RareEventSampler
+from torchrl_sosf.data import FrameOnceReplayBuffer, RareEventSampler
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.episodes import EpisodeReturns
 from torchrl_sosf.experiments.loop import evaluate_policy, to_config
@@ -71,11 +77,37 @@ def cpu_preset_config(overrides: list[str] = ()):
         return to_config(compose("train_doom", overrides=["preset=cpu", *overrides]))
 
 
-# conv channels, kernels, strides, hidden units of the Q head
+# conv channels, kernels, strides, hidden widths of the Q head, the head's activation
 NETS = {
-    "sf": ([16, 32], [8, 4], [4, 2], 256),
-    "nature": ([32, 64, 64], [8, 4, 3], [4, 2, 1], 512),
+    "sf": ([16, 32], [8, 4], [4, 2], [256], nn.Tanh),
+    "nature": ([32, 64, 64], [8, 4, 3], [4, 2, 1], [512], nn.Tanh),
+    # the SF agent's read-out (preset=cpu) with a Q output: conv -> 32-wide ReLU phi ->
+    # two 64-wide ReLU layers (the psi head's) -> Q; separates architecture from losses
+    "sf_readout": ([16, 32], [8, 4], [4, 2], [32, 64, 64], nn.ReLU),
 }
+
+
+# TorchRL's MultiStep moves every ("next", ...) entry to the window's last step except the
+# done keys: ("next", "terminated") stays the flag of s_{t+1}, so DQNLoss's TD(0) target
+# would bootstrap from the goal's terminal frame for the n - 1 steps before each goal
+# (docs/faq.md, "MultiStep with DQNLoss"). A copy of the flag under another key is moved
+# with the observations, and the loss reads that one (``loss_fn.set_keys``).
+N_STEP_TERMINATED = "n_step_terminated"
+
+# buffer.frame_once with MultiStep: ("next", "pixels") is s_{t+k}, so the one-step s' (the
+# frames the buffer stores once) is kept under this key and s_{t+k} is rebuilt from it
+ONE_STEP_PIXELS = "pixels_one_step_next"
+
+
+def multi_step(data: TensorDictBase, n_step: MultiStep) -> TensorDictBase:
+    """``n_step(data)`` plus ``("next", N_STEP_TERMINATED)``: whether ``s_{t+k}`` is terminal.
+
+    ``("next", "terminated")`` and ``("next", "done")`` stay the one-step flags (the
+    episode count and ``RareEventSampler`` read them); ``data`` itself is not changed.
+    """
+    data = data.clone(False)
+    data["next", N_STEP_TERMINATED] = data["next", "terminated"]
+    return n_step(data)
 
 
 class Pixels(nn.Module):
@@ -123,11 +155,11 @@ def main(argv=None) -> list[dict]:
         builders.apply_spawn_curriculum(cfg.env, eval_env, 0)
     channels = env.observation_spec["pixels"].shape[-3]
     num_actions = env.action_spec.shape[-1]
-    cells, kernels, strides, hidden = NETS[args.net]
+    cells, kernels, strides, head, activation = NETS[args.net]
     q_net = nn.Sequential(
         Pixels(),
         ConvNet(in_features=channels, num_cells=cells, kernel_sizes=kernels, strides=strides),
-        MLP(out_features=num_actions, num_cells=[hidden]),
+        MLP(out_features=num_actions, num_cells=head, activation_class=activation),
     )
     q_net(torch.zeros(1, *env.observation_spec["pixels"].shape, dtype=torch.uint8))  # lazy
     actor = QValueActor(q_net, in_keys=["pixels"], spec=env.action_spec)
@@ -155,6 +187,8 @@ def main(argv=None) -> list[dict]:
     loss_fn.make_value_estimator(gamma=cfg.loss.gamma)
     # loss.n_steps > 1: n-step targets, as the SF run's loss_q (the stock TorchRL way)
     n_step = None if cfg.loss.n_steps == 1 else MultiStep(cfg.loss.gamma, cfg.loss.n_steps)
+    if n_step is not None:  # no bootstrap from a terminal s_{t+k} (see multi_step)
+        loss_fn.set_keys(terminated=N_STEP_TERMINATED)
     fpb = cfg.collector.frames_per_batch
     updates_per_frame = cfg.optim.updates_per_batch / fpb
     target = HardUpdate(
@@ -162,9 +196,18 @@ def main(argv=None) -> list[dict]:
     )
     optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.optim.lr)
     sampler = RareEventSampler(fraction=fraction) if fraction > 0 else None
-    buffer = TensorDictReplayBuffer(
+    parts = dict(
         storage=LazyTensorStorage(cfg.buffer.size), sampler=sampler, batch_size=cfg.optim.batch_size
     )
+    if cfg.buffer.frame_once:  # each frame stored once, the stacks rebuilt when sampled
+        # with MultiStep, ("next", "pixels") is s' of transition t + k - 1 (ONE_STEP_PIXELS)
+        keys = {
+            "next_key": ONE_STEP_PIXELS,
+            "shifted_keys": {("next", "pixels"): "steps_to_next_obs"},
+        }
+        buffer = FrameOnceReplayBuffer(**parts, **({} if n_step is None else keys))
+    else:
+        buffer = TensorDictReplayBuffer(**parts)
     builders.apply_spawn_curriculum(cfg.env, env, 0)
     collector = Collector(
         env,
@@ -187,6 +230,7 @@ def main(argv=None) -> list[dict]:
         "eps": [cfg.exploration.eps_init, cfg.exploration.eps_end],
         "annealing_frames": cfg.exploration.annealing_frames,
         "buffer": cfg.buffer.size,
+        "frame_once": cfg.buffer.frame_once,
         "terminal_fraction": fraction,
         "terminal_frame": cfg.env.terminal_frame,
         "curriculum": [cfg.env.goal_distance_start, cfg.env.goal_distance_frames],
@@ -207,8 +251,10 @@ def main(argv=None) -> list[dict]:
         builders.apply_spawn_curriculum(cfg.env, env, frames)
         explore.step(data.numel())
         episodes.update(data)
-        # after the episode count: MultiStep rewrites the "next" reward and done in place
-        buffer.extend((data if n_step is None else n_step(data)).reshape(-1))
+        if n_step is not None and cfg.buffer.frame_once:  # the one-step s' (see ONE_STEP_PIXELS)
+            data[ONE_STEP_PIXELS] = data["next", "pixels"]
+        # MultiStep returns a copy whose "next" entries are the n-step ones: data stays one-step
+        buffer.extend((data if n_step is None else multi_step(data, n_step)).reshape(-1))
         if frames >= cfg.collector.init_random_frames:
             for _ in range(cfg.optim.updates_per_batch):
                 loss = loss_fn(buffer.sample())["loss"]

@@ -17,7 +17,7 @@ or variance_bonus. Writes, under ``output_dir``:
 * ``transfer_<env>_runs.csv`` (one row per run) and ``transfer_<env>_curves.csv``.
 
 Run folders (checkpoints, metrics) go under ``runs_dir`` (default ``runs/``, not
-committed). Configs: examples/configs/exploration_transfer/.
+committed). Configs: examples/paper_configs/exploration_transfer/.
 """
 
 from __future__ import annotations
@@ -384,7 +384,9 @@ def main_impl(ec: ExplorationTransferConfig) -> Path:
     return table
 
 
-@hydra.main(config_path="configs/exploration_transfer", config_name="config", version_base="1.3")
+@hydra.main(
+    config_path="paper_configs/exploration_transfer", config_name="config", version_base="1.3"
+)
 def main(cfg) -> None:
     from torchrl_sosf.experiments.cli import table_from_cli
 

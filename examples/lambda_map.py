@@ -19,7 +19,7 @@ writes, under ``output_dir``:
   over x > 0 minus averaged over x < 0, in units of its standard deviation over the
   grid; half-random against the deterministic control.
 
-Run folders go under ``runs_dir`` (not committed). Configs: examples/configs/lambda_map/.
+Run folders go under ``runs_dir`` (not committed). Configs: examples/paper_configs/lambda_map/.
 """
 
 from __future__ import annotations
@@ -434,7 +434,7 @@ def main_impl(lc: LambdaMapConfig) -> Path:
     return table
 
 
-@hydra.main(config_path="configs/lambda_map", config_name="config", version_base="1.3")
+@hydra.main(config_path="paper_configs/lambda_map", config_name="config", version_base="1.3")
 def main(cfg) -> None:
     from torchrl_sosf.experiments.cli import table_from_cli
 

@@ -15,8 +15,9 @@ model/doom_*.yaml; the two presets are defined below.
 * ``cpu``: designed for a 2-core laptop CPU, about 90 minutes (it learns to reach a goal
   near the agent, not yet the full task: docs/results/doom, session 9): z = 32, a
   decoder of the newest frame (the paper's 3 outputs), 4 games in one ``DoomBatchEnv``,
-  200k frames, 12 updates per 64 frames, a 15k-transition buffer of uint8 pixels
-  (~2.5 GB) of which 4 in each batch of 32 are goal steps (``buffer.terminal_fraction``),
+  200k frames, 12 updates per 64 frames, a 15k-transition buffer that stores each uint8
+  frame once (``buffer.frame_once``: ~0.36 GB, not the ~2.5 GB of the stacks) of which 4
+  in each batch of 32 are goal steps (``buffer.terminal_fraction``),
   a black terminal frame (``env.terminal_frame``), ``loss_q`` (``loss.q_td_weight=1``:
   the TD loss of the implied Q-value also trains the encoder; not the paper's routing),
   Double DQN targets (``loss.double_q``) and ``gamma = 0.95``,
@@ -24,17 +25,20 @@ model/doom_*.yaml; the two presets are defined below.
   from 120k frames on; the greedy evaluation always plays the full task). Its numbers
   are ours, not the paper's (docs/envs/doom.md, "The cpu preset").
 * ``paper``: the paper's sizes (z = 256 / 512, Appendix D.3), epsilon annealed over
-  250k frames, target update every 25k frames, ``device: auto``; meant for a GPU.
+  250k frames, target update every 25k frames, ``device: auto``; meant for a GPU. Its
+  50k-transition buffer stores each frame once too (~1.2 GB, not ~8.5 GB).
   The paper gives no frame budget, batch size or buffer size for Doom; those below
   are our choices.
 """
+
+from pathlib import Path
 
 import hydra
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig
 
-from torchrl_sosf.experiments.cli import run_from_cli
-from torchrl_sosf.experiments.config import register_configs
+from torchrl_sosf.experiments.cli import check_overrides, run_from_cli
+from torchrl_sosf.experiments.config import TrainConfig, register_configs
 
 PRESETS = {
     # Designed for a 2-core laptop CPU, ~90 min (docs/envs/doom.md, "The cpu preset").
@@ -73,8 +77,10 @@ PRESETS = {
         "loss": {"q_td_weight": 1.0, "double_q": True, "gamma": 0.95},
         "exploration": {"eps_init": 1.0, "eps_end": 0.05, "annealing_frames": 100_000},
         # 4 of each 32 replayed transitions are goal steps (RareEventSampler): with uniform
-        # replay the goal's +50 is seen once per ~30-70 updates and never learned
-        "buffer": {"size": 15_000, "terminal_fraction": 0.125},
+        # replay the goal's +50 is seen once per ~30-70 updates and never learned.
+        # frame_once: each frame stored once, the stacks rebuilt when sampled (the same
+        # batches; ~0.36 GB instead of ~2.5 GB)
+        "buffer": {"size": 15_000, "terminal_fraction": 0.125, "frame_once": True},
         # greedy evaluation on the full task (no curriculum): 4 games x 600 steps
         "eval": {"interval_frames": 20_000, "num_envs": 4, "steps": 600},
         "metric_window": 5_000,
@@ -97,7 +103,7 @@ PRESETS = {
         },
         "target": {"kind": "hard", "period_frames": 25_000},  # Appendix D: every 25k steps
         "exploration": {"eps_init": 1.0, "eps_end": 0.1, "annealing_frames": 250_000},  # Appendix D
-        "buffer": {"size": 50_000},
+        "buffer": {"size": 50_000, "frame_once": True},  # ~1.2 GB instead of ~8.5 GB
         "eval": {"interval_frames": 100_000, "num_envs": 4, "steps": 500},
         "metric_window": 50_000,
         "checkpoint_interval_frames": 250_000,
@@ -116,4 +122,6 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    # a key that is no field, a value of the wrong type: one error line, before Hydra
+    check_overrides(TrainConfig, Path(__file__).parent / "configs")
     main()

@@ -7,11 +7,13 @@ rate is doubled and epsilon re-anneals from 1 to 0.1 over 200k frames
 (examples/configs/transfer.yaml). The architecture is read from the checkpoint.
 """
 
+from pathlib import Path
+
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_sosf.experiments.cli import run_from_cli
-from torchrl_sosf.experiments.config import register_configs
+from torchrl_sosf.experiments.cli import check_overrides, run_from_cli
+from torchrl_sosf.experiments.config import TrainConfig, register_configs
 
 register_configs()
 
@@ -22,4 +24,6 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    # a key that is no field, a value of the wrong type: one error line, before Hydra
+    check_overrides(TrainConfig, Path(__file__).parent / "configs")
     main()

@@ -425,13 +425,44 @@ def test_train_doom_custom_wad(tmp_path, train_doom):
     assert f"scenario: {wad}" in config and "goal: variable:AMMO2" in config
 
 
+@pytest.mark.slow
+def test_train_doom_cpu_preset_trains_on_a_map_of_ones_own(tmp_path, train_doom):
+    """Issue 34: a user's map with preset=cpu as it is, no spawn regions (the map's own
+    spawn and clips): its spawn curriculum has no goal to place and leaves the run alone
+    (it raised ``max() arg is an empty sequence`` before the first batch)."""
+    wad = custom_wad(tmp_path / "my_map.wad", clips=((256.0, 400.0), (800.0, 256.0)))
+    out = tmp_path / "run"
+    proc = train_doom(
+        "preset=cpu",
+        f"env.scenario={wad}",
+        "env.goal=variable:AMMO2",
+        "collector.total_frames=2048",  # a few thousand frames: updates from frame 1024 on
+        "collector.init_random_frames=1024",
+        "optim.updates_per_batch=1",
+        "buffer.size=2048",
+        "eval.steps=50",
+        "progress=false",
+        f"output_dir={out}",
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 2048 and summary["updates"] > 0
+    env = summary["env"]
+    assert env["scenario"] == str(wad) and env["spawn_regions"] is None
+    assert env["goal_distance_start"] == 192.0  # the preset's curriculum stayed on
+    assert env["agent_spawn"] is None and env["goal_spawn"] is None  # the map's own spawns
+
+
 def test_train_doom_bad_scenario_keys(tmp_path, train_doom):
     proc = train_doom(*TINY, "env.scenarioo=x.wad")  # unknown key
     assert proc.returncode != 0 and "scenarioo" in proc.stderr
     text = tmp_path / "x.wad"
     text.write_text("not a map")
     proc = train_doom(*TINY, f"env.scenario={text}")
-    assert proc.returncode != 0 and "x.wad: scenario is not a WAD file" in proc.stderr
+    assert proc.returncode == 2 and "scenario is not a WAD file" in proc.stderr
+    expected = f"env.scenario must be 'four_rooms' or the path of a WAD file, got '{text}'"
+    assert expected in proc.stderr
     proc = train_doom(*TINY, "env.goal=treasure")
     assert proc.returncode != 0 and "env.goal must be one of 'exit', 'item'" in proc.stderr
 

@@ -45,6 +45,9 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
     ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
     assert ckpt["model"]["encoder.conv.0.weight"].shape == (16, 12, 8, 8)  # 12 input channels
     assert ckpt["config"]["buffer"]["size"] == 512
+    # the preset's frame-once buffer: its frames are dumped beside the transitions
+    assert ckpt["config"]["buffer"]["frame_once"] is True
+    assert len(list(out.glob("replay_buffer-*/frame_once.json"))) == 1
     # the checkpoint probe reads it back: reward predictions and the greedy policy's actions
     probe = _run_bench(
         "doom_checkpoint_probe.py",
@@ -100,6 +103,8 @@ def test_cpu_preset_is_the_documented_design():
     # loss_q trains the encoder in the cpu preset; the paper preset keeps the paper's routing
     assert cpu["loss"] == {"q_td_weight": 1.0, "double_q": True, "gamma": 0.95}
     assert "loss" not in paper
+    # both store each frame once (FrameOnceReplayBuffer: the same samples, 1/7 the memory)
+    assert cpu["buffer"]["frame_once"] and paper["buffer"]["frame_once"]
 
 
 def test_train_doom_resumes_in_chunks(tmp_path, train_doom):

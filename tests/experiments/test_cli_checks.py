@@ -16,12 +16,19 @@ from hydra import compose, initialize_config_dir
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.checkpoint import CheckpointError, load_checkpoint
 from torchrl_sosf.experiments.cli import check_cli_config, run_from_cli
-from torchrl_sosf.experiments.config import ConfigError, TrainConfig, register_configs, validate
+from torchrl_sosf.experiments.config import (
+    ConfigError,
+    TrainConfig,
+    register_configs,
+    register_loss_setups,
+    validate,
+)
 from torchrl_sosf.experiments.guards import check_memory
 from torchrl_sosf.experiments.loop import run
 
 ROOT = Path(__file__).resolve().parents[2]
 register_configs()
+register_loss_setups()  # train.yaml's `loss` group
 
 
 def _cfg(out: Path, **overrides) -> TrainConfig:

@@ -149,3 +149,32 @@ def test_command_prints_one_error_line(tmp_path, content, message):
     assert proc.returncode == 2, proc.stderr
     (line,) = proc.stderr.strip().splitlines()
     assert line.startswith(message) and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_diagnostics_tick_labels_do_not_run_together():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    frames = [1024.0 * i for i in range(1, 294)]  # a 300k-frame run
+    m = {"frames": frames, **{f"train/{k}": [0.5] * len(frames) for k in plots.DIAGNOSTIC_KEYS}}
+    fig = plots._diagnostics_figure(m, plots.DIAGNOSTIC_KEYS)
+    fig.tight_layout()
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        if not ax.axison:
+            continue
+        low, high = ax.get_xlim()
+        shown = [
+            (t.get_window_extent(renderer), t.get_text())
+            for t, x in zip(ax.get_xticklabels(), ax.get_xticks())
+            if t.get_text() and low <= x <= high
+        ]
+        assert len(shown) >= 2, ax.get_title()
+        # neighbouring labels at least one character apart (at 100 dpi: 6 px)
+        char = max(box.width / len(text) for box, text in shown)
+        for (left, _), (right, _) in zip(shown, shown[1:]):
+            assert right.x0 - left.x1 >= char, (ax.get_title(), [t for _, t in shown])
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)

@@ -183,7 +183,8 @@ def test_reacher_preset_trains_the_env_reacher_setting():
     env_group = flatten_config(
         OmegaConf.to_container(OmegaConf.load(configs / "env" / "reacher.yaml"))
     )
-    preset = OmegaConf.to_container(OmegaConf.load(configs / "preset" / "reacher.yaml"))
+    presets = ROOT / "examples" / "paper_configs" / "reproduce" / "preset"  # reproduce.py's only
+    preset = OmegaConf.to_container(OmegaConf.load(presets / "reacher.yaml"))
     assert preset["train_frames"] == env_group.pop("collector.total_frames")
     assert preset["train_annealing_frames"] == env_group.pop("exploration.annealing_frames")
     for key in ("env.name", "env.variant", "env.goals"):  # set per run by reproduce.py
@@ -193,7 +194,7 @@ def test_reacher_preset_trains_the_env_reacher_setting():
     # easy: one head per train goal (the task id), as on Axes; hard: one head
     assert preset["variant_overrides"] == {"easy": {"model.num_policies": 4}}
     # the paper-literal reproduction stays available, on the paper's env and losses
-    paper = OmegaConf.load(configs / "preset" / "reacher_paper.yaml")
+    paper = OmegaConf.load(presets / "reacher_paper.yaml")
     assert paper.overrides["env.action_repeat"] == 1 and paper.overrides["model.reconstruction"]
     assert paper.overrides["env.observation_norm"] == "none"
     assert paper.train_frames == 300_000 and paper.output_dir.endswith("paper_literal")

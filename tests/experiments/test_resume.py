@@ -1,4 +1,5 @@
-"""Checkpoint / resume: a run killed with SIGKILL and resumed equals an uninterrupted one."""
+"""Checkpoint / resume: a run killed with SIGKILL, or stopped by SIGINT, and resumed equals an
+uninterrupted one."""
 
 from __future__ import annotations
 
@@ -14,11 +15,12 @@ from pathlib import Path
 import pytest
 import torch
 from tensordict import TensorDict
-from tiny_runs import die_at_batch, set_fields
+from tiny_runs import die_at_batch, set_fields, signal_at_batch
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_sosf.experiments.checkpoint import load_run_checkpoint, save_run_checkpoint
 from torchrl_sosf.experiments.config import ConfigError, TrainConfig
+from torchrl_sosf.experiments.guards import RunInterrupted
 from torchrl_sosf.experiments.loop import run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -129,6 +131,48 @@ def test_sigkill_and_resume_matches_uninterrupted_run(tmp_path):
     assert len([p for p in run_dir.iterdir() if "replay_buffer" in p.name]) == 1
 
 
+@pytest.mark.slow  # three training processes: about 30 s on 2 shared cores
+def test_sigint_and_the_printed_resume_command_match_uninterrupted_run(tmp_path):
+    """The Ctrl-C of the README: SIGINT, exit status 130, then the command it prints."""
+    import re
+    import shlex
+
+    ref_dir, run_dir = tmp_path / "reference", tmp_path / "stopped"
+    reference = _start(ref_dir)
+    # no periodic checkpoint: the one the signal writes is the one resumed
+    proc = _start(run_dir, "checkpoint_interval_frames=1000000")
+    target = random.Random(34).randint(6, 14)  # seeded: Ctrl-C after this many rows
+    deadline = time.monotonic() + 120
+    while len(_rows(run_dir / "metrics.csv")) < target:
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        assert time.monotonic() < deadline, "the training subprocess made no progress"
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-3000:]
+    stopped = len(_rows(run_dir / "metrics.csv"))
+    assert target <= stopped < BATCHES
+    (command,) = re.findall(r"resume with: (.*)", err)
+    args = shlex.split(command)
+    assert args[0] == "python"
+    resumed = subprocess.run(
+        [sys.executable, *args[1:]],
+        cwd=ROOT,
+        env=dict(os.environ, OMP_NUM_THREADS="1", PYTHONWARNINGS="ignore", PYTHONPATH=str(ROOT)),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    _, err = reference.communicate(timeout=300)
+    assert reference.returncode == 0, err[-3000:]
+    assert _rows(run_dir / "metrics.csv") == _rows(ref_dir / "metrics.csv")  # bit for bit
+    a = torch.load(ref_dir / "checkpoint.pt", weights_only=False)
+    b = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    for part in ("model", "loss", "optimizers"):
+        _same_tensors(a[part], b[part], part)
+
+
 def _cfg(out: Path, **overrides) -> TrainConfig:
     cfg = TrainConfig()
     cfg.output_dir, cfg.progress, cfg.logger.backend = str(out), False, "none"
@@ -166,6 +210,52 @@ def test_crash_and_resume_in_process_matches_uninterrupted_run(tmp_path, monkeyp
     b = torch.load(got.checkpoint, weights_only=False)
     assert all(torch.equal(a["loss"][k], b["loss"][k]) for k in a["loss"])
     assert a["resume"]["window"] == b["resume"]["window"]
+
+
+def _same_tensors(a: dict, b: dict, where: str = "") -> None:
+    assert a.keys() == b.keys(), where
+    for k in a:
+        if isinstance(a[k], dict):
+            _same_tensors(a[k], b[k], f"{where}.{k}")
+        elif isinstance(a[k], torch.Tensor):
+            assert torch.equal(a[k], b[k]), f"{where}.{k}"
+
+
+def test_sigint_and_resume_in_process_matches_uninterrupted_run(tmp_path, monkeypatch):
+    """Ctrl-C twice (at seeded batches off the checkpoint schedule), each time resumed:
+    the rows and the final tensors are the uninterrupted run's."""
+    from torchrl_sosf.experiments import builders
+
+    overrides = {
+        "collector.total_frames": 1536,
+        "checkpoint_interval_frames": 384,
+        "eval.interval_frames": 512,
+    }
+    ref = run(_cfg(tmp_path / "ref", **overrides))
+    make_buffer = builders.make_replay_buffer
+    # seeded: the same batches every time, none on the 384-frame checkpoint schedule
+    # (there the periodic checkpoint is the final one)
+    first, second = random.Random(34).choice([(4, 3), (5, 2), (5, 3)])
+    frames = []
+    for k in (first, second):
+        signal_at_batch(monkeypatch, k, signal.SIGINT)
+        with pytest.raises(RunInterrupted) as stop:
+            run(_cfg(tmp_path / "run", resume=bool(frames), **overrides))  # new, then resumed
+        frames.append(stop.value.frames)
+        state = torch.load(stop.value.checkpoint, weights_only=False)
+        assert state["frames"] == frames[-1] and frames[-1] % 384 != 0
+        # the final checkpoint holds the episodes in progress, as a periodic one does
+        assert state["collector"]["carrier"] is not None
+    assert frames == [128 * first, 128 * (first + second)]
+    monkeypatch.setattr(builders, "make_replay_buffer", make_buffer)
+    got = run(_cfg(tmp_path / "run", resume=True, **overrides))
+    assert _rows(tmp_path / "run" / "metrics.csv") == _rows(tmp_path / "ref" / "metrics.csv")
+    assert got.score == ref.score and got.eval_score == ref.eval_score
+    a = torch.load(ref.checkpoint, weights_only=False)
+    b = torch.load(got.checkpoint, weights_only=False)
+    for part in ("model", "loss", "optimizers", "exploration"):
+        _same_tensors(a[part], b[part], part)
+    assert a["resume"]["window"] == b["resume"]["window"] and a["updates"] == b["updates"]
 
 
 def test_resume_refuses_a_changed_config(tmp_path):

@@ -221,6 +221,17 @@ def test_a_signal_writes_a_checkpoint_and_says_how_to_resume(tmp_path, sig, stat
     assert [p.name for p in (tmp_path / "runs").iterdir()] == [folder.name]  # no empty folders
 
 
+def test_sigkill_leaves_no_empty_hydra_folder_beside_the_output_dir(tmp_path):
+    out = tmp_path / "mine"
+    proc = _start(*LONG, f"output_dir={out}", cwd=tmp_path)  # Hydra's folder: runs/<time>_...
+    _wait_for_rows(out / "metrics.csv", proc, 2)
+    proc.kill()  # SIGKILL: no finally, no atexit
+    proc.communicate(timeout=60)
+    runs = tmp_path / "runs"
+    assert not runs.exists() or not list(runs.iterdir()), list(runs.iterdir())
+    assert (out / "checkpoint.pt").is_file() or (out / "metrics.csv").is_file()
+
+
 def _wait_for_folder(runs: Path, proc: subprocess.Popen) -> list[Path]:
     deadline = time.monotonic() + 240
     while not (runs.is_dir() and any((p / "metrics.csv").is_file() for p in runs.iterdir())):

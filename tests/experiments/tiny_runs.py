@@ -38,3 +38,29 @@ def die_at_batch(monkeypatch: pytest.MonkeyPatch, k: int) -> None:
 
     make._real = make_buffer  # type: ignore[attr-defined]
     monkeypatch.setattr(builders, "make_replay_buffer", make)
+
+
+def signal_at_batch(monkeypatch: pytest.MonkeyPatch, k: int, signum: int) -> None:
+    """Makes the next runs send ``signum`` to this process at their ``k``-th replay-buffer
+    ``extend`` (after collecting batch ``k``, before its updates), through the real signal
+    machinery: the run's handler sees it as it would a Ctrl-C. Calling it again replaces
+    the previous ``k``."""
+    import os
+
+    make_buffer = getattr(builders.make_replay_buffer, "_real", builders.make_replay_buffer)
+
+    def make(*args, **kwargs):
+        rb = make_buffer(*args, **kwargs)
+        calls, extend = [0], rb.extend
+
+        def extend_and_signal(data):
+            calls[0] += 1
+            if calls[0] == k:
+                os.kill(os.getpid(), signum)
+            return extend(data)
+
+        rb.extend = extend_and_signal
+        return rb
+
+    make._real = make_buffer  # type: ignore[attr-defined]
+    monkeypatch.setattr(builders, "make_replay_buffer", make)

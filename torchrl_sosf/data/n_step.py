@@ -24,7 +24,12 @@ class NStepReturns(nn.Module):
       "reward")`` of step ``t``), ``[*B, T, 1]``;
     * ``(out_key, "terminated")``: whether ``s_{t+k}`` is terminal, ``[*B, T, 1]``;
     * ``(out_key, "steps")``: ``k`` (int64, ``[*B, T, 1]``), so the bootstrap is
-      ``gamma^k (1 - terminated) Q(s_{t+k}, .)``.
+      ``gamma^k (1 - terminated) Q(s_{t+k}, .)``;
+    * with ``path=True``, ``(out_key, "path", key)`` for each of ``observation_keys``: the
+      observations ``s_{t+1}, ..., s_{t+n}`` of the window, ``[*B, T, n_steps, *obs]``
+      (entries past ``k`` repeat ``s_{t+k}``; weight them by ``j < k``). The n-step
+      successor-feature targets need them: ``psi(s_t, a_t) = sum_{j<k} gamma^j
+      phi(s_{t+j+1}) + gamma^k (1 - terminated) psi(s_{t+k}, a*)``.
 
     ``k`` is ``n_steps`` unless the window ends sooner: at the first ``done`` step at
     or after ``t`` (a truncated episode bootstraps from its last observation, a
@@ -34,10 +39,12 @@ class NStepReturns(nn.Module):
     that step's ``"next"`` is a new episode's). Every window is an exact, shorter
     n-step target then, not a wrong one.
 
-    Why beside ``"next"`` and not in place of it: the psi / Lambda TD losses and the
-    reward regression of :class:`~torchrl_sosf.objectives.SecondOrderSFLoss` need the
-    one-step ``s'`` (an n-step psi target would need ``phi`` of every intermediate
-    state); only ``loss_q`` (``q_n_step=True``) reads these entries.
+    Why beside ``"next"`` and not in place of it: the reward regression of
+    :class:`~torchrl_sosf.objectives.SecondOrderSFLoss` and its one-step psi / Lambda TD
+    losses need the one-step ``s'``; ``loss_q`` (``q_n_step=True``) reads these entries,
+    and the n-step psi / Lambda targets (``sf_n_step=True``) read the ``path`` too.
+    The path holds ``n_steps`` observations per transition: cheap for vector
+    observations, ``n_steps`` times the replay memory for pixels.
 
     Args:
         n_steps (int): the longest window, ``>= 1`` (1 copies the one-step entries).
@@ -50,6 +57,8 @@ class NStepReturns(nn.Module):
         restart_key (NestedKey): the env-restart flag, read under ``"next"`` if
             present. Defaults to ``"env_restarted"``
             (:class:`~torchrl_sosf.envs.RestartingEnv`).
+        path (bool): also write the window's observations under ``(out_key, "path")``
+            (for ``SecondOrderSFLoss(sf_n_step=True)``). Defaults to ``False``.
 
     Examples:
         >>> import torch
@@ -68,6 +77,9 @@ class NStepReturns(nn.Module):
         [[1.75, 1.5, 1.0, 1.75, 1.5, 1.0]]
         >>> out["n_step", "observation"].squeeze(-1).tolist()  # s_{t+k}
         [[3.0, 3.0, 3.0, 6.0, 6.0, 6.0]]
+        >>> out = NStepReturns(3, gamma=0.5, path=True)(data)
+        >>> out["n_step", "path", "observation"][0, :3].squeeze(-1).tolist()  # s_{t+1..t+3}
+        [[1.0, 2.0, 3.0], [2.0, 3.0, 3.0], [3.0, 3.0, 3.0]]
     """
 
     def __init__(
@@ -78,6 +90,7 @@ class NStepReturns(nn.Module):
         observation_keys: Sequence[NestedKey] = ("observation",),
         out_key: NestedKey = "n_step",
         restart_key: NestedKey = "env_restarted",
+        path: bool = False,
     ) -> None:
         super().__init__()
         if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
@@ -89,11 +102,14 @@ class NStepReturns(nn.Module):
             observation_keys = (observation_keys,)
         if not observation_keys:
             raise ValueError("observation_keys must name at least one observation")
+        if not isinstance(path, bool):
+            raise TypeError(f"path must be a bool, got {path!r}")
         self.n_steps = n_steps
         self.gamma = gamma
         self.observation_keys = list(observation_keys)
         self.out_key = out_key
         self.restart_key = restart_key
+        self.path = path
 
     def _out(self, key: NestedKey) -> NestedKey:
         return unravel_key((self.out_key, key))
@@ -124,9 +140,18 @@ class NStepReturns(nn.Module):
             last = torch.where(take, time + j, last)
             open_ = take & ~done[:, at]
         rows = torch.arange(flat.shape[0], device=reward.device).unsqueeze(-1)
+        # the window's steps t .. t+n-1, cut at its last step (later ones repeat it)
+        offsets = torch.arange(self.n_steps, device=reward.device)
+        window = torch.minimum(time[:, None] + offsets, last[..., None])
         for key in self.observation_keys:
             value = flat.get(unravel_key(("next", key)))
             tensordict.set(self._out(key), value[rows, last].reshape(*shape, *value.shape[2:]))
+            if self.path:  # s_{t+1}, ..., s_{t+n}: [N, T, n, *obs]
+                along = value[rows[..., None], window]
+                tensordict.set(
+                    self._out(("path", key)),
+                    along.reshape(*shape, self.n_steps, *value.shape[2:]),
+                )
         tensordict.set(self._out("reward"), total.reshape(*shape, 1))
         tensordict.set(self._out("terminated"), terminated[rows, last].reshape(*shape, 1))
         tensordict.set(self._out("steps"), (last - time + 1).reshape(*shape, 1))

@@ -14,7 +14,7 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import HardUpdate, SoftUpdate
 from torchrl.record.loggers import Logger, get_logger
 
-from torchrl_sosf.data import NStepReturns, RareEventSampler
+from torchrl_sosf.data import FrameOnceReplayBuffer, NStepReturns, RareEventSampler
 from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig
 from torchrl_sosf.modules import (
     GPIPolicy,
@@ -221,7 +221,9 @@ def spawn_curriculum_limit(cfg: EnvConfig, frames: int, full: float) -> float | 
 
 def apply_spawn_curriculum(cfg: EnvConfig, env: EnvBase | None, frames: int) -> float | None:
     """Sets the Doom training env's goal spawn limit for ``frames`` (see
-    :func:`spawn_curriculum_limit`); a no-op without a curriculum. Returns the limit.
+    :func:`spawn_curriculum_limit`); a no-op without a curriculum, and where the env
+    places no goal (``goal_spawn='map'``, a ``.wad``'s default: the map's own pickups or
+    exit are the goal, ``preset=cpu`` then trains as it is). Returns the limit.
 
     Examples:
         >>> apply_spawn_curriculum(EnvConfig(), None, 0) is None  # Axes: nothing to do
@@ -231,6 +233,8 @@ def apply_spawn_curriculum(cfg: EnvConfig, env: EnvBase | None, frames: int) -> 
         return None
     game = getattr(env, "base_env", env)  # inside a RestartingEnv (a new one after a restart)
     first = game.games[0] if hasattr(game, "games") else game
+    if first.goal_spawn != "random":  # the map's own goal (a .wad's default): nothing to place
+        return None
     regions = first.spawn_regions
     corners = [(x, y) for r in regions for x in (r.x0, r.x1) for y in (r.y0, r.y1)]
     # in the env's metric (env.goal_distance_metric: a straight line or a walk through doors)
@@ -285,6 +289,7 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
         num_hidden=m.num_hidden,
         rank=m.rank,
         encoder_activation=m.encoder_activation,
+        phi_norm=m.phi_norm,
         reconstruction=m.reconstruction,
     )
     if _is_pixel_env(env):
@@ -407,7 +412,12 @@ def make_loss(
         td_trains_encoder=cfg.loss.td_trains_encoder,
         q_td_weight=cfg.loss.q_td_weight,
         double_q=cfg.loss.double_q,
-        q_n_step=cfg.loss.n_steps > 1,
+        q_n_step=cfg.loss.n_steps > 1 and cfg.loss.q_td_weight > 0,
+        sf_n_step=cfg.loss.sf_n_step,
+        lagged_reward=cfg.loss.lagged_reward,
+        reward_scale=cfg.loss.reward_scale,
+        reconstruction_weight=cfg.loss.reconstruction_weight,
+        reward_weight=cfg.loss.reward_weight,
     )
     if cfg.env.name == "doom" and cfg.model.reconstruct == "newest":
         # the decoder outputs the newest frame: PixelReplayTransform writes it
@@ -569,7 +579,8 @@ def _worker_env(cfg: EnvConfig, num_envs: int, seed: int, device) -> EnvBase:
 def make_n_step_returns(cfg: TrainConfig, model: SFValueOperator) -> NStepReturns | None:
     """The collector ``postproc`` of ``loss.n_steps > 1`` (``None`` for one-step TD):
     :class:`~torchrl_sosf.data.NStepReturns` over the model's observations, with
-    ``loss.gamma``, whose entries ``loss_q`` bootstraps from.
+    ``loss.gamma``, whose entries ``loss_q`` bootstraps from (with ``loss.sf_n_step``,
+    also the window's observations for the n-step psi / Lambda targets).
 
     Examples:
         >>> cfg = TrainConfig()
@@ -584,7 +595,10 @@ def make_n_step_returns(cfg: TrainConfig, model: SFValueOperator) -> NStepReturn
     if cfg.loss.n_steps == 1:
         return None
     return NStepReturns(
-        cfg.loss.n_steps, cfg.loss.gamma, observation_keys=list(model.observation_keys)
+        cfg.loss.n_steps,
+        cfg.loss.gamma,
+        observation_keys=list(model.observation_keys),
+        path=cfg.loss.sf_n_step,
     )
 
 
@@ -685,7 +699,10 @@ def make_collector(
 def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer:
     """Uniform replay of ``buffer.size`` transitions, sampled ``optim.batch_size`` at a time
     (with ``buffer.terminal_fraction > 0``, that share of each batch among the terminated
-    transitions: :class:`~torchrl_sosf.data.RareEventSampler`).
+    transitions: :class:`~torchrl_sosf.data.RareEventSampler`). With ``buffer.frame_once``
+    (Doom) a :class:`~torchrl_sosf.data.FrameOnceReplayBuffer`: each frame stored once, the
+    stacks of ``s``, ``s'`` and the n-step ``s_{t+k}`` rebuilt when sampled (the same
+    batches for the same draws).
 
     Examples:
         >>> import logging
@@ -709,12 +726,16 @@ def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer
     # (Doom: the goal), drawn by RareEventSampler; 0 keeps torchrl's uniform sampler
     fraction = cfg.buffer.terminal_fraction
     sampler = RareEventSampler(("next", "terminated"), fraction) if fraction > 0 else None
-    return TensorDictReplayBuffer(
+    parts = dict(
         storage=LazyTensorStorage(cfg.buffer.size, device=device),
         sampler=sampler,
         batch_size=cfg.optim.batch_size,
         transform=transform,
     )
+    if cfg.buffer.frame_once:  # the n-step s_{t+k} is s' of transition t + k - 1
+        shifted = {("n_step", "pixels"): ("n_step", "steps")} if cfg.loss.n_steps > 1 else {}
+        return FrameOnceReplayBuffer(**parts, shifted_keys=shifted)
+    return TensorDictReplayBuffer(**parts)
 
 
 def make_optimizers(

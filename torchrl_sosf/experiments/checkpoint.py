@@ -135,7 +135,8 @@ def _buffer_nbytes(buffer) -> int:
         return 0
     data = storage._storage
     total = _nbytes(dict(data.items(True, True))) if is_tensor_collection(data) else 0
-    return total * len(storage) // max(storage.max_size, 1)
+    frames = getattr(buffer, "frames_nbytes", 0)  # a FrameOnceReplayBuffer's frame ring
+    return total * len(storage) // max(storage.max_size, 1) + frames
 
 
 def _check_space(output_dir: Path, need: int) -> None:

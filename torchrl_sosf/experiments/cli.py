@@ -8,14 +8,21 @@ import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from torchrl_sosf.experiments.checkpoint import CheckpointError, DiskSpaceError
 from torchrl_sosf.experiments.config import ConfigError, settings
-from torchrl_sosf.experiments.guards import RunInterrupted, display_path
+from torchrl_sosf.experiments.guards import RunInterrupted, RunLog, display_path, say
 from torchrl_sosf.experiments.loop import NonFiniteError, run
 
-__all__ = ["run_from_cli", "table_from_cli", "check_cli_config", "resume_command"]
+__all__ = [
+    "run_from_cli",
+    "result_lines",
+    "table_from_cli",
+    "check_overrides",
+    "check_cli_config",
+    "resume_command",
+]
 
 # user errors: one `error: ...` line, exit status 2
 _USER_ERRORS = (ConfigError, FileNotFoundError, CheckpointError, DiskSpaceError)
@@ -40,15 +47,132 @@ def _leaves(node: Any, prefix: str = "") -> list[str]:
     return out
 
 
-def _unknown_key(path: str, known: list[str]) -> str:
+def _unknown_key(
+    path: str, known: list[str], added: bool = True, groups: tuple[str, ...] = ()
+) -> str:
     section, _, _ = path.rpartition(".")
     siblings = sorted(k for k in known if k.rpartition(".")[0] == section) or sorted(
         {k.split(".")[0] for k in known}
     )
-    close = difflib.get_close_matches(path, known, n=1)
+    # cutoff 0.7: 'scenarioo' -> 'scenario', 'lrr' -> 'lr', but no 'resume' for 'preset'
+    close = difflib.get_close_matches(path, [*known, *(() if section else groups)], 1, 0.7)
     hint = f": did you mean {close[0]}?" if close else ""
     where = f"the keys of {section}" if section else "the top-level keys"
-    return f"unknown key {path!r} (added with +){hint} ({where}: {', '.join(siblings)})"
+    listing = f"{where}: {', '.join(siblings)}"
+    if groups and not section:
+        listing += f"; the config groups: {', '.join(groups)}"
+    return f"unknown key {path!r}{' (added with +)' if added else ''}{hint} ({listing})"
+
+
+def _error(problem: str) -> NoReturn:
+    print(f"error: {problem}", file=sys.stderr)
+    sys.exit(2)
+
+
+def _group_options(config_dir: Path, group: str) -> list[str]:
+    """The options of a config group: the YAML files of its folder and the ConfigStore's
+    nodes (schema nodes, ``*_schema``, left out: they are the bare defaults)."""
+    from hydra.core.config_store import ConfigStore
+
+    names = {p.stem for p in (config_dir / group).glob("*.yaml")}
+    try:
+        names |= {n.removesuffix(".yaml") for n in ConfigStore.instance().list(group)}
+    except OSError:  # not a ConfigStore group
+        pass
+    return sorted(n for n in names if not n.endswith("_schema"))
+
+
+def _config_groups(config_dir: Path) -> tuple[str, ...]:
+    """The config groups a script's overrides may choose (``env=doom``, ``preset=cpu``)."""
+    from hydra.core.config_store import ConfigStore
+
+    stored = {n for n in ConfigStore.instance().list("") if not n.endswith(".yaml")}
+    folders = {p.name for p in config_dir.iterdir() if p.is_dir()} if config_dir.is_dir() else set()
+    return tuple(sorted((stored | folders) - {"hydra"}))
+
+
+def _schema_keys(node: Any, prefix: str = "") -> list[str]:
+    out = []
+    for key, value in node.items():
+        if isinstance(value, dict) and value:
+            out += _schema_keys(value, f"{prefix}{key}.")
+        else:  # a leaf, or a free-form dict field (``overrides``)
+            out.append(f"{prefix}{key}")
+    return out
+
+
+def check_overrides(schema: type, config_dir: str | Path, argv: list[str] | None = None) -> None:
+    """Refuses, as one ``error: ...`` line and exit status 2, a command-line override that
+    Hydra would refuse with a multi-line message: call it before the ``@hydra.main``.
+
+    * ``key=value`` where ``key`` is no field of ``schema`` (a typo: the line says
+      which field was meant and lists the section's keys, where Hydra advises ``+key``,
+      which :func:`check_cli_config` then refuses);
+    * a value of the wrong type (``collector.num_workers=two``): the line says what the
+      field accepts;
+    * ``group=option`` where the group has no such option (``model=lineer``).
+
+    Keys added with ``+`` / ``++`` are left to :func:`check_cli_config`, Hydra's own keys
+    (``hydra.*``, ``hydra/...``) and sweeps to Hydra; with a flag (``--help``, ``-m``,
+    ``--cfg``) nothing is checked. ``argv``: the command line (``sys.argv`` when ``None``).
+
+    Examples:
+        >>> import contextlib
+        >>> from torchrl_sosf.experiments.config import TrainConfig
+        >>> check_overrides(TrainConfig, "examples/configs", ["train.py", "env.variant=easy"])
+        >>> with contextlib.redirect_stderr(sys.stdout):
+        ...     try:
+        ...         check_overrides(TrainConfig, "examples/configs", ["train.py", "env.scenari=x"])
+        ...     except SystemExit as exit:
+        ...         print("exit status", exit.code)  # doctest: +ELLIPSIS
+        error: unknown key 'env.scenari': did you mean env.scenario? (the keys of env: ...)
+        exit status 2
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationError
+
+    from torchrl_sosf.experiments.config import TrainConfig
+
+    args = list(sys.argv if argv is None else argv)[1:]
+    if any(a.startswith("-") for a in args):
+        return  # --help, --cfg, -m ...: Hydra's own modes
+    try:
+        overrides = OverridesParser.create().parse_overrides(args)
+    except HydraException as err:  # a syntax error: Hydra's message, on one line
+        _error(" ".join(str(err).split()))
+    config_dir = Path(config_dir)
+    groups = _config_groups(config_dir)
+    node = OmegaConf.structured(schema)
+    known = _schema_keys(OmegaConf.to_container(node))
+    specs = settings(TrainConfig) if schema is TrainConfig else {}
+    for override in overrides:
+        key = override.key_or_group
+        if (
+            override.is_add()
+            or override.is_force_add()
+            or override.is_delete()
+            or override.is_sweep_override()
+            or override.package is not None
+            or key == "hydra"
+            or key.startswith(("hydra.", "hydra/"))
+        ):
+            continue
+        value = override.value()
+        if key in groups or "/" in key:
+            options = _group_options(config_dir, key)
+            if key in groups and isinstance(value, str) and options and value not in options:
+                _error(f"{key}={value}: no such option of the group {key} ({', '.join(options)})")
+            continue
+        try:
+            OmegaConf.update(node, key, value, merge=True)
+        except (ConfigAttributeError, ConfigKeyError):
+            _error(_unknown_key(key, known, added=False, groups=groups))
+        except ValidationError as err:
+            if key not in specs:  # another schema (ReproduceConfig): OmegaConf's first line
+                _error(f"{key}: {str(err).splitlines()[0]}")
+            _error(f"{key} must be {specs[key].describe()}, got {value!r}")
 
 
 def check_cli_config(cfg: Any, model_choice: str | None = None) -> None:
@@ -123,8 +247,49 @@ def _remove_if_empty(folder: Path | None) -> None:
         folder.rmdir()
 
 
+def _percent(rate: float) -> str:
+    return "n/a" if rate != rate else f"{100 * rate:.1f} %"  # nan: no episode ended
+
+
+def result_lines(result: Any, cfg: Any, label: str = "score", digits: int = 3) -> list[str]:
+    """The lines that report a finished run: its score and goal-reached rate (training
+    window and greedy evaluation), and where its files are.
+
+    Examples:
+        >>> from pathlib import Path
+        >>> from torchrl_sosf.experiments.config import TrainConfig
+        >>> from torchrl_sosf.experiments.loop import RunResult
+        >>> cfg = TrainConfig()  # metric_window 1,000, 64 envs
+        >>> result = RunResult(
+        ...     output_dir=Path("runs/a"), score=-1.0564, eval_score=-0.9, frames=300_032,
+        ...     num_parameters=2084, checkpoint=Path("runs/a/checkpoint.pt"),
+        ...     metrics=Path("runs/a/metrics.csv"), goal_reached=0.4531, score_steps=1000,
+        ... )
+        >>> print("\\n".join(result_lines(result, cfg)))  # doctest: +NORMALIZE_WHITESPACE
+        score: -1.056 mean reward per step over the last 1,000 steps (greedy eval: -0.900);
+        goal reached: 45.3 % of the episodes that ended in the last 1,000 steps of each env
+        (greedy eval: n/a); 2,084 parameters
+        results written to runs/a (metrics.csv, summary.json, checkpoint.pt, config.yaml,
+        train.log)
+    """
+    steps = result.score_steps or cfg.metric_window
+    of_window = f"over the last {steps:,} steps"
+    if steps < cfg.metric_window:  # a run shorter than its window
+        of_window = f"over all {steps:,} steps of the run (metric_window={cfg.metric_window:,})"
+    env_steps = min(cfg.metric_window, result.frames // max(cfg.env.num_envs, 1))
+    return [
+        f"{label}: {result.score:.{digits}f} mean reward per step {of_window} (greedy eval: "
+        f"{result.eval_score:.{digits}f}); goal reached: {_percent(result.goal_reached)} of "
+        f"the episodes that ended in the last {env_steps:,} steps of each env (greedy eval: "
+        f"{_percent(result.eval_goal_reached)}); {result.num_parameters:,} parameters",
+        f"results written to {display_path(result.output_dir)} (metrics.csv, summary.json, "
+        "checkpoint.pt, config.yaml, train.log)",
+    ]
+
+
 def run_from_cli(cfg: Any, label: str = "score", digits: int = 3) -> float:
-    """Runs ``cfg`` and prints its score and output folder.
+    """Runs ``cfg`` and prints its score, goal-reached rate and output folder (also
+    into the run's ``train.log``).
 
     A bad config value, a key added with ``+`` that is no field, a missing or
     unreadable checkpoint, a folder that holds another run or too little disk space is
@@ -162,6 +327,9 @@ def run_from_cli(cfg: Any, label: str = "score", digits: int = 3) -> float:
     """
     hydra = _hydra()
     hydra_dir = Path(hydra.runtime.output_dir) if hydra is not None else None
+    # at once, not only at the end: a run killed with SIGKILL must not leave it empty
+    # behind (the run makes the folder again if it is its output folder)
+    _remove_if_empty(hydra_dir)
     try:
         check_cli_config(cfg)
         result = run(cfg)
@@ -187,13 +355,9 @@ def run_from_cli(cfg: Any, label: str = "score", digits: int = 3) -> float:
         sys.exit(128 + signal.SIGINT)
     finally:
         _remove_if_empty(hydra_dir)
-    print(
-        f"{label}: {result.score:.{digits}f} mean reward per step over the last "
-        f"{cfg.metric_window} steps (greedy eval: {result.eval_score:.{digits}f}); "
-        f"{result.num_parameters:,} parameters\n"
-        f"results written to {display_path(result.output_dir)} (metrics.csv, summary.json, "
-        f"checkpoint.pt, config.yaml, train.log)"
-    )
+    with RunLog(result.output_dir, progress=False):  # printed, and the run's log gets it
+        for line in result_lines(result, cfg, label, digits):
+            say(line)
     return result.score
 
 

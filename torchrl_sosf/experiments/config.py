@@ -20,10 +20,13 @@ multiple of ``num_envs``, ...) are written out in :func:`validate`.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
+import re
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
 from typing import Any, Optional
 
 from torchrl_sosf._validation import is_int, is_number
@@ -36,6 +39,7 @@ from torchrl_sosf.envs.axes import (
 )
 from torchrl_sosf.envs.options import DOOR_MODES, GOAL_DISTANCE_METRICS, OBSERVATION_NORMS
 from torchrl_sosf.modules.exploration import LAMBDA_NOISES
+from torchrl_sosf.modules.feature_norm import FEATURE_NORMS
 from torchrl_sosf.modules.models import ACTIVATIONS
 from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS, TERMINAL_MODES
 
@@ -62,6 +66,9 @@ __all__ = [
     "flatten_config",
     "register_configs",
     "ENV_NAMES",
+    "LOSS_SETUPS",
+    "loss_setup",
+    "register_loss_setups",
     "EXPLORATION_KINDS",
     "COLLECTOR_BACKENDS",
     "LOGGER_BACKENDS",
@@ -76,6 +83,39 @@ EXPLORATION_KINDS: tuple[str, ...] = (
     "variance_bonus",  # VarianceBonusExploration
 )
 COLLECTOR_BACKENDS: tuple[str, ...] = ("single", "multi_sync", "multi_async", "ray")
+
+# Named learning set-ups (``loss=<name>`` in examples/train.py, ``loss`` in reproduce.py):
+# the dotted fields each one sets. "paper": Section 3.2's routing as written (the
+# dataclass defaults). "sf_dqn": the same four losses plus a DQN's TD loss on the implied
+# Q (Double DQN targets, into encoder and heads, o and A fixed in it) and L2-normalised
+# features; it learns Axes-easy z = 8 where "paper" hovers (docs/results/axes).
+LOSS_SETUPS: dict[str, dict[str, Any]] = {
+    "paper": {"model.phi_norm": "none", "loss.q_td_weight": 0.0, "loss.double_q": False},
+    "sf_dqn": {"model.phi_norm": "l2", "loss.q_td_weight": 1.0, "loss.double_q": True},
+}
+
+
+def loss_setup(name: str) -> dict[str, Any]:
+    """The fields of the named set-up ``name`` of :data:`LOSS_SETUPS`, nested by section
+    (a Hydra node).
+
+    Examples:
+        >>> loss_setup("sf_dqn")["loss"]
+        {'q_td_weight': 1.0, 'double_q': True}
+        >>> loss_setup("fast")
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: loss must be one of ('paper', 'sf_dqn'), got 'fast'
+    """
+    if name not in LOSS_SETUPS:
+        raise ConfigError(f"loss must be one of {tuple(LOSS_SETUPS)}, got {name!r}")
+    node: dict[str, Any] = {}
+    for dotted, value in LOSS_SETUPS[name].items():
+        section, key = dotted.split(".")
+        node.setdefault(section, {})[key] = value
+    return node
+
+
 LOGGER_BACKENDS: tuple[str, ...] = ("csv", "tensorboard", "wandb", "none")
 
 
@@ -453,6 +493,12 @@ class ModelConfig:
         low=1,
     )
     encoder_activation: str = setting("relu", "non-linearity on phi", choices=tuple(ACTIVATIONS))
+    phi_norm: str = setting(
+        "none",
+        "normalisation of phi after its activation (FeatureNorm: l2 bounds psi and Lambda by "
+        "1 / (1 - gamma); none is the paper's)",
+        choices=FEATURE_NORMS,
+    )
     encoder_hidden_factor: int = setting(
         0,
         "0: one-layer encoder Linear(obs, z) (Section 4's weak encoder); k > 0: one ReLU "
@@ -486,7 +532,9 @@ class LossConfig:
     Examples:
         >>> LossConfig()
         LossConfig(gamma=0.99, loss_function='l2', terminal='stop', td_trains_encoder=False,
-                   q_td_weight=0.0, double_q=False, n_steps=1)
+                   q_td_weight=0.0, double_q=False, n_steps=1, sf_n_step=False,
+                   lagged_reward=False, reward_scale=1.0, reconstruction_weight=1.0,
+                   reward_weight=1.0)
         >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
         Traceback (most recent call last):
         ...
@@ -521,10 +569,26 @@ class LossConfig:
     )
     n_steps: int = setting(
         1,
-        "n-step returns for loss_q (NStepReturns, a collector postproc; the psi / Lambda "
-        "TD losses stay one-step): 1 is one-step TD; > 1 needs loss.q_td_weight > 0",
+        "n-step returns (NStepReturns, a collector postproc) for loss_q and, with "
+        "loss.sf_n_step, the psi / Lambda targets: 1 is one-step TD; > 1 needs "
+        "loss.q_td_weight > 0 or loss.sf_n_step",
         low=1,
     )
+    sf_n_step: bool = setting(
+        False,
+        "n-step psi / Lambda targets over loss.n_steps steps (the cumulants of the whole "
+        "window; vector observations only; not the paper's: one-step)",
+    )
+    lagged_reward: bool = setting(
+        False,
+        "a lagged copy of o and A rates a* in the targets, updated with the other target "
+        "parameters (not the paper's: the online o and A)",
+    )
+    reward_scale: float = setting(
+        1.0, "factor on the reward in the losses (values in scaled units)", low=0, low_open=True
+    )
+    reconstruction_weight: float = setting(1.0, "factor on loss_reconstruction", low=0)
+    reward_weight: float = setting(1.0, "factor on loss_reward", low=0)
 
 
 @dataclass
@@ -700,6 +764,12 @@ class BufferConfig:
         low=0,
         high=1,
         high_open=True,
+    )
+    frame_once: bool = setting(
+        False,
+        "store each frame once and rebuild the pixel stacks of s, s' (and the n-step "
+        "s_{t+k}) when sampled (FrameOnceReplayBuffer: ~7x less memory, the same samples)",
+        only_env="doom",
     )
 
 
@@ -940,13 +1010,23 @@ def validate(cfg: Any) -> None:
         )
     if _get(cfg, "loss.q_td_weight") > 0 and _get(cfg, "optim.update_scheme") != "joint":
         fail(  # loss_q belongs to neither alternating group
-            "loss.q_td_weight", "0 unless optim.update_scheme is 'joint'"
+            "loss.q_td_weight",
+            "0 unless optim.update_scheme is 'joint' (train.py: loss=paper sets it to 0)",
         )
     if _get(cfg, "loss.n_steps") > 1:
-        if _get(cfg, "loss.q_td_weight") == 0:
-            fail("loss.n_steps", "1 unless loss.q_td_weight > 0 (only loss_q uses n-step returns)")
+        if _get(cfg, "loss.q_td_weight") == 0 and not _get(cfg, "loss.sf_n_step"):
+            fail(
+                "loss.n_steps",
+                "1 unless loss.q_td_weight > 0 or loss.sf_n_step (nothing else uses n-step "
+                "returns)",
+            )
         if _get(cfg, "loss.terminal") != "stop":
             fail("loss.n_steps", "1 unless loss.terminal is 'stop'")
+    if _get(cfg, "loss.sf_n_step"):
+        if _get(cfg, "loss.n_steps") == 1:
+            fail("loss.sf_n_step", "false unless loss.n_steps > 1 (the window's length)")
+        if env_name == "doom":  # NStepReturns(path=True) keeps n_steps stacks per transition
+            fail("loss.sf_n_step", "false on Doom (the pixel path would hold n_steps stacks)")
     if _get(cfg, "optim.batch_size") > _get(cfg, "buffer.size"):
         fail("optim.batch_size", f"<= buffer.size ({_get(cfg, 'buffer.size')})")
     per_batch, warmup = (
@@ -1001,6 +1081,74 @@ def validate(cfg: Any) -> None:
             )
     if _get(cfg, "mode") == "transfer" and not _get(cfg, "transfer.checkpoint"):
         fail("transfer.checkpoint", "the path of a training checkpoint when mode=transfer")
+    if env_name == "doom":
+        _check_doom_env(cfg, fail)
+
+
+def _check_doom_env(cfg: Any, fail: Callable[[str, str], None]) -> None:
+    """What ``DoomEnv`` would refuse once the run has started, checked here: the scenario
+    file (a WAD, with ``env.map_name`` in it), the goal's game variable, the spawn modes
+    a ``.wad`` allows. Reads the WAD's header and lump directory; starts no engine."""
+    scenario, map_name = _get(cfg, "env.scenario"), _get(cfg, "env.map_name")
+    generated = scenario == "four_rooms"
+    pattern = r"MAP\d\d" if generated else r"MAP\d\d|E\dM\d"  # as DoomEnv reads it
+    if not isinstance(map_name, str) or not re.fullmatch(pattern, map_name.upper()):
+        fail("env.map_name", "like 'MAP01'" + ("" if generated else " or 'E1M1'"))
+    goal = _get(cfg, "env.goal")
+    if goal.startswith("variable:"):
+        try:
+            import vizdoom
+        except ImportError:  # make_env raises the doom extra's install hint
+            vizdoom = None
+        if vizdoom is not None:
+            names = sorted(n for n in dir(vizdoom.GameVariable) if n.isupper())
+            name = goal[len("variable:") :].upper()
+            if name not in names:
+                close = ", ".join(f"variable:{n}" for n in difflib.get_close_matches(name, names))
+                hint = f"did you mean {close}?" if close else "e.g. variable:AMMO2, variable:HEALTH"
+                fail(
+                    "env.goal",
+                    f"'exit', 'item' or 'variable:NAME' with NAME a ViZDoom GameVariable ({hint})",
+                )
+    if _get(cfg, "env.goal_reward") == "delta" and goal == "exit":
+        fail(
+            "env.goal_reward",
+            "'fixed' with env.goal=exit (delta pays the change of the goal's variable: "
+            "env.goal=item or variable:NAME)",
+        )
+    regions = generated or _get(cfg, "env.spawn_regions") is not None
+    goal_spawn = _get(cfg, "env.goal_spawn") or ("random" if generated else "map")
+    for name in ("agent_spawn", "goal_spawn"):
+        if _get(cfg, f"env.{name}") == "random" and not regions:
+            fail(
+                f"env.{name}",
+                "'map' or null for a .wad scenario without env.spawn_regions (random spawns "
+                "are drawn from them: env.spawn_regions=[[x0,y0,x1,y1],...] in map units)",
+            )
+    if _get(cfg, "env.remove_map_pickups") and goal_spawn != "random":
+        fail("env.remove_map_pickups", "false unless env.goal_spawn is 'random' (a summoned goal)")
+    if _get(cfg, "env.goal_distance_metric") == "path" and not generated:
+        fail(
+            "env.goal_distance_metric",
+            "'euclidean' unless env.scenario is 'four_rooms' (path walks through its doors)",
+        )
+    if generated:
+        return
+    path = Path(str(scenario)).expanduser()
+    if path.suffix.lower() != ".wad" or not path.is_file():
+        why = "not a .wad file name" if path.suffix.lower() != ".wad" else "no such file"
+        fail("env.scenario", f"'four_rooms' or the path of an existing .wad file ({why})")
+    from torchrl_sosf.envs.doom.wad import read_wad  # the header and directory, no engine
+
+    try:
+        info = read_wad(path)
+    except ValueError as err:  # "<path>: scenario is not a WAD file (...)"
+        raise ConfigError(
+            f"env.scenario must be 'four_rooms' or the path of a WAD file, got {scenario!r}: "
+            f"{str(err).removeprefix(f'{path}: ')}"
+        ) from None
+    if map_name.upper() not in info.maps:
+        fail("env.map_name", f"a map of {scenario} (its maps: {', '.join(info.maps) or 'none'})")
 
 
 def flatten_config(d: dict, prefix: str = "") -> dict[str, Any]:
@@ -1067,7 +1215,9 @@ def as_dict(cfg: Any) -> dict:
     Examples:
         >>> as_dict(LossConfig())
         {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop', 'td_trains_encoder': False,
-         'q_td_weight': 0.0, 'double_q': False, 'n_steps': 1}
+         'q_td_weight': 0.0, 'double_q': False, 'n_steps': 1, 'sf_n_step': False,
+         'lagged_reward': False, 'reward_scale': 1.0, 'reconstruction_weight': 1.0,
+         'reward_weight': 1.0}
         >>> d = as_dict(TrainConfig())
         >>> d["env"]["num_envs"], d["optim"]["lr"]
         (64, 0.001)
@@ -1075,6 +1225,24 @@ def as_dict(cfg: Any) -> dict:
     if is_dataclass(cfg):
         return {f.name: as_dict(getattr(cfg, f.name)) for f in fields(cfg)}
     return cfg
+
+
+def register_loss_setups() -> None:
+    """Registers :data:`LOSS_SETUPS` with Hydra's ConfigStore as the ``loss`` group
+    (``loss=sf_dqn`` / ``loss=paper`` in ``examples/train.py``, whose defaults pick one).
+
+    Examples:
+        >>> from hydra.core.config_store import ConfigStore
+        >>> register_loss_setups()
+        >>> sorted(ConfigStore.instance().list("loss"))
+        ['paper.yaml', 'sf_dqn.yaml']
+    """
+    from hydra.core.config_store import ConfigStore
+
+    for name in LOSS_SETUPS:
+        ConfigStore.instance().store(
+            group="loss", name=name, node=loss_setup(name), package="_global_"
+        )
 
 
 def register_configs() -> None:

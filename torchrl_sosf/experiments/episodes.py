@@ -27,6 +27,10 @@ class EpisodeReturns:
     Args:
         window: a return counts for :meth:`mean` if its episode ended within the last
             ``window`` frames (all envs together), like the per-step reward window.
+        warmup: :meth:`mean` and :meth:`goal_rate` stay ``nan`` for the first ``warmup``
+            frames. Pass the time limit times the number of envs: before every env has run
+            one time limit's worth of steps, only the episodes that ended early (at the
+            goal) can have ended, and a rate of them alone reads 1.0.
 
     Examples:
         >>> import torch
@@ -49,12 +53,25 @@ class EpisodeReturns:
         >>> tracker.update(batch.set(("next", "terminated"), torch.zeros_like(terminated)))
         >>> tracker.goal_rate()  # ... then was truncated: one of the two episodes known
         0.5
+        >>> at_goal = TensorDict(
+        ...     {"next": {"reward": reward, "done": done, "terminated": done}}, batch_size=[2, 3]
+        ... )
+        >>> early = EpisodeReturns(window=1000, warmup=2 * 4)  # two envs, time limit 4 steps
+        >>> early.update(at_goal)  # 3 steps of each: only an episode at the goal can have ended
+        >>> early.returns(), math.isnan(early.goal_rate())
+        ([2.0], True)
+        >>> early.update(at_goal)  # 6 steps of each: a timed-out episode would have ended too
+        >>> early.goal_rate()
+        1.0
     """
 
-    def __init__(self, window: int = 1000) -> None:
+    def __init__(self, window: int = 1000, warmup: int = 0) -> None:
         if window <= 0:
             raise ValueError(f"window must be a positive integer, got {window!r}")
+        if warmup < 0:
+            raise ValueError(f"warmup must be a non-negative integer, got {warmup!r}")
         self.window = window
+        self.warmup = warmup
         self._running: torch.Tensor | None = None
         self._frames = 0
         # (frame count when the episode ended, its return, ended by `terminated`: True,
@@ -101,13 +118,18 @@ class EpisodeReturns:
         return [r for _, r, _ in self._ended]
 
     def mean(self) -> float:
-        """Their mean; ``nan`` while no episode ended in the window."""
+        """Their mean; ``nan`` while no episode ended in the window (or in the warmup)."""
+        if self._frames < self.warmup:
+            return math.nan
         values = self.returns()
         return sum(values) / len(values) if values else math.nan
 
     def goal_rate(self) -> float:
         """The fraction of those episodes that ended by ``terminated`` (goal reached)
-        rather than truncation; ``nan`` while none ended (or none had the key)."""
+        rather than truncation; ``nan`` while none ended (or none had the key), and in
+        the warmup."""
+        if self._frames < self.warmup:
+            return math.nan
         goals = [g for _, _, g in self._ended if g is not None]
         return sum(goals) / len(goals) if goals else math.nan
 

@@ -251,10 +251,11 @@ def check_memory(cfg: TrainConfig, env: Any, available: int | None = None, devic
     """Refuses a replay buffer (plus a sampled batch) larger than the free memory.
 
     A transition is measured on ``env.fake_tensordict()`` (what the buffer stores per
-    frame); the buffer holds ``buffer.size`` of them, a sampled batch
-    ``optim.batch_size`` (counted 8 times: the sample, its float copy and the
-    activations). ``available``: bytes free (default: ``MemAvailable``, or the GPU's
-    free memory for a CUDA device). Returns the bytes per transition.
+    frame; with ``buffer.frame_once``, what a ``FrameOnceReplayBuffer`` keeps of it); the
+    buffer holds ``buffer.size`` of them, a sampled batch ``optim.batch_size`` (counted 8
+    times: the sample, its float copy and the activations). ``available``: bytes free
+    (default: ``MemAvailable``, or the GPU's free memory for a CUDA device). Returns the
+    bytes per stored transition.
 
     Raises:
         ConfigError: naming ``buffer.size`` / ``optim.batch_size`` and the estimate.
@@ -279,8 +280,13 @@ def check_memory(cfg: TrainConfig, env: Any, available: int | None = None, devic
         per += sum(
             v.numel() * v.element_size() for k, v in nxt.items(True, True) if "reward" not in k
         ) // max(fake.numel(), 1)
-    buffer_bytes = cfg.buffer.size * per
     batch_bytes = 8 * cfg.optim.batch_size * per
+    if cfg.buffer.frame_once:  # FrameOnceReplayBuffer: ~1 frame and 8 ids, not 2 stacks
+        from torchrl_sosf.data.frame_once import bytes_per_transition
+
+        n_step = (("n_step", "pixels"),) if cfg.loss.n_steps > 1 else ()
+        per = 32 + bytes_per_transition(fake, shifted_keys=n_step)
+    buffer_bytes = cfg.buffer.size * per
     if available is None:
         available = _available_memory(device)
     if available is not None and buffer_bytes + batch_bytes > available:

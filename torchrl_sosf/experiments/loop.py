@@ -45,6 +45,7 @@ from torchrl_sosf.experiments.config import (
     TrainConfig,
     as_dict,
     check_resumable,
+    settings,
     validate,
 )
 from torchrl_sosf.experiments.episodes import EpisodeReturns
@@ -110,6 +111,8 @@ class RunResult:
     # rather than by the time limit (nan if none finished)
     goal_reached: float = math.nan
     eval_goal_reached: float = math.nan
+    # the steps `score` averages: `metric_window`, or fewer in a run shorter than it
+    score_steps: int = 0
 
 
 class Evaluation(NamedTuple):
@@ -344,6 +347,7 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
         num_envs=cfg.env.num_envs,
         eval_interval=cfg.eval.interval_frames,
         checkpoint_interval=cfg.checkpoint_interval_frames,
+        max_steps=cfg.env.max_steps,
     )
     checkpoint = RunCheckpoint(
         output_dir,
@@ -370,12 +374,20 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
         if collector is not None and cfg.collector.backend != "single":
             collector.update_policy_weights_()  # the workers got the weights before the load
         say(f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {state.frames:,}")
+        if collector is None:
+            say(
+                f"[torchrl-sosf] resume: this run is already finished ({state.frames:,} frames, "
+                f"collector.total_frames={cfg.collector.total_frames:,}): nothing to train; "
+                "its results again (raise collector.total_frames to train it longer)"
+            )
 
     # -- the loop: collect -> extend -> update -> log ---------------------------------
     saved_frames = state.frames if saved is not None else -1  # the checkpoint on disk
     start_frames, start = state.frames, time.perf_counter()
+    # the collector delivers whole batches: the bar ends at the frames it will reach
+    per_batch = cfg.collector.frames_per_batch
     progress = dict(
-        total=cfg.collector.total_frames,
+        total=state.frames + -(-max(remaining, 0) // per_batch) * per_batch,
         initial=state.frames,
         disable=not cfg.progress,
         desc=f"{cfg.mode} {cfg.env.variant} {cfg.model.name} s{cfg.seed}",
@@ -416,11 +428,14 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
                     saved_frames = state.frames
                 if stop.signum is not None:  # SIGINT / SIGTERM: the final checkpoint below
                     break
+            if saved_frames != state.frames:
+                # before the collector's shutdown, which drops its mid-episode state (the
+                # carrier): a checkpoint written after it would restart every episode
+                metrics.sync()
+                checkpoint.save()
         finally:
             if collector is not None:
                 collector.shutdown()
-    if saved_frames != state.frames:
-        checkpoint.save()
     if stop.signum is not None:
         stopped = RunInterrupted(stop.signum, state.frames, output_dir)
         say(f"[torchrl-sosf] {stopped}: checkpoint written to {stopped.checkpoint}")
@@ -449,8 +464,10 @@ def _row(state: RunState, data, annealed: dict, logged: dict, fps: float) -> tup
     }
     postfix = {
         "r_step": f"{row['train/reward_per_step']:.3f}",
+        "goal": f"{row['train/goal_reached']:.2f}",
         **{k: f"{v:.2f}" for k, v in annealed.items()},
         "eval": f"{state.eval_score:.3f}",
+        "eval_goal": f"{state.eval_goal:.2f}",
     }
     return row, postfix
 
@@ -584,10 +601,13 @@ def _finish(cfg, output_dir: Path, state: RunState, num_parameters: int, wall_ti
         eval_episode_return=state.eval_return,
         goal_reached=state.episodes.goal_rate(),
         eval_goal_reached=state.eval_goal,
+        score_steps=len(state.window),
     )
+    specs = settings()
     summary = {
         "score_reward_per_step_last_window": result.score,
         "metric_window": cfg.metric_window,
+        "score_steps": result.score_steps,
         "eval_reward_per_step": result.eval_score,
         "episode_return_last_window": result.episode_return,
         "eval_episode_return": result.eval_episode_return,
@@ -601,7 +621,12 @@ def _finish(cfg, output_dir: Path, state: RunState, num_parameters: int, wall_ti
         "wall_time_s": wall_time,
         "seed": cfg.seed,
         "mode": cfg.mode,
-        "env": as_dict(cfg.env),
+        # the env's own fields (an Axes run lists no Doom or Reacher option)
+        "env": {
+            k: v
+            for k, v in as_dict(cfg.env).items()
+            if specs[f"env.{k}"].only_env in (None, cfg.env.name)
+        },
         "model": as_dict(cfg.model),
     }
     (output_dir / "summary.json").write_text(json.dumps(summary, indent=2))

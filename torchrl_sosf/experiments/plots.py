@@ -237,20 +237,34 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
 
     diags = [k for k in DIAGNOSTIC_KEYS if _has_data(m.get(f"train/{k}", []))]
     if diags:
-        cols = 3
-        rows = math.ceil(len(diags) / cols)
-        fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), squeeze=False)
-        for ax, key in zip(axes.flat, diags):
-            ax.plot(frames, m[f"train/{key}"])
-            ax.set_title(key, fontsize=9)
-            ax.tick_params(labelsize=7)
-            ax.grid(alpha=0.3)
-        for ax in list(axes.flat)[len(diags) :]:
-            ax.axis("off")
-        save(fig, "diagnostics.png")
+        save(_diagnostics_figure(m, diags), "diagnostics.png")
     if not written:
         raise ValueError(f"metrics: {str(csv_path)!r} has no reward or loss values to plot")
     return written
+
+
+def _diagnostics_figure(m: dict[str, list[float]], diags: Sequence[str]):
+    """The small panels of ``diagnostics.png``, one per logged diagnostic."""
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import EngFormatter, MaxNLocator
+
+    cols = 3
+    rows = math.ceil(len(diags) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.4 * rows), squeeze=False)
+    for ax, key in zip(axes.flat, diags):
+        ax.plot(m["frames"], m[f"train/{key}"])
+        ax.set_title(key, fontsize=9)
+        # short labels (300k), and few of them: a 3-inch panel holds 4
+        ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(diags) :]:
+        ax.axis("off")
+    for i, ax in enumerate(list(axes.flat)[: len(diags)]):
+        if i + cols >= len(diags):  # the lowest panel of its column names the x axis
+            ax.set_xlabel("frames", fontsize=8)
+    return fig
 
 
 def _metrics_csv(run: str | Path) -> Path:

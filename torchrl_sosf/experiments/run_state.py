@@ -32,6 +32,8 @@ class RunState:
         num_envs: envs per batch: episodes are tracked over ``metric_window`` steps of each.
         eval_interval: frames between greedy evaluations (0: only at the end).
         checkpoint_interval: frames between checkpoints.
+        max_steps: the episodes' time limit (``env.max_steps``): the episode measures stay
+            ``nan`` until each env has run that many steps (``EpisodeReturns``'s ``warmup``).
 
     Examples:
         >>> state = RunState(metric_window=3, num_envs=2, eval_interval=0, checkpoint_interval=64)
@@ -45,7 +47,13 @@ class RunState:
     """
 
     def __init__(
-        self, *, metric_window: int, num_envs: int, eval_interval: int, checkpoint_interval: int
+        self,
+        *,
+        metric_window: int,
+        num_envs: int,
+        eval_interval: int,
+        checkpoint_interval: int,
+        max_steps: int = 0,
     ) -> None:
         self.frames = self.updates = 0
         self.skipped = 0  # batches skipped for a non-finite loss or gradient
@@ -58,7 +66,7 @@ class RunState:
         self.window: collections.deque[float] = collections.deque(maxlen=metric_window)
         # episodes that ended in the last `metric_window` steps of each env: a window of
         # `metric_window` frames would often hold none when the envs truncate in lockstep
-        self.episodes = EpisodeReturns(metric_window * num_envs)
+        self.episodes = EpisodeReturns(metric_window * num_envs, warmup=max_steps * num_envs)
 
     def score(self) -> float:
         """Mean reward per step over the window (``nan`` before the first step)."""
@@ -170,7 +178,16 @@ class CollectorState:
         self._loaded: dict[str, Any] | None = None
 
     def state_dict(self) -> dict[str, Any]:
-        """``{"carrier", "traj_pool"}`` (both ``None`` when there is nothing exact to save)."""
+        """``{"carrier", "traj_pool"}`` (both ``None`` when there is nothing exact to save).
+
+        Raises ``RuntimeError`` once the collector is shut down (its shutdown drops the
+        carrier): a checkpoint then would restart every episode on resume.
+        """
+        if self.exact and getattr(self.collector, "closed", False):
+            raise RuntimeError(
+                "checkpoint: the collector is shut down, its mid-episode state is gone; "
+                "save the checkpoint before collector.shutdown()"
+            )
         state = collector_trajectory_state(self.collector) if self.exact else None
         if state is None and self._loaded is not None and self._loaded.get("carrier") is not None:
             state = self._loaded  # finished run resumed: keep what it had

@@ -13,6 +13,7 @@ from torchrl_sosf.modules.exploration import (
     occupancy_covariance,
 )
 from torchrl_sosf.modules.ez_greedy import EzGreedyModule
+from torchrl_sosf.modules.feature_norm import FEATURE_NORMS, FeatureNorm
 from torchrl_sosf.modules.gpi import GPIPolicy
 from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.models import (
@@ -61,4 +62,6 @@ __all__ = [
     "VarianceBonusExploration",
     "occupancy_covariance",
     "EzGreedyModule",
+    "FeatureNorm",
+    "FEATURE_NORMS",
 ]

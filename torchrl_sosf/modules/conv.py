@@ -42,6 +42,7 @@ from torch import nn
 from torchrl.envs.transforms import Transform
 
 from torchrl_sosf._validation import check_choice, check_int, check_ints
+from torchrl_sosf.modules.feature_norm import FeatureNorm
 from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.models import _activation, sf_operator_from_encoder
 from torchrl_sosf.modules.value_operator import SFValueOperator
@@ -132,6 +133,8 @@ class PixelEncoder(nn.Module):
             The same maths, faster oneDNN kernels on CPU (~1.2-1.6x for the first
             layer), but another summation order: equal to the default to float
             rounding (~1e-6), not bit for bit. Default ``False``.
+        phi_norm: a :class:`~torchrl_sosf.modules.FeatureNorm` after the activation
+            (``"l2"``, ``"layer_norm"``; ``"none"``, the default, is the paper's).
 
     Any number of leading batch dimensions is accepted; ``uint8`` input is divided by
     255. A wrong trailing shape raises a ``ValueError`` naming both shapes.
@@ -153,6 +156,7 @@ class PixelEncoder(nn.Module):
         strides: Sequence[int],
         activation: str | None = "relu",
         channels_last: bool = False,
+        phi_norm: str = "none",
     ) -> None:
         super().__init__()
         self.observation_shape = check_ints(
@@ -179,6 +183,8 @@ class PixelEncoder(nn.Module):
         self.fc = nn.Linear(channels * h * w, z)
         act = _activation(activation, "encoder_activation")
         self.activation = act if act is not None else nn.Identity()
+        # after the activation: bounds psi and Lambda (FeatureNorm); "none" is the paper's
+        self.norm = FeatureNorm(phi_norm, z) if phi_norm != "none" else nn.Identity()
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         if tuple(pixels.shape[-3:]) != self.observation_shape:
@@ -191,7 +197,7 @@ class PixelEncoder(nn.Module):
         if self.channels_last:  # permuted while still uint8 (4x fewer bytes to move)
             x = x.contiguous(memory_format=torch.channels_last)
         x = self.conv(to_float_pixels(x)).flatten(1)
-        return self.activation(self.fc(x)).reshape(*lead, -1)
+        return self.norm(self.activation(self.fc(x))).reshape(*lead, -1)
 
 
 class PixelDecoder(nn.Module):
@@ -313,6 +319,7 @@ def make_sf_conv(
     decoder_strides: Sequence[int] | None = None,
     decoder_padding: Sequence[int] | None = None,
     encoder_activation: str | None = "relu",
+    phi_norm: str = "none",
     head_activation: str = "relu",
     reconstruction: bool = True,
     in_keys: Sequence[NestedKey] = ("pixels",),
@@ -339,7 +346,8 @@ def make_sf_conv(
         preset: ``"second_order"`` or ``"linear"`` (the conv stacks and defaults).
         feature_dim: ``z`` (``None``: the preset's 256 / 512).
         beta: ``None``: the preset's (1 / 0).
-        z_factor, num_hidden, rank: as in :func:`~torchrl_sosf.modules.make_sf_mlp`.
+        z_factor, num_hidden, rank, phi_norm: as in
+            :func:`~torchrl_sosf.modules.make_sf_mlp`.
         strides, decoder_strides, decoder_padding: override the preset's (DQN-like
             strides; ``1`` everywhere is the stride-free reading of the appendix).
         reconstruction: build the decoder.
@@ -376,6 +384,7 @@ def make_sf_conv(
         strides=p["encoder_strides"] if strides is None else strides,
         activation=encoder_activation,
         channels_last=channels_last,
+        phi_norm=phi_norm,
     )
     check_choice("reconstruct", reconstruct, RECONSTRUCT)
     decoder = None

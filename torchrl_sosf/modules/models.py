@@ -8,6 +8,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from torchrl_sosf._validation import check_choice, check_int
+from torchrl_sosf.modules.feature_norm import FeatureNorm
 from torchrl_sosf.modules.packed import packed_size
 from torchrl_sosf.modules.reward import SecondOrderReward
 from torchrl_sosf.modules.value_operator import SFValueOperator
@@ -69,6 +70,7 @@ def make_sf_mlp(
     rank: int | None = None,
     encoder_activation: str | None = "relu",
     encoder_hidden: int = 0,
+    phi_norm: str = "none",
     head_activation: str = "relu",
     reconstruction: bool = True,
     in_keys: Sequence[NestedKey] = ("observation",),
@@ -100,6 +102,9 @@ def make_sf_mlp(
             ``Linear(obs, h) -> ReLU -> Linear(h, z)`` (Appendix D's first reading:
             "one hidden layer with an embedding size equal to double the raw state
             size"); ``0`` (default) keeps the one-layer encoder ``Linear(obs, z)``.
+        phi_norm: a :class:`~torchrl_sosf.modules.FeatureNorm` after the encoder's
+            activation (``"l2"``, ``"layer_norm"``; ``"none"``, the default, is the
+            paper's).
         head_activation: non-linearity of the pathways' hidden layers.
         reconstruction: build the decoder (reconstruction loss).
         num_policies: ``P`` policies (one per task, for GPI): the heads output
@@ -114,6 +119,12 @@ def make_sf_mlp(
         True
         >>> make_sf_mlp(4, 4, feature_dim=8, num_policies=3).psi_head[-1].out_features
         96
+        >>> make_sf_mlp(4, 4, feature_dim=8, phi_norm="l2").encoder
+        Sequential(
+          (0): Linear(in_features=4, out_features=8, bias=True)
+          (1): ReLU()
+          (2): FeatureNorm('l2')
+        )
     """
     observation_dim = check_int("observation_dim", observation_dim, 1)
     num_actions = check_int("num_actions", num_actions, 1)
@@ -134,6 +145,8 @@ def make_sf_mlp(
     act = _activation(encoder_activation, "encoder_activation")
     if act is not None:
         encoder_layers.append(act)
+    if phi_norm != "none":
+        encoder_layers.append(FeatureNorm(phi_norm, z))
     encoder = nn.Sequential(*encoder_layers)
     decoder = nn.Linear(z, observation_dim) if reconstruction else None
     return sf_operator_from_encoder(

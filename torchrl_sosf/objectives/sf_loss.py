@@ -16,6 +16,7 @@ from torch import nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
+from torchrl_sosf._validation import check_number
 from torchrl_sosf.modules.packed import packed_diagonal, packed_outer
 from torchrl_sosf.modules.value_operator import SFValueOperator
 from torchrl_sosf.objectives._checks import check_batch
@@ -53,6 +54,8 @@ class _NStep(NamedTuple):
     obs: list[torch.Tensor]  # s_{t+k}, in the operator's in_keys order
     reward: torch.Tensor  # [*B] sum_{i<k} gamma^i r_{t+i}
     discount: torch.Tensor  # [*B] gamma^k, 0 where s_{t+k} is terminal
+    path: list[torch.Tensor] | None = None  # [*B, n, *obs] s_{t+1..t+n} (sf_n_step only)
+    path_weights: torch.Tensor | None = None  # [*B, n] gamma^j where j < k, else 0
 
 
 class _Targets(NamedTuple):
@@ -83,8 +86,17 @@ class SecondOrderSFLoss(LossModule):
 
     where ``a* = argmax_a psi^-(s', a)^T o + beta tr(A Lambda^-(s', a))`` and the
     ``-`` superscript marks the lagged target parameters of encoder, psi and Lambda
-    (``o`` and ``A`` have no target copy). Truncated transitions bootstrap,
-    terminated ones do not.
+    (``o`` and ``A`` have a target copy only with ``lagged_reward=True``). Truncated
+    transitions bootstrap, terminated ones do not.
+
+    **n-step successor features** (``sf_n_step=True``, not the paper's): the psi and
+    Lambda targets sum the cumulants of the whole window of
+    :class:`~torchrl_sosf.data.NStepReturns` (``path=True``), ``sum_{j<k} gamma^j
+    phi^-(s_{t+j+1}) + gamma^k (1 - terminated_k) psi^-(s_{t+k}, a*)`` (and the same
+    with ``phi phi^T`` for Lambda), as n-step returns do for a reward: what the
+    features ahead are reaches the heads ``k`` steps per target copy, not one.
+    ``k < n`` where an episode ends inside the window (tested against the closed form
+    of a tabular chain).
 
     Conventions (and why): the cumulant of ``psi`` and ``Lambda`` and the reward
     regression both use the features of the *next* state ``s'``, matching Eq. 3-4
@@ -170,15 +182,30 @@ class SecondOrderSFLoss(LossModule):
             ``a*`` make the targets. Lowers the overestimation a max over noisy values
             builds up (e.g. in states the agent can stay in). Defaults to ``False``
             (the paper's: ``a*`` of the lagged networks).
+        sf_n_step (bool): the psi / Lambda TD losses use the n-step targets above,
+            from the n-step entries and their ``path`` (``NStepReturns(..., path=True)``,
+            built with this loss's ``gamma``). Needs ``terminal="stop"``. Defaults to
+            ``False`` (one-step, the paper's).
+        lagged_reward (bool): keep a lagged copy of the reward model (``o``, ``L``,
+            ``R``), updated by the same ``SoftUpdate`` / ``HardUpdate`` as the other
+            target parameters, and rate ``a*`` in every target with it: the target Q
+            is then frozen between target updates, as a DQN's is, instead of moving
+            with the online reward weights. Defaults to ``False`` (the paper's).
+        reward_scale (float): a factor ``> 0`` on the reward before the reward
+            regression and ``loss_q`` (the values are then in scaled units; the
+            greedy policy is unchanged). Defaults to ``1.0``.
+        reconstruction_weight (float): factor ``>= 0`` on ``loss_reconstruction``.
+            Defaults to ``1.0`` (Eq. 9).
+        reward_weight (float): factor ``>= 0`` on ``loss_reward``. Defaults to
+            ``1.0`` (Eq. 9).
         q_n_step (bool): ``loss_q`` (and the priority) bootstrap from the n-step
             entries under ``n_step`` that :class:`~torchrl_sosf.data.NStepReturns`
             writes (a collector ``postproc``, built with this loss's ``gamma``):
             ``R_k + gamma^k (1 - terminated_k) Q^-(s_{t+k}, a*)``. A goal's reward then
-            reaches the value ``k`` steps back per target copy, not one. The psi /
-            Lambda TD losses and the reward regression stay one-step (an n-step psi
-            target would need ``phi`` of every state in between). Needs
-            ``q_td_weight > 0`` and ``terminal="stop"``. Defaults to ``False``
-            (one-step).
+            reaches the value ``k`` steps back per target copy, not one. The reward
+            regression stays one-step; the psi / Lambda TD losses too, unless
+            ``sf_n_step``. Needs ``q_td_weight > 0`` and ``terminal="stop"``. Defaults
+            to ``False`` (one-step).
 
     Examples:
         >>> import torch
@@ -253,6 +280,9 @@ class SecondOrderSFLoss(LossModule):
     lambda_network: nn.Module
     lambda_network_params: TensorDictParams
     target_lambda_network_params: TensorDictParams
+    reward_network: nn.Module
+    reward_network_params: TensorDictParams
+    target_reward_network_params: TensorDictParams
 
     def __init__(
         self,
@@ -269,6 +299,11 @@ class SecondOrderSFLoss(LossModule):
         q_td_weight: float = 0.0,
         double_q: bool = False,
         q_n_step: bool = False,
+        sf_n_step: bool = False,
+        lagged_reward: bool = False,
+        reward_scale: float = 1.0,
+        reconstruction_weight: float = 1.0,
+        reward_weight: float = 1.0,
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
@@ -311,6 +346,23 @@ class SecondOrderSFLoss(LossModule):
                 "window would repeat its reward forever, which NStepReturns does not sum"
             )
         self.q_n_step = q_n_step
+        for name, flag in (("sf_n_step", sf_n_step), ("lagged_reward", lagged_reward)):
+            if not isinstance(flag, bool):
+                raise TypeError(f"{name} must be a bool, got {flag!r}")
+        if sf_n_step and terminal == "absorbing":
+            raise ValueError(
+                "sf_n_step=True needs terminal='stop': an absorbing terminal inside the n-step "
+                "window would repeat its cumulant forever, which NStepReturns does not sum"
+            )
+        self.sf_n_step = sf_n_step
+        self.lagged_reward = lagged_reward
+        self.reward_scale = check_number("reward_scale", reward_scale, minimum=0)
+        if self.reward_scale == 0:
+            raise ValueError("reward_scale must be a finite number > 0, got 0")
+        self.reconstruction_weight = check_number(
+            "reconstruction_weight", reconstruction_weight, minimum=0
+        )
+        self.reward_weight = check_number("reward_weight", reward_weight, minimum=0)
         self.__dict__["_transfer_loss"] = None  # set by the deprecated transfer_mode()
 
         # Kept outside the module tree: its parameters live in the functional
@@ -326,6 +378,10 @@ class SecondOrderSFLoss(LossModule):
         if self.has_lambda:
             self.convert_to_functional(
                 value_operator.lambda_head, "lambda_network", create_target_params=delay_value
+            )
+        if lagged_reward:  # before the plain child below, which then shares its parameters
+            self.convert_to_functional(
+                value_operator.reward, "reward_network", create_target_params=True
             )
         self.reward_model = value_operator.reward
         self.decoder = value_operator.decoder
@@ -352,8 +408,10 @@ class SecondOrderSFLoss(LossModule):
             ]
             if op.num_policies is not None:
                 keys.append(self.tensor_keys.task_id)
-            if self.q_n_step:
+            if self.q_n_step or self.sf_n_step:
                 keys += [self._n_step_key(k) for k in (*op.observation_keys, *_N_STEP_ENTRIES)]
+            if self.sf_n_step:
+                keys += [self._n_step_key(("path", k)) for k in op.observation_keys]
             self._in_keys = list(dict.fromkeys(keys))
         return self._in_keys
 
@@ -504,10 +562,14 @@ class SecondOrderSFLoss(LossModule):
         if self.has_lambda:
             lam, out["loss_lambda"] = self._lambda_loss(phi, batch, targets, tensordict)
         reward_pred, out["loss_reward"] = self._reward_loss(phi_next, batch, tensordict)
+        if self.reward_weight != 1.0:
+            out["loss_reward"] = self.reward_weight * out["loss_reward"]
         if self.q_td_weight > 0:
             out["loss_q"] = self._q_loss(phi, psi, lam, batch, targets, tensordict)
         if self.decoder is not None:
             out["loss_reconstruction"] = self._reconstruction_loss(phi, tensordict, batch)
+            if self.reconstruction_weight != 1.0:
+                out["loss_reconstruction"] = self.reconstruction_weight * out["loss_reconstruction"]
         with torch.no_grad():
             self._priority_and_diagnostics(tensordict, out, psi, lam, reward_pred, batch, targets)
         return TensorDict(out, [])
@@ -515,7 +577,7 @@ class SecondOrderSFLoss(LossModule):
     # -- the pieces of forward, in its order ----------------------------------------
     def _read(self, tensordict: TensorDictBase) -> _Batch:
         op, keys, shape = self.value_operator, self.tensor_keys, tensordict.shape
-        reward = tensordict.get(("next", keys.reward)).reshape(shape)
+        reward = tensordict.get(("next", keys.reward)).reshape(shape) * self.reward_scale
         terminated = tensordict.get(("next", keys.terminated)).reshape(*shape, 1)
         weights = self._maybe_get_priority_weight(tensordict)
         return _Batch(
@@ -528,7 +590,7 @@ class SecondOrderSFLoss(LossModule):
             task=None
             if op.num_policies is None
             else _read_task(tensordict, keys.task_id, op.num_policies, "policies"),
-            n_step=self._read_n_step(tensordict) if self.q_n_step else None,
+            n_step=self._read_n_step(tensordict) if self.q_n_step or self.sf_n_step else None,
         )
 
     def _read_n_step(self, tensordict: TensorDictBase) -> _NStep:
@@ -537,18 +599,33 @@ class SecondOrderSFLoss(LossModule):
         def get(name):
             value = tensordict.get(self._n_step_key(name), None)
             if value is None:
+                flag = "sf_n_step" if self.sf_n_step else "q_n_step"
+                path = ", path=True" if self.sf_n_step else ""
                 raise KeyError(
-                    f"{type(self).__name__}(q_n_step=True): the batch has no "
+                    f"{type(self).__name__}({flag}=True): the batch has no "
                     f"{self._n_step_key(name)}; add torchrl_sosf.data.NStepReturns(n_steps, "
-                    f"gamma={self.gamma}) as the collector's postproc"
+                    f"gamma={self.gamma}{path}) as the collector's postproc"
                 )
             return value
 
-        obs = [get(k) for k in self.value_operator.observation_keys]
-        reward = get("reward").reshape(shape)
+        keys = self.value_operator.observation_keys
+        obs = [get(k) for k in keys]
+        reward = get("reward").reshape(shape) * self.reward_scale
         continuing = (~get("terminated").reshape(shape).bool()).to(reward.dtype)
         steps = get("steps").reshape(shape).to(reward.dtype)
-        return _NStep(obs=obs, reward=reward, discount=self.gamma**steps * continuing)
+        path = weights = None
+        if self.sf_n_step:
+            path = [get(("path", k)) for k in keys]
+            n = path[0].shape[len(shape)]
+            j = torch.arange(n, device=reward.device, dtype=reward.dtype)
+            weights = torch.where(j < steps.unsqueeze(-1), self.gamma**j, 0.0)
+        return _NStep(
+            obs=obs,
+            reward=reward,
+            discount=self.gamma**steps * continuing,
+            path=path,
+            path_weights=weights,
+        )
 
     def _online_features(self, batch: _Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """Online ``phi(s)`` and ``phi(s')``, in one encoder call."""
@@ -573,9 +650,18 @@ class SecondOrderSFLoss(LossModule):
         if self.has_lambda:
             lambda_target = packed_outer(phi_next) + discount * self._pick(lambda_next, best)
         q_target = batch.reward + self.gamma * batch.continuing.squeeze(-1) * q_best
-        if batch.n_step is not None:  # q_n_step: R_k + gamma^k (1 - terminated_k) Q^-(s_{t+k})
-            q_best_k = self._bootstrap(batch.n_step.obs, batch)[3]
-            q_target = batch.n_step.reward + batch.n_step.discount * q_best_k
+        if batch.n_step is not None:  # R_k + gamma^k (1 - terminated_k) Q^-(s_{t+k}, a*)
+            _, psi_k, lambda_k, q_best_k, best_k = self._bootstrap(batch.n_step.obs, batch)
+            if self.q_n_step:
+                q_target = batch.n_step.reward + batch.n_step.discount * q_best_k
+            if self.sf_n_step:  # sum_{j<k} gamma^j phi^-(s_{t+j+1}) + gamma^k psi^-(s_{t+k})
+                step = batch.n_step
+                weights, discount_k = step.path_weights.unsqueeze(-1), step.discount.unsqueeze(-1)
+                phi_path = self._target_features(step.path, len(batch.reward.shape))
+                psi_target = (weights * phi_path).sum(-2) + discount_k * self._pick(psi_k, best_k)
+                if self.has_lambda:
+                    outer = (weights * packed_outer(phi_path)).sum(-2)
+                    lambda_target = outer + discount_k * self._pick(lambda_k, best_k)
         if self.terminal == "absorbing":  # a terminal s' repeats forever
             ended = batch.continuing == 0
             forever = 1.0 / (1.0 - self.gamma)
@@ -600,7 +686,8 @@ class SecondOrderSFLoss(LossModule):
             psi = op.select_policy(psi, batch.task)
             if lam is not None:
                 lam = op.select_policy(lam, batch.task)
-        q = self.reward_model.value(psi, lam, self.beta, task=batch.task)
+        reward = self._target("reward_network") if self.lagged_reward else self.reward_model
+        q = reward.value(psi, lam, self.beta, task=batch.task)
         best = q.argmax(-1)
         if self.double_q:  # Double DQN: the online networks pick a*, the lagged ones rate it
             if online_phi is None:
@@ -608,6 +695,12 @@ class SecondOrderSFLoss(LossModule):
                     online_phi = op.features(*obs)
             best = self._online_values(online_phi, batch).argmax(-1)
         return phi, psi, lam, q.gather(-1, best.unsqueeze(-1)).squeeze(-1), best
+
+    def _target_features(self, obs: list[torch.Tensor], batch_ndim: int) -> torch.Tensor:
+        """``phi^-`` of observations ``[*B, n, *obs]`` (the n-step path): ``[*B, n, z]``."""
+        lead = obs[0].shape[: batch_ndim + 1]
+        phi = self._target("encoder_network")(*(o.flatten(0, batch_ndim) for o in obs))
+        return phi.reshape(*lead, phi.shape[-1])
 
     def _online_values(self, phi: torch.Tensor, batch: _Batch) -> torch.Tensor:
         """Q [*B, A] of each transition's policy from the online heads (no gradient)."""

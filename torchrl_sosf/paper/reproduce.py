@@ -33,7 +33,13 @@ import torch
 from tqdm.auto import tqdm
 
 from torchrl_sosf.envs.axes import VARIANTS
-from torchrl_sosf.experiments.config import ConfigError, TrainConfig, as_dict
+from torchrl_sosf.experiments.config import (
+    LOSS_SETUPS,
+    ConfigError,
+    TrainConfig,
+    as_dict,
+    loss_setup,
+)
 
 __all__ = ["ReproduceConfig", "PAPER", "PAPER_AXES", "PAPER_REACHER", "reproduce"]
 
@@ -82,7 +88,9 @@ class ReproduceConfig:
     """What to run; ``preset=fast`` shrinks everything for CI."""
 
     environment: str = "axes"  # axes | reacher (`env` is a Hydra config group of train.py)
-    output_dir: str = "docs/results/axes"
+    # not committed; the results under docs/results/ are written with an explicit
+    # output_dir=docs/results/<env> (docs/results/axes/README.md)
+    output_dir: str = "runs/reproduce_axes"
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     variants: list[str] = field(default_factory=lambda: list(VARIANTS))
     models: list[str] = field(default_factory=lambda: ["linear", "second_order"])
@@ -92,6 +100,9 @@ class ReproduceConfig:
     train_annealing_frames: int = 250_000  # Appendix D
     transfer_annealing_frames: int = 200_000  # Appendix E
     random_steps: int = 2_000  # per env, for the random baseline
+    # the learning set-up of every run (config.LOSS_SETUPS): sf_dqn, as train.py's default,
+    # or paper (Section 3.2's routing); ``overrides`` below apply after it
+    loss: str = "sf_dqn"
     # any TrainConfig field, as dotted overrides applied to every run
     overrides: dict[str, Any] = field(default_factory=dict)
     # per variant, dotted overrides applied after ``overrides`` (e.g. easy's task-id model)
@@ -116,6 +127,8 @@ def _base_config(
     cfg.env.variant = variant
     for k, v in MODELS[model].items():
         cfg.model[k] = v
+    for key, value in LOSS_SETUPS[rc.loss].items():
+        OmegaConf.update(cfg, key, value, merge=False)
     cfg.seed = seed
     cfg.logger.backend = "none"
     cfg.output_dir = str(out)
@@ -163,14 +176,31 @@ def _reused_chain(rc: ReproduceConfig, variant, model, seed, root: Path) -> list
         if summary is None:
             return None
         cfg = _base_config(rc, variant, model, seed, run_dir)
+        if not _same_setup(run_dir, cfg):  # trained with another loss set-up: run it again
+            return None
         cfg.model = ModelConfig(**summary["model"])  # what the run used
-        cfg.env.observation = summary["env"]["observation"]
+        # an Axes option: summary.json lists only the fields of its env
+        cfg.env.observation = summary["env"].get("observation", cfg.env.observation)
         if phase == "transfer":
             cfg.mode, cfg.env.goals = "transfer", "test"
         rows.append(
             _row(variant, model, phase, seed, _read_back(summary, run_dir), rc.environment, cfg)
         )
     return rows
+
+
+def _same_setup(run_dir: Path, cfg: TrainConfig) -> bool:
+    """Whether the run in ``run_dir`` was trained with ``cfg``'s loss set-up (the fields of
+    :data:`LOSS_SETUPS`; a config.yaml written before a field existed has its default)."""
+    from omegaconf import OmegaConf
+
+    from torchrl_sosf.experiments.config import flatten_config, settings
+
+    saved = flatten_config(OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")))
+    wanted = flatten_config(as_dict(cfg))
+    specs = settings()
+    fields = {key for setup in LOSS_SETUPS.values() for key in setup}
+    return all(saved.get(key, specs[key].default) == wanted[key] for key in fields)
 
 
 def _run_chain(args: tuple) -> list[dict[str, Any]]:
@@ -455,6 +485,7 @@ def _validate(rc: ReproduceConfig) -> None:
             raise ConfigError(
                 f"{name} must be a non-empty list of {allowed}, got {getattr(rc, name)!r}"
             )
+    loss_setup(rc.loss)  # a named error for an unknown set-up
     if rc.runs not in RUN_MODES:
         raise ConfigError(
             f"runs must be one of {RUN_MODES}, got {rc.runs!r} (reuse: finished chains are "

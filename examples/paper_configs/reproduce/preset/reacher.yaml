@@ -8,7 +8,8 @@
 # The paper-literal run (Appendix D.2 / E: 300k + 250k frames, eps annealed over 250k /
 # 200k, 8 envs, one hidden layer of 2z, reconstruction on) is kept as preset=reacher_paper.
 environment: reacher
-output_dir: docs/results/reacher
+# runs/ is not committed; the committed table: output_dir=docs/results/reacher
+output_dir: runs/reproduce_reacher
 seeds: [0, 1, 2]
 train_frames: 200000
 transfer_frames: 100000

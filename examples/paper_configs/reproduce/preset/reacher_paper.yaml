@@ -4,7 +4,8 @@
 # then transfer; Appendix D.2 / E settings (lr 5e-4, final epsilon 0.05, eps annealed
 # over 250k frames in training and 200k in transfer).
 environment: reacher
-output_dir: docs/results/reacher/paper_literal
+# runs/ is not committed; the committed table: output_dir=docs/results/reacher/paper_literal
+output_dir: runs/reproduce_reacher/paper_literal
 seeds: [0, 1, 2]
 train_frames: 300000
 transfer_frames: 250000

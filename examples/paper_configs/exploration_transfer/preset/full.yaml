@@ -9,6 +9,6 @@ seeds: [0, 1, 2]
 kinds: [egreedy, lambda_uniform, lambda_gaussian, lambda_per_entry, variance_bonus]
 overrides: {}
 transfer_overrides:
-  # as docs/results/axes (preset/full.yaml): noise on the constant 0.1 init of o, L, R
+  # as docs/results/axes (examples/paper_configs/reproduce/preset/full.yaml): noise on the constant 0.1 init of o, L, R
   # breaks the rank-one symmetry of A = L R^T
   transfer.init_noise: 0.1

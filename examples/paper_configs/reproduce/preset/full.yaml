@@ -1,6 +1,7 @@
 # @package _global_
 # The paper's schedule: epsilon annealed over 250k frames (train) / 200k (transfer).
-output_dir: docs/results/axes
+# runs/ is not committed; the committed table: output_dir=docs/results/axes
+output_dir: runs/reproduce_axes
 seeds: [0, 1, 2]
 train_frames: 300000
 transfer_frames: 250000
