@@ -13,7 +13,7 @@ printed at start. Configs: examples/configs/train_doom.yaml, env/doom.yaml,
 model/doom_*.yaml; the two presets are defined below.
 
 * ``cpu``: designed for a 2-core laptop CPU, about 90 minutes (it learns to reach a goal
-  near the agent, not yet the full task: docs/results/doom, session 9): z = 32, a
+  near the agent, not yet the full task: docs/results/doom, "Current result"): z = 32, a
   decoder of the newest frame (the paper's 3 outputs), 4 games in one ``DoomBatchEnv``,
   200k frames, 12 updates per 64 frames, a 15k-transition buffer that stores each uint8
   frame once (``buffer.frame_once``: ~0.36 GB, not the ~2.5 GB of the stacks) of which 4
@@ -23,10 +23,13 @@ model/doom_*.yaml; the two presets are defined below.
   Double DQN targets (``loss.double_q``) and ``gamma = 0.95``,
   300-step episodes and a spawn curriculum (the goal near the agent first, anywhere
   from 120k frames on; the greedy evaluation always plays the full task). Its numbers
-  are ours, not the paper's (docs/envs/doom.md, "The cpu preset").
+  are ours, not the paper's (docs/envs/doom.md, "The cpu preset"). Its checkpoints
+  leave the replay buffer out (``checkpoint_buffer=false``: a run folder of a few MB; a
+  resumed run refills the buffer; ``checkpoint_buffer=true`` keeps it for the resume).
 * ``paper``: the paper's sizes (z = 256 / 512, Appendix D.3), epsilon annealed over
   250k frames, target update every 25k frames, ``device: auto``; meant for a GPU. Its
-  50k-transition buffer stores each frame once too (~1.2 GB, not ~8.5 GB).
+  50k-transition buffer stores each frame once too (~1.2 GB, not ~8.5 GB), and stays out
+  of the checkpoints as in ``cpu``.
   The paper gives no frame budget, batch size or buffer size for Doom; those below
   are our choices.
 """
@@ -85,6 +88,9 @@ PRESETS = {
         "eval": {"interval_frames": 20_000, "num_envs": 4, "steps": 600},
         "metric_window": 5_000,
         "checkpoint_interval_frames": 20_000,
+        # checkpoints without the replay buffer: a few MB, not up to ~0.36 GB; a resume
+        # refills it (checkpoint_buffer=true for a resume with the same replay)
+        "checkpoint_buffer": False,
     },
     "paper": {
         "defaults": [{"override /model": "doom_second_order"}, "_self_"],
@@ -107,6 +113,7 @@ PRESETS = {
         "eval": {"interval_frames": 100_000, "num_envs": 4, "steps": 500},
         "metric_window": 50_000,
         "checkpoint_interval_frames": 250_000,
+        "checkpoint_buffer": False,  # as in cpu: checkpoint_buffer=true keeps the 1.2 GB buffer
     },
 }
 
