@@ -2,11 +2,12 @@
 #   python examples/train.py model=linear env.variant=easy seed=1
 defaults:
   - train_schema
+  # the learning set-up: sf_dqn (the SF losses + a Double-DQN TD loss on the implied Q,
+  # L2-normalised phi) or paper (Section 3.2's routing); torchrl_sosf.experiments.config.LOSS_SETUPS.
+  # Before env: an env may pick its own (env=reacher: paper)
+  - loss: sf_dqn
   - env: axes
   - model: second_order
-  # the learning set-up: sf_dqn (the SF losses + a Double-DQN TD loss on the implied Q,
-  # L2-normalised phi) or paper (Section 3.2's routing); torchrl_sosf.experiments.config.LOSS_SETUPS
-  - loss: sf_dqn
   - _self_
   # no train.log from Hydra (the run writes its own into its folder) and no .hydra/:
   # a failed command leaves no folder behind (config.yaml holds the resolved config)

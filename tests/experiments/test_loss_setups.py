@@ -97,3 +97,17 @@ def test_reproduce_reuses_only_runs_of_its_setup(tmp_path):
     del old["model"]["phi_norm"]  # written before model.phi_norm existed
     OmegaConf.save(old, tmp_path / "config.yaml")
     assert _same_setup(tmp_path, paper) and not _same_setup(tmp_path, sf_dqn)
+
+
+def test_reacher_keeps_the_paper_setup_unless_asked():
+    """env=reacher (and the reproduction's Reacher presets) pick loss=paper, the set-up its
+    results were measured with; loss=sf_dqn on the command line still wins."""
+    reacher = _train_config("env=reacher")
+    for key, value in LOSS_SETUPS["paper"].items():
+        assert reacher[key] == value, key
+    chosen = _train_config("env=reacher", "loss=sf_dqn")
+    for key, value in LOSS_SETUPS["sf_dqn"].items():
+        assert chosen[key] == value, key
+    presets = ROOT / "examples" / "paper_configs" / "reproduce" / "preset"
+    for name in ("reacher", "reacher_fast", "reacher_paper"):
+        assert OmegaConf.load(presets / f"{name}.yaml")["loss"] == "paper", name

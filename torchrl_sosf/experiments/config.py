@@ -534,7 +534,7 @@ class LossConfig:
         LossConfig(gamma=0.99, loss_function='l2', terminal='stop', td_trains_encoder=False,
                    q_td_weight=0.0, double_q=False, n_steps=1, sf_n_step=False,
                    lagged_reward=False, reward_scale=1.0, reconstruction_weight=1.0,
-                   reward_weight=1.0)
+                   reward_weight=1.0, reconstruction_batch=0)
         >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
         Traceback (most recent call last):
         ...
@@ -589,6 +589,12 @@ class LossConfig:
     )
     reconstruction_weight: float = setting(1.0, "factor on loss_reconstruction", low=0)
     reward_weight: float = setting(1.0, "factor on loss_reward", low=0)
+    reconstruction_batch: int = setting(
+        0,
+        "decode only this many transitions of each batch for loss_reconstruction (a cheaper "
+        "subsample estimate, not the paper's; 0: the whole batch)",
+        low=0,
+    )
 
 
 @dataclass
@@ -907,6 +913,13 @@ class TrainConfig:
     checkpoint_interval_frames: int = setting(
         50_000, "write checkpoint.pt every this many frames", low=1, resumable=True
     )
+    checkpoint_buffer: bool = setting(
+        True,
+        "checkpoints hold the replay buffer (bit-for-bit resume); false: model, optimisers "
+        "and counters only (a small run folder), and a resumed run refills its buffer from "
+        "scratch, updating again once it holds collector.init_random_frames transitions",
+        resumable=True,
+    )
     resume: bool = setting(
         False,
         "continue the run in output_dir from its checkpoint (fresh start if none)",
@@ -932,7 +945,7 @@ def settings(cls: type = TrainConfig) -> dict[str, Setting]:
         >>> specs["env.variant"].choices, specs["env.variant"].doc
         (('easy', 'hard'), 'observation variant (Axes, Reacher)')
         >>> sorted(path for path, spec in specs.items() if spec.resumable)[:3]
-        ['checkpoint_interval_frames', 'collector.backend', 'collector.num_workers']
+        ['checkpoint_buffer', 'checkpoint_interval_frames', 'collector.backend']
     """
     return dict(_settings(cls))
 
@@ -1172,7 +1185,7 @@ def check_resumable(saved_config: dict, cfg: Any, where: Any) -> None:
 
     Only the fields declared ``resumable`` (run control: ``resume``, ``progress*``,
     ``output_dir``, ``collector.total_frames`` / ``backend`` / ``num_workers`` /
-    ``ray_address``, ``checkpoint_interval_frames``, ``on_nonfinite``,
+    ``ray_address``, ``checkpoint_interval_frames``, ``checkpoint_buffer``, ``on_nonfinite``,
     ``env.max_restarts`` / ``step_timeout``, ``logger.*``, ``device``) may change.
 
     Args:
@@ -1217,7 +1230,7 @@ def as_dict(cfg: Any) -> dict:
         {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop', 'td_trains_encoder': False,
          'q_td_weight': 0.0, 'double_q': False, 'n_steps': 1, 'sf_n_step': False,
          'lagged_reward': False, 'reward_scale': 1.0, 'reconstruction_weight': 1.0,
-         'reward_weight': 1.0}
+         'reward_weight': 1.0, 'reconstruction_batch': 0}
         >>> d = as_dict(TrainConfig())
         >>> d["env"]["num_envs"], d["optim"]["lr"]
         (64, 0.001)

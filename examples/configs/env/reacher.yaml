@@ -1,4 +1,7 @@
 # @package _global_
+defaults:
+  # the paper's losses: the learnable Reacher is measured with them (loss=sf_dqn is not yet)
+  - override /loss: paper
 # Reacher (Appendix C.2, D.2): Sawyer end-effector to a 3-D goal, 9 discrete actions,
 # 150 steps or within 7 cm. Needs the `reacher` extra. variant: easy | hard.
 #   python examples/train.py env=reacher env.variant=hard

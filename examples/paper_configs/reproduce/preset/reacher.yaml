@@ -8,6 +8,8 @@
 # The paper-literal run (Appendix D.2 / E: 300k + 250k frames, eps annealed over 250k /
 # 200k, 8 envs, one hidden layer of 2z, reconstruction on) is kept as preset=reacher_paper.
 environment: reacher
+# the paper's losses, as env=reacher (loss=sf_dqn is not measured on Reacher yet)
+loss: paper
 # runs/ is not committed; the committed table: output_dir=docs/results/reacher
 output_dir: runs/reproduce_reacher
 seeds: [0, 1, 2]

@@ -2,6 +2,8 @@
 # The Reacher pipeline at a small size (CI smoke test): not the paper's numbers. The
 # settings of preset=reacher (the learnable env=reacher setting), with 8 envs and few frames.
 environment: reacher
+# the paper's losses, as env=reacher (loss=sf_dqn is not measured on Reacher yet)
+loss: paper
 output_dir: runs/reproduce_reacher_fast
 seeds: [0, 1]
 train_frames: 4096

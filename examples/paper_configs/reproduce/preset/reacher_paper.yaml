@@ -4,6 +4,8 @@
 # then transfer; Appendix D.2 / E settings (lr 5e-4, final epsilon 0.05, eps annealed
 # over 250k frames in training and 200k in transfer).
 environment: reacher
+# the paper's losses, as env=reacher (loss=sf_dqn is not measured on Reacher yet)
+loss: paper
 # runs/ is not committed; the committed table: output_dir=docs/results/reacher/paper_literal
 output_dir: runs/reproduce_reacher/paper_literal
 seeds: [0, 1, 2]
