@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -45,9 +46,10 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
     ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
     assert ckpt["model"]["encoder.conv.0.weight"].shape == (16, 12, 8, 8)  # 12 input channels
     assert ckpt["config"]["buffer"]["size"] == 512
-    # the preset's frame-once buffer: its frames are dumped beside the transitions
+    # the preset's frame-once buffer; its checkpoints leave the buffer out (checkpoint_buffer)
     assert ckpt["config"]["buffer"]["frame_once"] is True
-    assert len(list(out.glob("replay_buffer-*/frame_once.json"))) == 1
+    assert ckpt["config"]["checkpoint_buffer"] is False and ckpt["replay_buffer_dir"] is None
+    assert not list(out.glob("replay_buffer-*"))
     # the checkpoint probe reads it back: reward predictions and the greedy policy's actions
     probe = _run_bench(
         "doom_checkpoint_probe.py",
@@ -109,9 +111,10 @@ def test_cpu_preset_is_the_documented_design():
 
 def test_train_doom_resumes_in_chunks(tmp_path, train_doom):
     """A run in two chunks: the second continues the first with resume=true (the way
-    the 90-minute cpu run can be split), curriculum on."""
+    the 90-minute cpu run can be split), curriculum on; checkpoint_buffer=true: the
+    second chunk replays the first one's buffer and updates from its first batch."""
     out = tmp_path / "run"
-    common = ["preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}"]
+    common = ["preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}", "checkpoint_buffer=true"]
     first = train_doom(*common, "collector.total_frames=192", timeout=120)
     assert first.returncode == 0, first.stderr[-3000:]
     second = train_doom(*common, "collector.total_frames=256", "resume=true", timeout=120)
@@ -120,6 +123,73 @@ def test_train_doom_resumes_in_chunks(tmp_path, train_doom):
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert [int(r["frames"]) for r in rows] == [64, 128, 192, 256]
     assert int(rows[-1]["updates"]) == 2
+
+
+def _folder_bytes(folder: Path) -> int:
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+
+
+def _printed_estimate(stdout: str) -> int:
+    """The bytes of the run's "disk: the run folder will take about N MB" line."""
+    match = re.search(r"disk: the run folder will take about ([\d.,]+) (GB|MB|kB) ", stdout)
+    assert match, stdout[-2000:]
+    return int(float(match[1].replace(",", "")) * {"GB": 1e9, "MB": 1e6, "kB": 1e3}[match[2]])
+
+
+# 512 frames into a 1,024-transition frame-once buffer: its dump is ~11 MB (512 frames of
+# 21,168 bytes), checkpoint.pt ~5.4 MB (the z=32 model, its target and Adam's moments)
+SIZED = [*TINY, "collector.total_frames=512", "buffer.size=1024", "env.num_envs=2"]
+SMALL_FOLDER = 8_000_000  # bytes: checkpoint.pt and logs, no buffer
+
+
+def test_preset_run_folder_holds_no_buffer(tmp_path, train_doom):
+    """preset=cpu (checkpoint_buffer=false): a 512-frame try leaves a folder under 8 MB,
+    no replay-buffer dump in it, and the estimate printed before the first frame is
+    within a factor 1.5 of it."""
+    out = tmp_path / "run"
+    proc = train_doom("preset=cpu", *SIZED, f"output_dir={out}", timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert not list(out.glob("replay_buffer-*"))
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert ckpt["replay_buffer_dir"] is None and "no replay buffer" in proc.stdout
+    size = _folder_bytes(out)
+    assert size < SMALL_FOLDER
+    assert size / 1.5 < _printed_estimate(proc.stdout) < size * 1.5
+    # printed before the first frame: it comes before the first batch's log lines
+    assert proc.stdout.index("disk: the run folder") < proc.stdout.index("results written")
+
+
+def test_checkpoint_buffer_true_keeps_the_buffer(tmp_path, train_doom):
+    """checkpoint_buffer=true: the frame-once dump (frames beside the transitions) is in
+    the folder, which is then over the bound of the preset's; the estimate counts it."""
+    out = tmp_path / "run"
+    proc = train_doom("preset=cpu", *SIZED, "checkpoint_buffer=true", f"output_dir={out}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list(out.glob("replay_buffer-*/frame_once.json"))) == 1
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert ckpt["replay_buffer_dir"] is not None
+    size = _folder_bytes(out)
+    assert size > SMALL_FOLDER + 8_000_000  # the buffer's 512 frames: ~11 MB
+    assert size / 1.5 < _printed_estimate(proc.stdout) < size * 1.5
+    assert "replay buffer 12.3 MB: 512 transitions" in proc.stdout
+
+
+def test_resume_without_buffer_refills_it(tmp_path, train_doom):
+    """A resume from a checkpoint without the buffer (the preset's) says so, refills the
+    buffer and updates again once it holds collector.init_random_frames=192 transitions:
+    no update at frames 256 and 320, one at 384."""
+    out = tmp_path / "run"
+    common = ["preset=cpu", *TINY, "env.num_envs=2", f"output_dir={out}"]
+    first = train_doom(*common, "collector.total_frames=192", timeout=120)
+    assert first.returncode == 0, first.stderr[-3000:]
+    second = train_doom(*common, "collector.total_frames=384", "resume=true", timeout=120)
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert "resumed from" in second.stdout and "at frame 192" in second.stdout
+    assert "the checkpoint holds no replay buffer" in second.stdout
+    assert "updates resume at frame 384" in second.stdout
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [int(r["frames"]) for r in rows] == [64, 128, 192, 256, 320, 384]
+    assert [int(r["updates"]) for r in rows] == [0, 0, 1, 1, 1, 2]
 
 
 def test_train_doom_linear_model_choice(tmp_path, train_doom):
@@ -264,10 +334,18 @@ def test_bench_doom_learner_runs(tmp_path):
         "--variants",
         "",
         "loss.n_steps=8",  # its buffer gets the n-step entries that loss_q reads
+        "--dqn-control",  # the DQN control's update in the same rounds
+        "--profile",
+        "1",
         tmp_path=tmp_path,
     )
     assert "| cpu | second_order z=32 z_factor=2 | 360,547 | 32 | joint | as is |" in out
     assert "| joint | loss.n_steps=8 |" in out
+    assert "| DQNLoss | DQN control (--dqn-net sf) |" in out
+    assert "time per update / DQN control's: median (min-max) |" in out
+    # the profile names the parts and the layers (the encoder's first conv on s and s')
+    assert "| forward: encoder (online) |" in out and "| forward: decoder |" in out
+    assert "| [64, 12, 84, 84] [16, 12, 8, 8] [16] | encoder conv.0 |" in out
 
 
 @pytest.mark.slow

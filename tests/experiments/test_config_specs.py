@@ -190,6 +190,7 @@ def test_resumable_fields_are_the_run_control_ones():
         "device",
         "optim.compile",
         "checkpoint_interval_frames",
+        "checkpoint_buffer",
         "on_nonfinite",
         "collector.total_frames",
         "collector.backend",

@@ -4,6 +4,7 @@ uninterrupted one."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 import random
 import signal
@@ -275,6 +276,28 @@ def test_resume_without_checkpoint_is_an_error_and_finished_run_is_a_no_op(tmp_p
     after = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     assert after["frames"] == state["frames"] == 768
     assert all(torch.equal(state["model"][k], after["model"][k]) for k in state["model"])
+
+
+def test_checkpoint_buffer_false_leaves_the_buffer_out_and_a_resume_refills_it(tmp_path, capsys):
+    """checkpoint_buffer=false: no buffer dump; the resume says it refills the buffer and
+    updates again at frame 512 + init_random_frames (256) = 768; switching it back on at the
+    resume puts the buffer in the next checkpoint. The default keeps the buffer."""
+    full = run(_cfg(tmp_path / "full", **{"collector.total_frames": 512}))
+    assert len(list(full.output_dir.glob("replay_buffer-*"))) == 1
+    out = tmp_path / "run"
+    run(_cfg(out, checkpoint_buffer=False, **{"collector.total_frames": 512}))
+    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert state["replay_buffer_dir"] is None and not list(out.glob("replay_buffer-*"))
+    assert state["updates"] == 6  # 2 per batch at 256, 384, 512
+    capsys.readouterr()
+    resumed = run(_cfg(out, resume=True, checkpoint_buffer=True))
+    said = capsys.readouterr().out
+    assert "the checkpoint holds no replay buffer (written with checkpoint_buffer=false)" in said
+    assert "updates resume at frame 768" in said
+    updates = {int(r["frames"]): int(r["updates"]) for r in _rows(out / "metrics.csv")}
+    assert updates[640] == 6 and updates[768] == 8  # none while it refills
+    assert json.loads((resumed.output_dir / "summary.json").read_text())["updates"] == 8
+    assert len(list(out.glob("replay_buffer-*"))) == 1  # checkpoint_buffer=true from here on
 
 
 def test_checkpoint_pair_survives_a_failed_write(tmp_path, monkeypatch):

@@ -2,8 +2,9 @@
 
 A run's folder holds ``checkpoint.pt`` (model, loss with its target parameters,
 optimisers, exploration, counters, RNG states, ...) and one ``replay_buffer-<frames>-<ns>``
-folder written by ``ReplayBuffer.dumps``. ``checkpoint.pt`` names the buffer folder it
-goes with and is the commit point:
+folder written by ``ReplayBuffer.dumps`` (none with ``checkpoint_buffer=false``: the state
+file names no folder then). ``checkpoint.pt`` names the buffer folder it goes with and is
+the commit point:
 
 1. the buffer is dumped into ``.replay_buffer-<frames>-<ns>.tmp``, fsynced, renamed;
 2. ``checkpoint.pt`` is written to ``checkpoint.pt.tmp``, fsynced and ``os.replace``-d;
@@ -341,7 +342,10 @@ class RunCheckpoint:
       for readers but not restored; ``None`` is saved as ``None``.
 
     Components are restored in the order they are named: name the RNG last.
-    ``buffer`` is dumped next to the state file (:func:`save_run_checkpoint`).
+    ``buffer`` is dumped next to the state file (:func:`save_run_checkpoint`); with
+    ``save_buffer=False`` it is not (the state file's ``replay_buffer_dir`` is then
+    ``None`` and the older dumps are deleted); :meth:`load` of such a state leaves the
+    buffer as it is (empty, for a run that resumes: it refills).
 
     Examples:
         >>> import tempfile
@@ -360,9 +364,12 @@ class RunCheckpoint:
         (True, 3, 3)
     """
 
-    def __init__(self, output_dir: Path, buffer=None, **components: Any) -> None:
+    def __init__(
+        self, output_dir: Path, buffer=None, *, save_buffer: bool = True, **components: Any
+    ) -> None:
         self.output_dir = Path(output_dir)
         self.buffer = buffer
+        self.save_buffer = save_buffer
         self.components = components
 
     def state_dict(self) -> dict[str, Any]:
@@ -380,8 +387,10 @@ class RunCheckpoint:
         return state
 
     def save(self) -> Path:
-        """Writes ``checkpoint.pt`` and the buffer atomically; returns its path."""
-        return save_run_checkpoint(self.output_dir, self.state_dict(), self.buffer)
+        """Writes ``checkpoint.pt`` and the buffer (if ``save_buffer``) atomically; returns
+        its path."""
+        buffer = self.buffer if self.save_buffer else None
+        return save_run_checkpoint(self.output_dir, self.state_dict(), buffer)
 
     def load(self, state: dict[str, Any]) -> None:
         """Restores the buffer from the dump ``state`` names, then every stateful component

@@ -5,6 +5,8 @@
   folder and the two ways out. ``resume=true`` needs a checkpoint to continue; without
   ``output_dir`` it continues the latest run of the same config under ``runs/``.
 * :func:`check_memory`: the replay buffer and a sampled batch must fit the memory.
+* :func:`estimate_disk`: about how much disk the run folder will take (the line a run
+  prints before its first frame).
 * :class:`StopSignals`: ``SIGINT`` / ``SIGTERM`` stop the run after the current batch,
   with a final checkpoint (:class:`RunInterrupted`); a second signal stops at once.
 * :class:`RunLog`: ``train.log`` in the run folder gets the run's messages and TorchRL's
@@ -22,7 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from omegaconf import OmegaConf
 from tqdm.auto import tqdm
@@ -36,6 +38,8 @@ __all__ = [
     "latest_run",
     "default_folder_name",
     "check_memory",
+    "DiskEstimate",
+    "estimate_disk",
     "RunInterrupted",
     "StopSignals",
     "RunLog",
@@ -298,6 +302,116 @@ def check_memory(cfg: TrainConfig, env: Any, available: int | None = None, devic
             "optim.batch_size"
         )
     return int(per)
+
+
+# -- disk ------------------------------------------------------------------------------
+_LOG_BYTES_PER_BATCH = 1_024  # a metrics.csv row and the TorchRL CSV logger's lines, about
+_FIXED_BYTES = 16_384  # config.yaml, summary.json, train.log, the buffer's metadata files
+
+
+def _size(nbytes: int) -> str:
+    """``"1.2 GB"``, ``"34.5 MB"`` or ``"16 kB"``."""
+    for unit, scale in (("GB", 1e9), ("MB", 1e6)):
+        if nbytes >= scale:
+            return f"{nbytes / scale:,.1f} {unit}"
+    return f"{max(nbytes / 1e3, 1):.0f} kB"
+
+
+class DiskEstimate(NamedTuple):
+    """About how many bytes a run folder will take, by part (:func:`estimate_disk`).
+
+    ``buffer``: the replay buffer's dump in the last checkpoint (0 with
+    ``checkpoint_buffer=false``); ``checkpoint``: ``checkpoint.pt``; ``logs``:
+    ``metrics.csv``, the logger's files and the small files. ``peak``: while a checkpoint
+    replaces the previous one both buffer dumps are on disk.
+
+    Examples:
+        >>> est = DiskEstimate(buffer=300_000_000, checkpoint=6_000_000, logs=2_000_000,
+        ...                    transitions=15_000, per_transition=20_000, checkpoint_buffer=True)
+        >>> est.total, est.peak
+        (308000000, 614000000)
+        >>> print(est.describe())  # doctest: +NORMALIZE_WHITESPACE
+        [torchrl-sosf] disk: the run folder will take about 308.0 MB (replay buffer 300.0 MB:
+        15,000 transitions of 20,000 bytes; checkpoint.pt 6.0 MB; logs 2.0 MB; up to 614.0 MB
+        while a checkpoint is written); checkpoint_buffer=false keeps the buffer out
+    """
+
+    buffer: int
+    checkpoint: int
+    logs: int
+    transitions: int
+    per_transition: int
+    checkpoint_buffer: bool
+
+    @property
+    def total(self) -> int:
+        """The folder once the run has finished (its last checkpoint and logs)."""
+        return self.buffer + self.checkpoint + self.logs
+
+    @property
+    def peak(self) -> int:
+        """The most it holds: two buffer dumps and two state files while one replaces the other."""
+        return self.total + self.buffer + self.checkpoint
+
+    def describe(self) -> str:
+        """The one line a run prints before its first frame."""
+        if self.checkpoint_buffer:
+            buffer = (
+                f"replay buffer {_size(self.buffer)}: {self.transitions:,} transitions "
+                f"of {self.per_transition:,} bytes"
+            )
+            way_out = "checkpoint_buffer=false keeps the buffer out"
+        else:
+            buffer = "no replay buffer: checkpoint_buffer=false"
+            way_out = "a resume refills the buffer"
+        return (
+            f"[torchrl-sosf] disk: the run folder will take about {_size(self.total)} ({buffer}; "
+            f"checkpoint.pt {_size(self.checkpoint)}; logs {_size(self.logs)}; up to "
+            f"{_size(self.peak)} while a checkpoint is written); {way_out}"
+        )
+
+
+def _state_nbytes(module: Any) -> int:
+    """Bytes of ``module``'s state (each storage once, as ``torch.save`` writes it) plus
+    Adam's two moments of each trainable parameter."""
+    seen: dict[int, int] = {}
+    for t in module.state_dict(keep_vars=True).values():
+        if hasattr(t, "untyped_storage"):
+            seen[t.untyped_storage().data_ptr()] = t.untyped_storage().nbytes()
+    moments = sum(2 * p.numel() * p.element_size() for p in module.parameters() if p.requires_grad)
+    return sum(seen.values()) + moments
+
+
+def estimate_disk(cfg: TrainConfig, per_transition: int, loss: Any = None) -> DiskEstimate:
+    """About how much disk the run folder of ``cfg`` will take, before it starts.
+
+    The buffer part is ``min(buffer.size, collector.total_frames)`` transitions (a
+    checkpoint writes the filled rows only; a run fills at most its frames) of
+    ``per_transition`` bytes (what :func:`check_memory` returns: each frame once with
+    ``buffer.frame_once``), or 0 with ``checkpoint_buffer=false``; the state file is
+    ``loss``'s state (the model, the target parameters) plus Adam's moments; the logs
+    about 1 KB per batch.
+
+    Examples:
+        >>> import torch
+        >>> cfg = TrainConfig()  # Axes: a 100k buffer, 300k frames
+        >>> est = estimate_disk(cfg, per_transition=200, loss=torch.nn.Linear(100, 10))
+        >>> est.transitions, est.buffer, est.checkpoint  # 1,010 floats, 3 times
+        (100000, 20000000, 12120)
+        >>> cfg.checkpoint_buffer = False
+        >>> estimate_disk(cfg, per_transition=200).buffer
+        0
+    """
+    transitions = min(cfg.buffer.size, cfg.collector.total_frames)
+    batches = -(-cfg.collector.total_frames // cfg.collector.frames_per_batch)
+    return DiskEstimate(
+        buffer=transitions * per_transition if cfg.checkpoint_buffer else 0,
+        checkpoint=_state_nbytes(loss) if loss is not None else 0,
+        logs=_FIXED_BYTES + batches * _LOG_BYTES_PER_BATCH,
+        transitions=transitions,
+        per_transition=per_transition,
+        checkpoint_buffer=cfg.checkpoint_buffer,
+    )
 
 
 # -- signals ------------------------------------------------------------------------------

@@ -55,6 +55,7 @@ from torchrl_sosf.experiments.guards import (
     StopSignals,
     check_memory,
     default_folder_name,
+    estimate_disk,
     is_new_folder,
     output_folder,
     remove_if_never_started,
@@ -255,6 +256,8 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         >>> result = run(cfg)
         [torchrl-sosf] train second_order (beta=1.0, z=8) on axes-hard/train: 2,084 parameters;
         output in ...
+        [torchrl-sosf] disk: the run folder will take about 348 kB (replay buffer 291 kB: 2,048
+        transitions of 142 bytes; checkpoint.pt 33 kB; ...
         >>> result.frames, result.num_parameters
         (2048, 2084)
         >>> result.score <= 0 and result.eval_score <= 0  # rewards are minus distances
@@ -293,7 +296,7 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
     eval_env = builders.make_env(
         cfg.env, num_envs=cfg.eval.num_envs, seed=cfg.seed + 10_000, device=device
     )
-    check_memory(cfg, env, device=device)  # the buffer and a batch fit the memory
+    per_transition = check_memory(cfg, env, device=device)  # the buffer and a batch fit
     model = builders.make_model(cfg, env).to(device)
     if trained is not None:  # the trained weights first: the transfer loss then resets o and A
         model.load_state_dict(trained["model"])
@@ -352,6 +355,7 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
     checkpoint = RunCheckpoint(
         output_dir,
         buffer,
+        save_buffer=cfg.checkpoint_buffer,  # false: a small folder, a resume refills it
         model=model,
         loss=loss,
         optimizers=optimizers,
@@ -369,11 +373,23 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
         f"z={cfg.model.feature_dim}) on {cfg.env.name}-{cfg.env.variant}/{cfg.env.goals}: "
         f"{num_parameters:,} parameters; output in {output_dir}"
     )
+    say(estimate_disk(cfg, per_transition, loss).describe())
+    learn_from = cfg.collector.init_random_frames  # the first frame count that updates
     if saved is not None:
         checkpoint.load(saved)
         if collector is not None and cfg.collector.backend != "single":
             collector.update_policy_weights_()  # the workers got the weights before the load
         say(f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {state.frames:,}")
+        if saved.get("replay_buffer_dir") is None and collector is not None:
+            # written with checkpoint_buffer=false: collect a warm-up's worth first
+            learn_from = saved["frames"] + min(cfg.collector.init_random_frames, cfg.buffer.size)
+            say(
+                f"[torchrl-sosf] resume: the checkpoint holds no replay buffer (written with "
+                f"checkpoint_buffer=false): the buffer refills from scratch with the restored "
+                f"policy; updates resume at frame {learn_from:,} (collector.init_random_frames="
+                f"{cfg.collector.init_random_frames:,} new transitions); checkpoint_buffer=true "
+                "keeps the buffer in the next checkpoints"
+            )
         if collector is None:
             say(
                 f"[torchrl-sosf] resume: this run is already finished ({state.frames:,} frames, "
@@ -406,7 +422,7 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
                 anneal(explore, n)
                 _extend(buffer, data.exclude(*recomputed), state)
                 logged: dict[str, float] = {}
-                if state.frames >= cfg.collector.init_random_frames:
+                if state.frames >= learn_from:
                     logged = _learn(update, buffer, state, cfg, device, saved_frames, output_dir)
                 collector.update_policy_weights_()
 
