@@ -117,6 +117,70 @@ class Pixels(nn.Module):
         return x.float().div(255)
 
 
+def build_learner(cfg, env, net: str = "sf"):
+    """``(actor, loss_fn, target_updater, optimiser)`` of the control for the run config
+    ``cfg`` and ``env``: a ``QValueActor`` over ``NETS[net]``, TorchRL's ``DQNLoss`` (Double
+    DQN targets and gamma as ``cfg.loss``; ``loss.n_steps > 1``: terminated read at
+    ``N_STEP_TERMINATED``), ``HardUpdate`` every ``target.period_frames`` and Adam."""
+    channels = env.observation_spec["pixels"].shape[-3]
+    num_actions = env.action_spec.shape[-1]
+    cells, kernels, strides, head, activation = NETS[net]
+    q_net = nn.Sequential(
+        Pixels(),
+        ConvNet(in_features=channels, num_cells=cells, kernel_sizes=kernels, strides=strides),
+        MLP(out_features=num_actions, num_cells=head, activation_class=activation),
+    )
+    q_net(torch.zeros(1, *env.observation_spec["pixels"].shape, dtype=torch.uint8))  # lazy
+    actor = QValueActor(q_net, in_keys=["pixels"], spec=env.action_spec)
+    # Double DQN targets and gamma as the run config's loss (preset=cpu: both on, gamma 0.95)
+    loss_fn = DQNLoss(actor, delay_value=True, loss_function="l2", double_dqn=cfg.loss.double_q)
+    loss_fn.make_value_estimator(gamma=cfg.loss.gamma)
+    if cfg.loss.n_steps > 1:  # no bootstrap from a terminal s_{t+k} (see multi_step)
+        loss_fn.set_keys(terminated=N_STEP_TERMINATED)
+    updates_per_frame = cfg.optim.updates_per_batch / cfg.collector.frames_per_batch
+    target = HardUpdate(
+        loss_fn, value_network_update_interval=round(cfg.target.period_frames * updates_per_frame)
+    )
+    optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.optim.lr)
+    return actor, loss_fn, target, optim
+
+
+def dqn_update(loss_fn, optim, target, batch, max_grad_norm: float | None) -> None:
+    """One update of the control: ``DQNLoss`` -> backward -> clipping -> Adam -> target."""
+    loss = loss_fn(batch)["loss"]
+    optim.zero_grad()
+    loss.backward()
+    nn.utils.clip_grad_norm_(loss_fn.parameters(), max_grad_norm or math.inf)
+    optim.step()
+    target.step()
+
+
+def build_buffer(cfg, fraction: float, n_step: MultiStep | None) -> TensorDictReplayBuffer:
+    """The control's replay buffer: ``buffer.size`` transitions, ``optim.batch_size`` a
+    sample, ``fraction`` of each batch among the terminated ones (``RareEventSampler``), each
+    frame stored once with ``buffer.frame_once`` (``FrameOnceReplayBuffer``)."""
+    sampler = RareEventSampler(fraction=fraction) if fraction > 0 else None
+    parts = dict(
+        storage=LazyTensorStorage(cfg.buffer.size), sampler=sampler, batch_size=cfg.optim.batch_size
+    )
+    if cfg.buffer.frame_once:  # each frame stored once, the stacks rebuilt when sampled
+        # with MultiStep, ("next", "pixels") is s' of transition t + k - 1 (ONE_STEP_PIXELS)
+        keys = {
+            "next_key": ONE_STEP_PIXELS,
+            "shifted_keys": {("next", "pixels"): "steps_to_next_obs"},
+        }
+        return FrameOnceReplayBuffer(**parts, **({} if n_step is None else keys))
+    return TensorDictReplayBuffer(**parts)
+
+
+def to_buffer(data: TensorDictBase, n_step: MultiStep | None, frame_once: bool) -> TensorDictBase:
+    """What the control's buffer stores of a collected batch ``data`` (flattened)."""
+    if n_step is not None and frame_once:  # the one-step s' (see ONE_STEP_PIXELS)
+        data[ONE_STEP_PIXELS] = data["next", "pixels"]
+    # MultiStep returns a copy whose "next" entries are the n-step ones: data stays one-step
+    return (data if n_step is None else multi_step(data, n_step)).reshape(-1)
+
+
 def main(argv=None) -> list[dict]:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--run-config", default=None, help="a train_doom run's config.yaml")
@@ -153,16 +217,7 @@ def main(argv=None) -> list[dict]:
     eval_env = builders.make_env(cfg.env, num_envs=cfg.eval.num_envs, seed=args.seed + 10_000)
     if args.eval_spawn == "near":  # the curriculum's first limit, for every evaluation
         builders.apply_spawn_curriculum(cfg.env, eval_env, 0)
-    channels = env.observation_spec["pixels"].shape[-3]
-    num_actions = env.action_spec.shape[-1]
-    cells, kernels, strides, head, activation = NETS[args.net]
-    q_net = nn.Sequential(
-        Pixels(),
-        ConvNet(in_features=channels, num_cells=cells, kernel_sizes=kernels, strides=strides),
-        MLP(out_features=num_actions, num_cells=head, activation_class=activation),
-    )
-    q_net(torch.zeros(1, *env.observation_spec["pixels"].shape, dtype=torch.uint8))  # lazy
-    actor = QValueActor(q_net, in_keys=["pixels"], spec=env.action_spec)
+    actor, loss_fn, target, optim = build_learner(cfg, env, args.net)
     schedule = dict(
         eps_init=cfg.exploration.eps_init,
         eps_end=cfg.exploration.eps_end,
@@ -182,32 +237,10 @@ def main(argv=None) -> list[dict]:
             f"exploration.kind must be 'egreedy' or 'ez_greedy' for the DQN control (it has "
             f"no Lambda); got {cfg.exploration.kind!r}"
         )
-    # Double DQN targets and gamma as the run config's loss (preset=cpu: both on, gamma 0.95)
-    loss_fn = DQNLoss(actor, delay_value=True, loss_function="l2", double_dqn=cfg.loss.double_q)
-    loss_fn.make_value_estimator(gamma=cfg.loss.gamma)
     # loss.n_steps > 1: n-step targets, as the SF run's loss_q (the stock TorchRL way)
     n_step = None if cfg.loss.n_steps == 1 else MultiStep(cfg.loss.gamma, cfg.loss.n_steps)
-    if n_step is not None:  # no bootstrap from a terminal s_{t+k} (see multi_step)
-        loss_fn.set_keys(terminated=N_STEP_TERMINATED)
     fpb = cfg.collector.frames_per_batch
-    updates_per_frame = cfg.optim.updates_per_batch / fpb
-    target = HardUpdate(
-        loss_fn, value_network_update_interval=round(cfg.target.period_frames * updates_per_frame)
-    )
-    optim = torch.optim.Adam(loss_fn.parameters(), lr=cfg.optim.lr)
-    sampler = RareEventSampler(fraction=fraction) if fraction > 0 else None
-    parts = dict(
-        storage=LazyTensorStorage(cfg.buffer.size), sampler=sampler, batch_size=cfg.optim.batch_size
-    )
-    if cfg.buffer.frame_once:  # each frame stored once, the stacks rebuilt when sampled
-        # with MultiStep, ("next", "pixels") is s' of transition t + k - 1 (ONE_STEP_PIXELS)
-        keys = {
-            "next_key": ONE_STEP_PIXELS,
-            "shifted_keys": {("next", "pixels"): "steps_to_next_obs"},
-        }
-        buffer = FrameOnceReplayBuffer(**parts, **({} if n_step is None else keys))
-    else:
-        buffer = TensorDictReplayBuffer(**parts)
+    buffer = build_buffer(cfg, fraction, n_step)
     builders.apply_spawn_curriculum(cfg.env, env, 0)
     collector = Collector(
         env,
@@ -251,18 +284,10 @@ def main(argv=None) -> list[dict]:
         builders.apply_spawn_curriculum(cfg.env, env, frames)
         explore.step(data.numel())
         episodes.update(data)
-        if n_step is not None and cfg.buffer.frame_once:  # the one-step s' (see ONE_STEP_PIXELS)
-            data[ONE_STEP_PIXELS] = data["next", "pixels"]
-        # MultiStep returns a copy whose "next" entries are the n-step ones: data stays one-step
-        buffer.extend((data if n_step is None else multi_step(data, n_step)).reshape(-1))
+        buffer.extend(to_buffer(data, n_step, cfg.buffer.frame_once))
         if frames >= cfg.collector.init_random_frames:
             for _ in range(cfg.optim.updates_per_batch):
-                loss = loss_fn(buffer.sample())["loss"]
-                optim.zero_grad()
-                loss.backward()
-                nn.utils.clip_grad_norm_(loss_fn.parameters(), cfg.optim.max_grad_norm or math.inf)
-                optim.step()
-                target.step()
+                dqn_update(loss_fn, optim, target, buffer.sample(), cfg.optim.max_grad_norm)
                 updates += 1
         if frames >= next_eval or frames >= frames_total:
             next_eval += cfg.eval.interval_frames

@@ -418,6 +418,7 @@ def make_loss(
         reward_scale=cfg.loss.reward_scale,
         reconstruction_weight=cfg.loss.reconstruction_weight,
         reward_weight=cfg.loss.reward_weight,
+        reconstruction_batch=cfg.loss.reconstruction_batch or None,
     )
     if cfg.env.name == "doom" and cfg.model.reconstruct == "newest":
         # the decoder outputs the newest frame: PixelReplayTransform writes it

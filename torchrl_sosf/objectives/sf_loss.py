@@ -198,6 +198,14 @@ class SecondOrderSFLoss(LossModule):
             Defaults to ``1.0`` (Eq. 9).
         reward_weight (float): factor ``>= 0`` on ``loss_reward``. Defaults to
             ``1.0`` (Eq. 9).
+        reconstruction_batch (int, optional): decode only the first this many
+            transitions of each batch (its order is the sampler's random one) for
+            ``loss_reconstruction``, a subsample estimate of the same mean: the decoder's
+            forward and backward cost that share of the batch (Doom, ``preset=cpu``: the
+            decoder is ~1/4 of an update). Not the paper's, and another loss than the
+            whole batch's (the other losses are unchanged); needs ``reduction`` ``"mean"``
+            or ``"sum"`` (``"sum"`` then sums the subsample). Defaults to ``None`` (the
+            whole batch).
         q_n_step (bool): ``loss_q`` (and the priority) bootstrap from the n-step
             entries under ``n_step`` that :class:`~torchrl_sosf.data.NStepReturns`
             writes (a collector ``postproc``, built with this loss's ``gamma``):
@@ -304,6 +312,7 @@ class SecondOrderSFLoss(LossModule):
         reward_scale: float = 1.0,
         reconstruction_weight: float = 1.0,
         reward_weight: float = 1.0,
+        reconstruction_batch: int | None = None,
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
@@ -363,6 +372,23 @@ class SecondOrderSFLoss(LossModule):
             "reconstruction_weight", reconstruction_weight, minimum=0
         )
         self.reward_weight = check_number("reward_weight", reward_weight, minimum=0)
+        if reconstruction_batch is not None:
+            if isinstance(reconstruction_batch, bool) or not isinstance(reconstruction_batch, int):
+                raise TypeError(
+                    f"reconstruction_batch must be None or an int >= 1, got {reconstruction_batch!r}"
+                )
+            if reconstruction_batch < 1:
+                raise ValueError(
+                    f"reconstruction_batch must be None (the whole batch) or an int >= 1, got "
+                    f"{reconstruction_batch}"
+                )
+            if reduction not in ("mean", "sum"):
+                raise ValueError(
+                    f"reconstruction_batch={reconstruction_batch} needs reduction 'mean' or "
+                    f"'sum' (a subsample has no per-sample reconstruction loss for the rest), "
+                    f"got reduction={reduction!r}; hint: reconstruction_batch=None"
+                )
+        self.reconstruction_batch = reconstruction_batch
         self.__dict__["_transfer_loss"] = None  # set by the deprecated transfer_mode()
 
         # Kept outside the module tree: its parameters live in the functional
@@ -765,8 +791,19 @@ class SecondOrderSFLoss(LossModule):
     def _reconstruction_loss(self, phi, tensordict, batch: _Batch) -> torch.Tensor:
         """``|| s - g(phi(s)) ||^2`` (trains encoder and decoder)."""
         key = self.tensor_keys.reconstruction_target or self.value_operator.observation_keys[0]
+        target = tensordict.get(key)
+        k = self.reconstruction_batch
+        if k is not None and k < batch.reward.numel():  # the first k of the (random) batch
+            n = batch.reward.ndim
+            recon = self.decoder(phi.flatten(0, n - 1)[:k])
+            err = distance_loss(
+                recon, target.flatten(0, n - 1)[:k].to(recon.dtype), self.loss_function
+            )
+            weights = None if batch.weights is None else batch.weights.flatten()[:k]
+            sub = tensordict.reshape(-1)[:k]  # for loss masks, if any
+            return self._reduce_loss(err.reshape(k, -1).mean(-1), sub, weights=weights)
         recon = self.decoder(phi)
-        err = distance_loss(recon, tensordict.get(key).to(recon.dtype), self.loss_function)
+        err = distance_loss(recon, target.to(recon.dtype), self.loss_function)
         return self._reduce(err.reshape(*batch.reward.shape, -1).mean(-1), tensordict, batch)
 
     def _priority_and_diagnostics(self, tensordict, out, psi, lam, reward_pred, batch, targets):
