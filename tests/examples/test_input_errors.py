@@ -175,7 +175,8 @@ def test_each_scripts_help_lists_only_the_groups_it_accepts():
         block = stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
         lines = [line for line in block.splitlines()[1:] if ": " in line]  # "group: options"
         groups[script] = {line.split(": ")[0]: line.split(": ")[1] for line in lines}
-    assert sorted(groups["train"]) == ["env", "model"]
+    assert sorted(groups["train"]) == ["env", "loss", "model"]
+    assert groups["train"]["loss"] == "paper, sf_dqn"  # config.LOSS_SETUPS
     assert sorted(groups["train_doom"]) == ["env", "model", "preset"]
     assert groups["train_doom"]["preset"] == "cpu, paper"  # train_doom.py's PRESETS
     assert groups["reproduce"] == {"preset": "fast, full, reacher, reacher_fast, reacher_paper"}

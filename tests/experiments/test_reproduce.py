@@ -6,6 +6,7 @@ This checks the pipeline, not the paper's numbers (those are in docs/results/axe
 from __future__ import annotations
 
 import csv
+import json
 import os
 import subprocess
 import sys
@@ -121,6 +122,13 @@ def test_collect_reads_back_the_finished_chains(fast_reproduction, tmp_path):
         assert mine == {k: v for k, v in original[key].items() if k != "run_dir"}, key
     table = (copy / "results.md").read_text()
     assert "Not finished, left out of every mean above: hard Second-Order SF seed 1." in table
+    # the reproduction's time is the runs' own (this call trained nothing)
+    walls = [
+        json.loads((copy / "runs" / Path(r["run_dir"]).name / "summary.json").read_text())
+        for r in collected
+    ]
+    own = sum(w["wall_time_s"] for w in walls) / 60
+    assert f"sum to {own:.1f} min over 22 runs, whichever call trained them" in table
 
 
 @pytest.mark.slow

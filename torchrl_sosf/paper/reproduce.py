@@ -690,15 +690,29 @@ def _table_lines(rc: ReproduceConfig, rows, elapsed: float, workers: int) -> lis
             f"runs={rc.runs}: finished chains were read back from {rc.output_dir}/runs; the "
             "wall time below is this call's, not the runs'.",
         ]
+    own, counted = _runs_wall_time(rows)
     lines += [
         "",
         f"Wall time: {elapsed / 60:.1f} min with {workers} worker(s); "
-        f"{rc.train_frames:,} training and {rc.transfer_frames:,} transfer frames per run.",
+        f"{rc.train_frames:,} training and {rc.transfer_frames:,} transfer frames per run. "
+        f"The runs' own wall times (summary.json) sum to {own / 60:.1f} min over {counted} "
+        "runs, whichever call trained them.",
         "",
         "Curves: " + ", ".join(f"[{v} {p}](curves_{v}_{p}.png)" for v, p in cols),
         "",
     ]
     return lines
+
+
+def _runs_wall_time(rows) -> tuple[float, int]:
+    """The summed ``wall_time_s`` of the rows' runs (their summary.json) and how many."""
+    total, counted = 0.0, 0
+    for r in rows:
+        summary = Path(r.get("run_dir") or "") / "summary.json"
+        if r["model"] != "random" and summary.is_file():
+            total += json.loads(summary.read_text()).get("wall_time_s", 0.0)
+            counted += 1
+    return total, counted
 
 
 def reproduce(rc: ReproduceConfig) -> Path:

@@ -28,7 +28,7 @@ overrides given on the command line), then, on the trained checkpoint:
 trained by the reconstruction loss alone); ``td_to_encoder`` lets the psi / Lambda TD
 losses' gradient reach the encoder (the library detaches ``phi`` there).
 
-    OMP_NUM_THREADS=1 python docs/results/axes/hover_diagnosis.py --out /tmp/h0 \\
+    OMP_NUM_THREADS=1 python benchmarks/axes_hover_diagnosis.py --out /tmp/h0 \\
         env.variant=easy seed=0 collector.total_frames=300000
 
 Prints one JSON line of the figures (also written to ``<out>/diagnosis.json``).
