@@ -13,6 +13,8 @@ and target updater) runs with
   :class:`~torchrl_sosf.experiments.update.Updater` (clipping and non-finite guards
   included) and plumbing;
 * ``SecondOrderSFLoss`` with the paper's alternating updates,
+* ``SecondOrderSFLoss`` with ``loss=sf_dqn`` (examples/train.py's default: L2 features,
+  ``loss_q`` with Double DQN targets),
 * ``SecondOrderSFLoss`` with beta=0 (linear SF, z=24),
 * with ``--variants ... joint_compiled``: the joint loop with ``optim.compile=true``
   (the compilation, in the first, untimed batch, takes minutes),
@@ -38,7 +40,7 @@ from torchrl.objectives import DQNLoss
 
 from torchrl_sosf._compat import anneal, target_update
 from torchrl_sosf.experiments import builders
-from torchrl_sosf.experiments.config import TrainConfig
+from torchrl_sosf.experiments.config import LOSS_SETUPS, TrainConfig
 from torchrl_sosf.experiments.update import Updater
 
 
@@ -136,6 +138,11 @@ def _variants() -> dict[str, tuple[TrainConfig, str]]:
     compiled = TrainConfig()
     compiled.optim.compile = True
     variants["joint_compiled"] = ("SecondOrderSFLoss z=8 joint, torch.compile", compiled, "sf")
+    sf_dqn = TrainConfig()  # examples/train.py's default set-up
+    for dotted, value in LOSS_SETUPS["sf_dqn"].items():
+        section, field = dotted.split(".")
+        setattr(getattr(sf_dqn, section), field, value)
+    variants["sf_dqn"] = ("SecondOrderSFLoss z=8 joint, loss=sf_dqn", sf_dqn, "sf")
     lin = TrainConfig()
     lin.model.beta, lin.model.feature_dim, lin.model.name = 0.0, 24, "linear"
     variants["linear"] = ("SecondOrderSFLoss beta=0 z=24 (linear)", lin, "sf")
