@@ -85,6 +85,7 @@ def env_settings(env: str) -> dict[str, Any]:
     group = OmegaConf.to_container(OmegaConf.load(path))
     if not path.read_text().startswith("# @package _global_"):
         group = {"env": group}  # the group's own package
+    group.pop("defaults", None)  # Hydra's defaults list (env=reacher: loss=paper), no setting
     return {k: v for k, v in flatten_config(group).items() if k not in OWN_KEYS}
 
 

@@ -126,9 +126,10 @@ def test_collect_reads_back_the_finished_chains(fast_reproduction, tmp_path):
     walls = [
         json.loads((copy / "runs" / Path(r["run_dir"]).name / "summary.json").read_text())
         for r in collected
+        if r["model"] != "random"  # the random baseline is no run
     ]
     own = sum(w["wall_time_s"] for w in walls) / 60
-    assert f"sum to {own:.1f} min over 22 runs, whichever call trained them" in table
+    assert f"sum to {own:.1f} min over {len(walls)} runs, whichever call trained them" in table
 
 
 @pytest.mark.slow
@@ -197,6 +198,9 @@ def test_reacher_preset_trains_the_env_reacher_setting():
     assert preset["train_annealing_frames"] == env_group.pop("exploration.annealing_frames")
     for key in ("env.name", "env.variant", "env.goals"):  # set per run by reproduce.py
         env_group.pop(key)
+    # its defaults list picks loss=paper, which the preset's `loss: paper` matches
+    assert env_group.pop("defaults") == [{"override /loss": "paper"}]
+    assert preset["loss"] == "paper"
     assert env_group, "env/reacher.yaml has no settings left to compare"
     assert {k: preset["overrides"].get(k) for k in env_group} == env_group
     # easy: one head per train goal (the task id), as on Axes; hard: one head
