@@ -6,7 +6,7 @@ import contextlib
 import copy
 import warnings
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
@@ -18,6 +18,7 @@ from torchrl.objectives.utils import distance_loss
 
 from torchrl_sosf._validation import check_number
 from torchrl_sosf.modules.packed import packed_diagonal, packed_outer
+from torchrl_sosf.modules.reward import SecondOrderReward
 from torchrl_sosf.modules.value_operator import SFValueOperator
 from torchrl_sosf.objectives._checks import check_batch
 from torchrl_sosf.objectives.reward_loss import (
@@ -712,7 +713,11 @@ class SecondOrderSFLoss(LossModule):
             psi = op.select_policy(psi, batch.task)
             if lam is not None:
                 lam = op.select_policy(lam, batch.task)
-        reward = self._target("reward_network") if self.lagged_reward else self.reward_model
+        reward: SecondOrderReward = (
+            cast(SecondOrderReward, self._target("reward_network"))
+            if self.lagged_reward
+            else self.reward_model
+        )
         q = reward.value(psi, lam, self.beta, task=batch.task)
         best = q.argmax(-1)
         if self.double_q:  # Double DQN: the online networks pick a*, the lagged ones rate it
