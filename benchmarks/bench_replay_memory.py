@@ -28,20 +28,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def compose(preset: str, overrides: list[str]):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-
-    sys.path.insert(0, str(ROOT / "examples"))
-    import train_doom  # noqa: F401 - registers the presets with Hydra's ConfigStore
-
-    from torchrl_sosf.experiments.loop import to_config
-
-    with initialize_config_dir(str(ROOT / "examples" / "configs"), version_base="1.3"):
-        cfg = hydra_compose("train_doom", overrides=[f"preset={preset}", *overrides])
-    return to_config(cfg)
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from bench_doom_learner import compose  # noqa: E402 - the resolved train_doom preset
 
 
 def sample_seconds(buffer, repeats: int) -> float:
