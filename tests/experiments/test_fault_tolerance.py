@@ -290,6 +290,7 @@ def test_doom_training_survives_its_game_process_being_killed(tmp_path):
             "collector.init_random_frames=128",
             "optim.updates_per_batch=1",
             "buffer.size=1024",
+            "checkpoint_buffer=true",  # the preset's checkpoints hold no buffer; this one's do
             "eval.steps=10",
             "eval.interval_frames=0",
             "checkpoint_interval_frames=128",
@@ -339,6 +340,7 @@ def test_doom_training_survives_its_game_process_being_killed(tmp_path):
     assert "restarting it" in out + err  # logged (Hydra routes logging to stdout)
     cfg = TrainConfig()
     cfg.env.name, cfg.buffer.size = "doom", 1024
+    cfg.buffer.frame_once = True  # preset=cpu's buffer
     buffer = builders.make_replay_buffer(cfg)
     state = load_run_checkpoint(tmp_path, buffer)
     assert state["frames"] == 1024
