@@ -6,6 +6,8 @@ from __future__ import annotations
 import pytest
 import torch
 from tensordict import TensorDict
+from test_loss import batch as loss_batch  # noqa: E402 - the shared random batch and model
+from test_loss import model
 from torch import nn
 from torchrl.objectives import HardUpdate
 
@@ -13,7 +15,6 @@ from torchrl_sosf.data import NStepReturns
 from torchrl_sosf.modules import (
     SecondOrderReward,
     SFValueOperator,
-    make_sf_mlp,
     pack_symmetric,
     packed_size,
 )
@@ -158,28 +159,10 @@ def test_n_step_options_name_what_is_wrong():
 
 
 # -- a lagged reward model ---------------------------------------------------------------
-N_OBS, N_ACT = 5, 3
-
-
 def batch(n=32, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    term = torch.rand(n, 1, generator=g) < 0.2
-    return TensorDict(
-        {
-            "observation": torch.randn(n, N_OBS, generator=g),
-            "action": nn.functional.one_hot(torch.randint(N_ACT, (n,), generator=g), N_ACT),
-            ("next", "observation"): torch.randn(n, N_OBS, generator=g),
-            ("next", "reward"): torch.randn(n, 1, generator=g),
-            ("next", "terminated"): term,
-            ("next", "done"): term,
-        },
-        [n],
-    )
-
-
-def model(seed=0):
-    torch.manual_seed(seed)
-    return make_sf_mlp(N_OBS, N_ACT, feature_dim=4, beta=1.0, z_factor=2)
+    """test_loss.py's batch, with a fifth of the transitions terminal."""
+    term = torch.rand(n, 1, generator=torch.Generator().manual_seed(seed + 1)) < 0.2
+    return loss_batch(n, terminated=term, seed=seed)
 
 
 def test_lagged_reward_freezes_the_target_q_until_the_update():
