@@ -5,15 +5,18 @@ tensordict) changed underneath: fix the shim, not the test."""
 from __future__ import annotations
 
 import inspect
+import json
 
 import pytest
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict
 from torchrl.collectors import Collector
-from torchrl.data import OneHot
-from torchrl.envs import EnvBase
+from torchrl.data import LazyTensorStorage, OneHot, TensorDictReplayBuffer
+from torchrl.envs import EnvBase, FrameSkipTransform, TransformedEnv
+from torchrl.envs.transforms import ObservationNorm
 from torchrl.modules import MLP, EGreedyModule, QValueActor
-from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
+from torchrl.objectives import DQNLoss, HardUpdate, LossModule, SoftUpdate
 
 from torchrl_sosf import _compat
 from torchrl_sosf.envs import AxesEnv
@@ -218,3 +221,164 @@ def test_argmax_qvalue_module_one_action_on_ties_and_masks():
     ).auto_batch_size_(1)
     td = masked(td)
     assert td["action"].tolist() == [[0, 1, 0]] and td["chosen"].tolist() == [[1.0]]
+
+
+def test_native_frame_skip_stops_envbase_wrapping_in_a_frame_skip_transform():
+    assert EnvBase._has_frame_skip is False  # the flag EnvBase's metaclass reads
+
+    class Skipping(_Counter):
+        def __init__(self):
+            super().__init__()
+            self.frame_skip = 2  # in __dict__, where the metaclass looks
+            self.steps = 0
+
+        def _step(self, td):
+            self.steps += 1
+            return super()._step(td)
+
+    wrapped = Skipping()  # without the flag: wrapped, the action would be repeated twice over
+    assert isinstance(wrapped, TransformedEnv)
+    assert isinstance(wrapped.transform, FrameSkipTransform)
+    wrapped.rollout(3)
+    assert wrapped.base_env.steps == 6  # the transform repeats each step
+    native = _compat.native_frame_skip(type("Native", (Skipping,), {}))()
+    assert type(native).__name__ == "Native" and native.frame_skip == 2
+    native.rollout(3)
+    assert native.steps == 3  # left as it is: its own _step is the whole (repeated) step
+
+
+def test_missing_tolerance_lets_a_transforms_call_skip_absent_keys():
+    t = ObservationNorm(loc=0.0, scale=1.0, in_keys=["x"])
+    without_x = TensorDict(y=torch.zeros(2))
+    with pytest.raises(KeyError):  # the default: an absent in_key is an error ...
+        t._call(without_x.clone())
+    with _compat.missing_tolerance(t, True):
+        assert t.missing_tolerance is True
+        assert set(t._call(without_x.clone()).keys()) == {"y"}  # ... here it passes through
+    assert t.missing_tolerance is False  # the previous mode is back
+    t.set_missing_tolerance(True)
+    with _compat.missing_tolerance(t, True):
+        pass
+    assert t.missing_tolerance is True  # an unchanged mode stays as it was
+
+
+def test_inner_step_is_the_transition_envbase_step_post_processes():
+    assert "_step" in EnvBase.__abstractmethods__  # the hook every env defines
+    env = _Counter()
+    td = env.reset()
+    td["action"] = env.action_spec.rand()
+    step = _compat.inner_step(env)
+    assert step.__func__ is _Counter._step and step.__self__ is env and step.__name__ == "_step"
+    inner = step(td.clone())
+    assert "next" not in inner.keys() and env.calls == []  # no post-processing ran
+    stepped = env.step(td.clone())
+    assert env.calls == ["_step_proc_data"]  # step = _step, then its post-processing
+    assert (stepped["next"].select(*inner.keys()) == inner).all()
+
+
+@pytest.mark.parametrize("shape", [(1, 120, 160, 3), (3, 7, 5, 3)])
+def test_bilinear_aa_resize_into_is_interpolates_kernel_bit_for_bit(shape):
+    assert hasattr(torch.ops.aten, "_upsample_bilinear2d_aa")
+    torch.manual_seed(0)
+    src = torch.randint(0, 256, shape, dtype=torch.uint8).permute(0, 3, 1, 2)  # channels last
+    size = [84, 84] if shape[1] > 84 else [4, 3]
+    buffer = torch.zeros(shape[0] + 2, 3, *size, dtype=torch.uint8)
+    out = buffer[1 : 1 + shape[0]]  # a view into a larger buffer, as the Doom envs pass
+    ptr = out.data_ptr()
+    _compat.bilinear_aa_resize_into(src, size, out)
+    ref = F.interpolate(src, size=tuple(size), mode="bilinear", antialias=True, align_corners=False)
+    assert out.data_ptr() == ptr and torch.equal(buffer[1 : 1 + shape[0]], ref)
+    assert not buffer[0].any() and not buffer[-1].any()  # written into the view only
+    src_f = src.float()
+    out_f = torch.empty(shape[0], 3, *size)
+    _compat.bilinear_aa_resize_into(src_f, size, out_f)
+    ref_f = F.interpolate(src_f, size=tuple(size), mode="bilinear", antialias=True)
+    assert torch.equal(out_f, ref_f)
+
+
+def test_tensor_storage_shims_dump_and_load_the_filled_rows_only(tmp_path):
+    data = TensorDict(
+        x=torch.arange(6.0).view(3, 2), y=torch.ones(3, 1, dtype=torch.int64), batch_size=[3]
+    )
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    buffer.extend(data)
+    storage = buffer.storage
+    full = _compat.tensor_storage_data(storage)
+    assert full is storage._storage and full.shape == (10,) and len(storage) == 3
+    with _compat.tensor_storage_rows(storage, len(storage)):
+        assert _compat.tensor_storage_data(storage).shape == (3,)
+        buffer.dumps(tmp_path)
+    assert _compat.tensor_storage_data(storage) is full  # put back
+    meta = json.loads((tmp_path / "storage" / "storage_metadata.json").read_text())
+    assert meta["len"] == 3 and not meta["is_pytree"]  # the fields _load_buffer reads
+    rows = TensorDict.load_memmap(tmp_path / "storage")
+    assert rows.shape == (3,)  # only the filled rows were written
+
+    fresh = TensorDictReplayBuffer(storage=LazyTensorStorage(10))
+    assert not fresh.storage.initialized
+    _compat.tensor_storage_init(fresh.storage, rows[0])
+    assert fresh.storage.initialized
+    assert _compat.tensor_storage_data(fresh.storage)["x"].shape == (10, 2)
+    with _compat.tensor_storage_rows(fresh.storage, rows.shape[0]):
+        fresh.loads(tmp_path)
+    assert _compat.tensor_storage_data(fresh.storage).shape == (10,)  # full capacity kept
+    assert len(fresh) == 3
+    assert (fresh[:].select("x", "y") == data).all()
+    with pytest.raises(RuntimeError), _compat.tensor_storage_rows(storage, 2):
+        raise RuntimeError("a failed dump")
+    assert _compat.tensor_storage_data(storage) is full  # put back on an error too
+
+
+def test_module_casts_and_moves_go_through_apply():
+    # SecondOrderSFLoss overrides nn.Module._apply to drop its caches on a cast or move
+    assert list(inspect.signature(torch.nn.Module._apply).parameters)[:2] == ["self", "fn"]
+
+    class Recording(LossModule):
+        def __init__(self):
+            super().__init__()
+            self.lin = torch.nn.Linear(2, 2)
+            self.applied = 0
+
+        def _apply(self, fn, *args, **kwargs):
+            self.applied += 1
+            return super()._apply(fn, *args, **kwargs)
+
+        def forward(self, td):
+            return td
+
+    loss = Recording()
+    for cast in (
+        lambda m: m.double(),
+        lambda m: m.float(),
+        lambda m: m.to(torch.float64),
+        lambda m: m.to("cpu"),
+        lambda m: m.cpu(),
+    ):
+        before = loss.applied
+        cast(loss)
+        assert loss.applied == before + 1
+    assert loss.lin.weight.dtype == torch.float64
+
+
+def test_reduce_loss_and_priority_weight_are_losses_reduction_and_weights():
+    """LossModule._reduce_loss: reduction, weighted mean sum(w l) / sum(w); and
+    _maybe_get_priority_weight: the sampler's weights at the priority_weight key."""
+    from torchrl.modules import QValueActor
+    from torchrl.objectives import DQNLoss
+
+    from torchrl_sosf._compat import priority_weight, reduce_loss
+
+    loss = DQNLoss(
+        QValueActor(torch.nn.Linear(3, 2), action_space="one-hot"), action_space="one-hot"
+    )
+    per_sample = torch.tensor([1.0, 2.0, 3.0, 6.0])
+    td = TensorDict({"priority_weight": torch.tensor([0.0, 1.0, 1.0, 2.0])}, [4])
+    weights = priority_weight(loss, td)
+    torch.testing.assert_close(weights, td["priority_weight"])
+    assert priority_weight(loss, TensorDict({}, [4])) is None
+    torch.testing.assert_close(reduce_loss(loss, per_sample, td), torch.tensor(3.0))
+    torch.testing.assert_close(reduce_loss(loss, per_sample, td, weights), torch.tensor(17.0 / 4))
+    loss.reduction = "sum"
+    torch.testing.assert_close(reduce_loss(loss, per_sample, td), torch.tensor(12.0))
+    loss.reduction = "none"
+    torch.testing.assert_close(reduce_loss(loss, per_sample, td), per_sample)

@@ -15,21 +15,44 @@ breakage into one failing test that names the internal:
 * :func:`target_update` - ``SoftUpdate``'s ``_sources`` / ``_targets``, lerped in one pass
   (``torch._foreach_lerp_``);
 * :class:`ArgmaxQValueModule` - overrides of ``QValueModule._one_hot`` /
-  ``QValueModule._default_action_value`` (one action on ties).
+  ``QValueModule._default_action_value`` (one action on ties);
+* :func:`native_frame_skip` - ``EnvBase._has_frame_skip`` (the metaclass does not wrap an
+  env that repeats its action itself in a ``FrameSkipTransform``);
+* :func:`missing_tolerance` - ``torchrl.envs.transforms.utils._set_missing_tolerance``
+  (a transform's reset skips absent keys, as TorchRL's own transforms do);
+* :func:`inner_step` - another env's ``EnvBase._step`` (its transition without
+  ``EnvBase.step``'s post-processing; a wrapper env post-processes once);
+* :func:`bilinear_aa_resize_into` - ``torch.ops.aten._upsample_bilinear2d_aa.out`` (the
+  ``uint8`` antialiased bilinear kernel of ``F.interpolate``, written into a buffer);
+* :func:`tensor_storage_data` / :func:`tensor_storage_rows` / :func:`tensor_storage_init` -
+  ``TensorStorage._storage`` and ``TensorStorage._init`` (a checkpoint writes and reads only
+  the filled rows of a replay buffer);
+* :func:`reduce_loss` / :func:`priority_weight` - ``LossModule._reduce_loss`` and
+  ``LossModule._maybe_get_priority_weight`` (the losses reduce and weight per-sample
+  losses exactly as TorchRL's own losses do).
 
-(``conv.py`` and the loss's head reshaping have their own shims.)
+Not listed: overriding or calling the hooks TorchRL documents for subclasses
+(``EnvBase._reset`` / ``_step`` / ``_set_seed``, ``Transform._apply_transform`` / ``_call``
+/ ``_reset``). ``nn.Module._apply``, overridden by ``SecondOrderSFLoss`` to drop its caches
+on a cast or move, stays there: it is an override on our own subclass (as ``LossModule``'s
+own), with no call into another object, and torch has no public hook on casts; the test
+``test_module_casts_and_moves_go_through_apply`` fails if torch stops routing them through
+it.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
+from torchrl.envs.transforms.utils import _set_missing_tolerance
 from torchrl.modules import EGreedyModule, QValueModule
-from torchrl.objectives import SoftUpdate
+from torchrl.objectives import LossModule, SoftUpdate
 
 __all__ = [
     "new_tensordict",
@@ -39,7 +62,18 @@ __all__ = [
     "anneal",
     "target_update",
     "ArgmaxQValueModule",
+    "native_frame_skip",
+    "missing_tolerance",
+    "inner_step",
+    "bilinear_aa_resize_into",
+    "tensor_storage_data",
+    "tensor_storage_rows",
+    "tensor_storage_init",
+    "reduce_loss",
+    "priority_weight",
 ]
+
+_EnvType = TypeVar("_EnvType", bound=type)
 
 
 def new_tensordict(source: dict, batch_size, device=None) -> TensorDict:
@@ -253,3 +287,176 @@ class ArgmaxQValueModule(QValueModule):
     def _default_action_value(values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         # a gather, not (action * values).sum(): exact, and finite next to masked values
         return values.gather(-1, action.argmax(-1, keepdim=True))
+
+
+def native_frame_skip(cls: _EnvType) -> _EnvType:
+    """Class decorator: ``cls`` repeats its action ``frame_skip`` times in its own ``_step``.
+
+    Sets ``EnvBase._has_frame_skip``: without it, EnvBase's metaclass wraps an instance
+    whose ``__dict__`` holds ``frame_skip > 1`` in a ``FrameSkipTransform`` (the action
+    would then be repeated twice over). Subclasses inherit it.
+
+    Examples:
+        >>> @native_frame_skip
+        ... class Repeating(EnvBase):
+        ...     pass
+        >>> Repeating._has_frame_skip, EnvBase._has_frame_skip
+        (True, False)
+    """
+    cls._has_frame_skip = True  # type: ignore[attr-defined]
+    return cls
+
+
+def missing_tolerance(transform, mode: bool = True) -> AbstractContextManager:
+    """A context in which ``transform`` tolerates (``mode=True``) absent input keys.
+
+    TorchRL's ``_set_missing_tolerance``: sets ``transform.set_missing_tolerance(mode)``
+    on entry and puts the previous mode back on exit. A transform's ``_reset`` runs its
+    ``_call`` inside it, as TorchRL's own observation transforms do, so a reset output
+    without the transform's keys passes through.
+
+    Examples:
+        >>> from torchrl.envs.transforms import ObservationNorm
+        >>> t = ObservationNorm(loc=0.0, scale=1.0, in_keys=["x"])
+        >>> with missing_tolerance(t):
+        ...     inside = t.missing_tolerance
+        >>> inside, t.missing_tolerance
+        (True, False)
+    """
+    return _set_missing_tolerance(transform, mode)
+
+
+def inner_step(env: EnvBase) -> Callable[[TensorDictBase], TensorDictBase]:
+    """``env._step``: the env's own transition, without ``EnvBase.step``'s work around it.
+
+    ``EnvBase.step(td)`` calls ``_step(td)`` and then post-processes its output (reward
+    and done shapes, type checks) and nests it under ``"next"``; an env that wraps
+    another one and is itself an ``EnvBase`` calls the inner ``_step``, so the
+    post-processing runs once, in its own ``step``. Returns the bound method (its
+    ``__name__`` is ``"_step"``).
+
+    Examples:
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> env = AxesEnv(batch_size=(2,), seed=0)
+        >>> td = env.rand_action(env.reset())
+        >>> out = inner_step(env)(td)
+        >>> inner_step(env).__name__, "next" in out.keys(), out.batch_size
+        ('_step', False, torch.Size([2]))
+    """
+    return env._step
+
+
+def bilinear_aa_resize_into(src: torch.Tensor, size: list[int], out: torch.Tensor) -> None:
+    """``F.interpolate(src, size, mode="bilinear", antialias=True)``, written into ``out``.
+
+    ``torch.ops.aten._upsample_bilinear2d_aa.out`` (``align_corners=False``, no scale
+    factors): the kernel ``F.interpolate`` dispatches to, without its argument handling and
+    output allocation. ``src`` is ``(N, C, H, W)`` (a channels-last view of ``uint8``
+    frames is the fast CPU case); ``out`` is ``(N, C, *size)`` of ``src``'s dtype.
+
+    Examples:
+        >>> import torch.nn.functional as F
+        >>> src = torch.randint(0, 256, (1, 6, 8, 3), dtype=torch.uint8).permute(0, 3, 1, 2)
+        >>> out = torch.empty(1, 3, 3, 4, dtype=torch.uint8)
+        >>> bilinear_aa_resize_into(src, [3, 4], out)
+        >>> torch.equal(out, F.interpolate(src, size=(3, 4), mode="bilinear", antialias=True))
+        True
+    """
+    torch.ops.aten._upsample_bilinear2d_aa.out(src, size, False, None, None, out=out)
+
+
+def tensor_storage_data(storage) -> Any:
+    """An initialized ``TensorStorage``'s data at full capacity (``storage._storage``).
+
+    ``storage[:]`` gives the filled rows only; this is the preallocated whole (a
+    TensorDict of ``max_size`` rows for TensorDict data).
+
+    Examples:
+        >>> from torchrl.data import LazyTensorStorage
+        >>> storage = LazyTensorStorage(10)
+        >>> storage.set(range(3), TensorDict({"x": torch.ones(3, 2)}, [3]))
+        >>> tensor_storage_data(storage).shape, len(storage)
+        (torch.Size([10]), 3)
+    """
+    return storage._storage
+
+
+@contextmanager
+def tensor_storage_rows(storage, rows: int) -> Iterator[None]:
+    """A context in which ``storage``'s data is its first ``rows`` rows (a view).
+
+    Swaps ``storage._storage`` for ``storage._storage[:rows]`` and puts the full data back
+    on exit, also on an error: a ``dumps`` inside writes those rows only, a ``loads``
+    inside reads them into the full-capacity data.
+
+    Examples:
+        >>> from torchrl.data import LazyTensorStorage
+        >>> storage = LazyTensorStorage(10)
+        >>> storage.set(range(3), TensorDict({"x": torch.ones(3, 2)}, [3]))
+        >>> with tensor_storage_rows(storage, 3):
+        ...     inside = tensor_storage_data(storage).shape
+        >>> inside, tensor_storage_data(storage).shape
+        (torch.Size([3]), torch.Size([10]))
+    """
+    full = storage._storage
+    storage._storage = full[:rows]
+    try:
+        yield
+    finally:
+        storage._storage = full
+
+
+def tensor_storage_init(storage, row) -> None:
+    """Allocates an uninitialized ``TensorStorage`` at full capacity for rows like ``row``.
+
+    ``storage._init(row)``, which the storage's first ``set`` otherwise calls: the data
+    is then ``max_size`` rows shaped as ``row`` (their values unset).
+
+    Examples:
+        >>> from torchrl.data import LazyTensorStorage
+        >>> storage = LazyTensorStorage(10)
+        >>> tensor_storage_init(storage, TensorDict({"x": torch.zeros(2)}, []))
+        >>> storage.initialized, tensor_storage_data(storage)["x"].shape
+        (True, torch.Size([10, 2]))
+    """
+    storage._init(row)
+
+
+def reduce_loss(
+    loss: LossModule,
+    per_sample: torch.Tensor,
+    tensordict: TensorDictBase,
+    weights: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """``loss._reduce_loss``: TorchRL's reduction of per-sample losses.
+
+    ``loss.reduction`` (``"mean"`` / ``"sum"`` / ``"none"``), importance ``weights`` (a
+    weighted mean ``sum(w * l) / sum(w)``) and the loss masks of ``tensordict``, as in
+    TorchRL's own losses.
+
+    Examples:
+        >>> from torchrl.objectives import DQNLoss
+        >>> from torchrl.modules import QValueActor
+        >>> loss = DQNLoss(QValueActor(torch.nn.Linear(3, 2), action_space="one-hot"), action_space="one-hot")
+        >>> td = TensorDict({}, [4])
+        >>> x = torch.tensor([1.0, 2.0, 3.0, 4.0])
+        >>> reduce_loss(loss, x, td).item(), reduce_loss(loss, x, td, torch.tensor([1., 0, 0, 1])).item()
+        (2.5, 2.5)
+    """
+    return loss._reduce_loss(per_sample, tensordict, weights=weights)
+
+
+def priority_weight(loss: LossModule, tensordict: TensorDictBase) -> torch.Tensor | None:
+    """``loss._maybe_get_priority_weight``: the importance weights a prioritised sampler
+    wrote at the loss's ``priority_weight`` key (``None`` when absent or switched off).
+
+    Examples:
+        >>> from torchrl.objectives import DQNLoss
+        >>> from torchrl.modules import QValueActor
+        >>> loss = DQNLoss(QValueActor(torch.nn.Linear(3, 2), action_space="one-hot"), action_space="one-hot")
+        >>> priority_weight(loss, TensorDict({}, [2])) is None
+        True
+        >>> priority_weight(loss, TensorDict({"priority_weight": torch.ones(2)}, [2])).tolist()
+        [1.0, 1.0]
+    """
+    return loss._maybe_get_priority_weight(tensordict)

@@ -1,8 +1,12 @@
-# Transfer (Appendix E): load a trained model, switch to the test goals, re-learn
-# only o and A with twice the learning rate, re-anneal epsilon 1 -> 0.1 over 200k.
+# Transfer: load a trained model, switch to the test goals, re-learn what transfer.mode
+# says with twice the learning rate, re-anneal epsilon 1 -> 0.1 over 200k (Appendix E).
 #   python examples/transfer.py transfer.checkpoint=runs/<train run>/checkpoint.pt
+#   python examples/transfer.py transfer.checkpoint=... transfer.mode=reward   # Appendix E
 defaults:
   - train_schema
+  # the learning set-up of transfer.mode=sf / finetune (their psi / Lambda / Q TD losses);
+  # transfer.mode=reward uses only loss.loss_function
+  - loss: sf_dqn
   - env: axes
   - model: second_order
   - _self_
@@ -11,6 +15,10 @@ defaults:
   - override hydra/job_logging: none
 
 mode: transfer
+transfer:
+  # finetune: every parameter from the checkpoint (the fastest to the Axes-hard test goals,
+  # docs/results/transfer); reward: Appendix E (o and A only); sf: o, A, psi, Lambda
+  mode: finetune
 env:
   goals: test
 exploration:

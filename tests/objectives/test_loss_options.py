@@ -222,9 +222,38 @@ def test_loss_weights_scale_their_losses_only():
     assert zero["loss_reconstruction"].item() == 0.0
 
 
+# -- a frozen encoder (transfer.mode=sf) ------------------------------------------------
+def test_a_frozen_encoder_leaves_the_features_and_their_losses_alone():
+    """freeze_encoder: the TD and reward losses equal the unfrozen loss's (same forward),
+    only the heads and o, L, R get gradients, and the reconstruction loss is left out."""
+    data = batch()
+    ref = SecondOrderSFLoss(model(), gamma=0.9, q_td_weight=1.0)(data.clone())
+    op = model()
+    loss = SecondOrderSFLoss(op, gamma=0.9, q_td_weight=1.0, freeze_encoder=True)
+    out = loss(data.clone())
+    assert "loss_reconstruction" not in out.keys()
+    for key in ("loss_psi", "loss_lambda", "loss_reward", "loss_q"):
+        torch.testing.assert_close(out[key], ref[key])
+    sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+    for module, learns in [
+        (op.encoder, False),
+        (op.decoder, False),
+        (op.psi_head, True),
+        (op.lambda_head, True),
+        (op.reward, True),
+    ]:
+        grads = [p.grad is not None and bool(p.grad.abs().sum() > 0) for p in module.parameters()]
+        assert grads and all(grads) == learns and any(grads) == learns, module
+    groups = loss.parameter_groups()
+    assert {id(p) for p in groups["features"]} == {id(p) for p in op.reward.parameters()}
+    with pytest.raises(ValueError, match="freeze_encoder=True and td_trains_encoder=True"):
+        SecondOrderSFLoss(model(), freeze_encoder=True, td_trains_encoder=True)
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [
+        ({"freeze_encoder": 1}, "freeze_encoder must be a bool"),
         ({"reward_scale": 0.0}, "reward_scale must be a finite number > 0, got 0"),
         ({"reward_scale": -1.0}, "reward_scale must be a finite number >= 0"),
         ({"reconstruction_weight": -0.5}, "reconstruction_weight must be a finite number >= 0"),

@@ -23,6 +23,8 @@ from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.storages import TensorStorage
 from torchrl.envs.transforms import Transform
 
+from torchrl_sosf._compat import tensor_storage_data
+
 __all__ = ["FrameOnceReplayBuffer", "bytes_per_transition", "replay_nbytes"]
 
 FRAME_SLACK = 1.125
@@ -288,7 +290,7 @@ class FrameOnceReplayBuffer(TensorDictReplayBuffer):
     def _live_from(self) -> int:
         """The oldest frame id a stored transition refers to."""
         low = self._store.next_id
-        storage = self._storage
+        storage = self.storage
         if storage.initialized and len(storage):
             stored = storage[:]
             for key in self.stack_keys:
@@ -436,7 +438,7 @@ class FrameOnceReplayBuffer(TensorDictReplayBuffer):
         return list(found[0]) if torch.equal(stored, stack) else None
 
     def _device(self, default):
-        device = getattr(self._storage, "device", None)
+        device = getattr(self.storage, "device", None)
         if device is None or str(device) == "auto":
             return default
         return torch.device(device)
@@ -521,7 +523,7 @@ def replay_nbytes(buffer: TensorDictReplayBuffer) -> int:
     storage = buffer.storage
     total = 0
     if storage.initialized:
-        data = storage._storage
+        data = tensor_storage_data(storage)
         total = sum(v.numel() * v.element_size() for v in data.values(True, True))
     return total + (buffer.frames_nbytes if isinstance(buffer, FrameOnceReplayBuffer) else 0)
 

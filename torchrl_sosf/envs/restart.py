@@ -20,6 +20,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Categorical
 from torchrl.envs import EnvBase
 
+from torchrl_sosf._compat import inner_step
+
 __all__ = ["RestartingEnv", "EnvHangError", "RESTART_KEY"]
 
 RESTART_KEY = "env_restarted"
@@ -172,7 +174,7 @@ class RestartingEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         try:
-            out = self._call(self._env._step, tensordict)
+            out = self._call(inner_step(self._env), tensordict)
         except self.exceptions as err:
             self._restart(err, "step")
             out = self._reset()

@@ -369,11 +369,14 @@ def make_loss(
     """The loss of ``cfg.mode``, with ``loss.gamma`` and ``loss.loss_function``.
 
     ``train``: :class:`SecondOrderSFLoss` (the four losses, ``loss.terminal``).
-    ``transfer``: :class:`SFRewardLoss`, which re-initialises ``o``, ``L``, ``R`` to
+    ``transfer`` (build it after loading the trained weights), by ``transfer.mode``:
+    ``reward``: :class:`SFRewardLoss`, which re-initialises ``o``, ``L``, ``R`` to
     ``transfer.init_value`` (+ ``transfer.init_noise``) and freezes the rest of
-    ``model``, so build it after loading the trained weights. A multi-task model
-    (``model.num_policies``) instead keeps its trained rows and gets one new row per
-    task id of ``env`` it lacks (Axes: rows 4..7 for the test goals).
+    ``model``; a multi-task model (``model.num_policies``) instead keeps its trained
+    rows and gets one new row per task id of ``env`` it lacks (Axes: rows 4..7 for the
+    test goals). ``sf``: the same reset of ``o``, ``L``, ``R``, then
+    :class:`SecondOrderSFLoss` with ``freeze_encoder=True``. ``finetune``:
+    :class:`SecondOrderSFLoss` on the model as loaded.
 
     Examples:
         >>> cfg = TrainConfig()
@@ -390,7 +393,29 @@ def make_loss(
         ('SFRewardLoss', True, False)
         >>> list(loss(env.rollout(5, model).reshape(-1)).keys())
         ['loss_reward', 'reward_error']
+        >>> cfg.transfer.mode = "sf"  # psi and Lambda learn too; the encoder is frozen
+        >>> loss = make_loss(cfg, model)
+        >>> sorted(k for k in loss(env.rollout(5, model).reshape(-1)).keys() if k[:5] == "loss_")
+        ['loss_lambda', 'loss_psi', 'loss_reward']
+        >>> any(p.requires_grad for p in model.encoder.parameters())
+        False
     """
+    if cfg.mode == "transfer" and cfg.transfer.mode != "reward":
+        # sf: a fresh reward model, psi / Lambda keep learning on frozen features;
+        # finetune: the whole checkpoint keeps learning (o and A included)
+        init = {"init_value": cfg.transfer.init_value, "init_noise": cfg.transfer.init_noise}
+        table = None
+        if model.num_policies is not None:  # new reward rows; task t retrains policy t mod P
+            if env is None:
+                raise ValueError("make_loss needs the env of a multi-task transfer (env=...)")
+            new_rows = max(0, num_task_ids(env) - model.reward.num_tasks)
+            if new_rows:
+                model.reward.add_tasks(new_rows, **init)
+            table = policy_of_task(model)
+        elif cfg.transfer.mode == "sf":
+            model.reward.reinitialise_(**init)
+        freeze = cfg.transfer.mode == "sf"
+        return _sf_loss(cfg, model, freeze_encoder=freeze, policy_of_task=table)
     if cfg.mode == "transfer":
         new_rows = 0
         if model.num_policies is not None:  # one new reward row per new task id
@@ -404,6 +429,32 @@ def make_loss(
             init_noise=cfg.transfer.init_noise,
             num_new_tasks=new_rows,
         )
+    return _sf_loss(cfg, model)
+
+
+def policy_of_task(model: SFValueOperator) -> list[int]:
+    """The policy each reward row of a multi-task transfer trains or acts with: row
+    ``t``, policy ``t mod num_policies`` (Axes: test goal ``4 + k``, train goal ``k``).
+
+    Examples:
+        >>> from torchrl_sosf.modules import make_sf_mlp
+        >>> model = make_sf_mlp(2, 4, feature_dim=8, num_policies=4)
+        >>> _ = model.reward.add_tasks(4)  # rows 4..7 for the test goals
+        >>> policy_of_task(model)
+        [0, 1, 2, 3, 0, 1, 2, 3]
+    """
+    assert model.num_policies is not None and model.reward.num_tasks is not None
+    return [t % model.num_policies for t in range(model.reward.num_tasks)]
+
+
+def _sf_loss(
+    cfg: TrainConfig,
+    model: SFValueOperator,
+    *,
+    freeze_encoder: bool = False,
+    policy_of_task: list[int] | None = None,
+) -> SecondOrderSFLoss:
+    """:class:`SecondOrderSFLoss` with the ``loss`` section's options."""
     loss = SecondOrderSFLoss(
         model,
         gamma=cfg.loss.gamma,
@@ -419,6 +470,8 @@ def make_loss(
         reconstruction_weight=cfg.loss.reconstruction_weight,
         reward_weight=cfg.loss.reward_weight,
         reconstruction_batch=cfg.loss.reconstruction_batch or None,
+        freeze_encoder=freeze_encoder,
+        policy_of_task=policy_of_task,
     )
     if cfg.env.name == "doom" and cfg.model.reconstruct == "newest":
         # the decoder outputs the newest frame: PixelReplayTransform writes it
@@ -448,8 +501,7 @@ def make_actor(cfg: TrainConfig, model: SFValueOperator):
     """
     if cfg.mode != "transfer" or model.num_policies is None:
         return model
-    P = model.num_policies
-    table = None if cfg.transfer.gpi else [t % P for t in range(model.reward.num_tasks)]
+    table = None if cfg.transfer.gpi else policy_of_task(model)
     return GPIPolicy(model, policy_of_task=table)
 
 

@@ -40,6 +40,8 @@ import torch
 from tensordict import is_tensor_collection
 from torchrl.data.replay_buffers.storages import TensorStorage
 
+from torchrl_sosf._compat import tensor_storage_data, tensor_storage_init, tensor_storage_rows
+
 __all__ = [
     "CheckpointError",
     "DiskSpaceError",
@@ -122,7 +124,7 @@ def _filled_storage(buffer) -> Any:
     if (
         isinstance(storage, TensorStorage)
         and storage.initialized
-        and is_tensor_collection(storage._storage)
+        and is_tensor_collection(tensor_storage_data(storage))
         and len(storage) < storage.max_size
         and storage.ndim == 1
     ):
@@ -134,7 +136,7 @@ def _buffer_nbytes(buffer) -> int:
     storage = getattr(buffer, "storage", None)
     if not isinstance(storage, TensorStorage) or not storage.initialized:
         return 0
-    data = storage._storage
+    data = tensor_storage_data(storage)
     total = _nbytes(dict(data.items(True, True))) if is_tensor_collection(data) else 0
     frames = getattr(buffer, "frames_nbytes", 0)  # a FrameOnceReplayBuffer's frame ring
     return total * len(storage) // max(storage.max_size, 1) + frames
@@ -157,12 +159,8 @@ def _dump_buffer(buffer, path: Path) -> None:
     if storage is None:
         buffer.dumps(path)
         return
-    full = storage._storage
-    storage._storage = full[: len(storage)]  # a view: the dump writes these rows only
-    try:
+    with tensor_storage_rows(storage, len(storage)):  # a view: the dump writes these rows only
         buffer.dumps(path)
-    finally:
-        storage._storage = full
 
 
 def _load_buffer(buffer, path: Path) -> None:
@@ -176,13 +174,9 @@ def _load_buffer(buffer, path: Path) -> None:
 
             rows = TensorDict.load_memmap(path / "storage")
             if rows.shape[0] < storage.max_size:
-                storage._init(rows[0])  # the full capacity, then the saved rows into it
-                full = storage._storage
-                storage._storage = full[: rows.shape[0]]
-                try:
+                tensor_storage_init(storage, rows[0])  # the full capacity, then the saved rows
+                with tensor_storage_rows(storage, rows.shape[0]):
                     buffer.loads(path)
-                finally:
-                    storage._storage = full
                 return
     buffer.loads(path)
 

@@ -89,6 +89,9 @@ COLLECTOR_BACKENDS: tuple[str, ...] = ("single", "multi_sync", "multi_async", "r
 # dataclass defaults). "sf_dqn": the same four losses plus a DQN's TD loss on the implied
 # Q (Double DQN targets, into encoder and heads, o and A fixed in it) and L2-normalised
 # features; it learns Axes-easy z = 8 where "paper" hovers (docs/results/axes).
+# transfer.mode: what a transfer run re-learns (docs/transfer.md)
+TRANSFER_MODES = ("reward", "sf", "finetune")
+
 LOSS_SETUPS: dict[str, dict[str, Any]] = {
     "paper": {"model.phi_norm": "none", "loss.q_td_weight": 0.0, "loss.double_q": False},
     "sf_dqn": {"model.phi_norm": "l2", "loss.q_td_weight": 1.0, "loss.double_q": True},
@@ -823,7 +826,16 @@ class LoggerConfig:
 
 @dataclass
 class TransferConfig:
-    """Transfer (Appendix E): re-learn only ``o`` and ``A`` on the test goals.
+    """Transfer to the test goals from a training checkpoint (docs/transfer.md).
+
+    ``mode``: ``reward`` (Appendix E: re-learn only ``o`` and ``A``, the rest frozen;
+    with a multi-task checkpoint, GPI over its policies, ``gpi``), ``sf`` (re-learn
+    ``o``, ``A`` and keep learning psi and Lambda by TD under the new task's greedy
+    policy, encoder and decoder frozen) or ``finetune`` (every parameter, from the
+    checkpoint, with the training losses). ``sf`` and ``finetune`` use the ``loss``
+    section and the target network of a training run; with a multi-task checkpoint they
+    add the test tasks' reward rows, and task ``t`` retrains policy ``t mod
+    num_policies`` (``gpi``: act with GPI over the policies, or with that one).
 
     Examples:
         >>> cfg = TrainConfig(mode="transfer")
@@ -839,6 +851,12 @@ class TransferConfig:
     """
 
     checkpoint: Optional[str] = setting(None, "path to a training run's checkpoint.pt")
+    mode: str = setting(
+        "reward",
+        "reward: re-learn o, A (Appendix E); sf: also psi, Lambda by TD, encoder frozen; "
+        "finetune: every parameter, from the checkpoint",
+        choices=TRANSFER_MODES,
+    )
     init_value: float = setting(0.1, "o, L, R re-initialised to this constant")
     init_noise: float = setting(
         0.1,
@@ -851,8 +869,8 @@ class TransferConfig:
     )
     gpi: bool = setting(
         True,
-        "multi-task model: act with GPIPolicy over the training policies; false: the "
-        "ablation, new task t acts with policy t mod num_policies alone",
+        "multi-task model (transfer.mode=reward): act with GPIPolicy over the training "
+        "policies; false: the ablation, new task t acts with policy t mod num_policies alone",
     )
 
 

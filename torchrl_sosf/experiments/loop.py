@@ -65,6 +65,7 @@ from torchrl_sosf.experiments.metrics import MetricsWriter
 from torchrl_sosf.experiments.run_state import CollectorState, RNGState, RunState
 from torchrl_sosf.experiments.update import NonFiniteUpdate, Updater
 from torchrl_sosf.modules import count_parameters
+from torchrl_sosf.objectives import SFRewardLoss
 
 __all__ = [
     "RunResult",
@@ -301,11 +302,14 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
     if trained is not None:  # the trained weights first: the transfer loss then resets o and A
         model.load_state_dict(trained["model"])
     num_parameters = count_parameters(model)
-    loss = builders.make_loss(cfg, model, env=env)  # SFRewardLoss in transfer mode
+    loss = builders.make_loss(cfg, model, env=env)  # transfer: by transfer.mode
     lr = cfg.optim.lr
     if trained is not None:
         lr = lr * cfg.transfer.lr_factor
-    target_updater = None if trained is not None else builders.make_target_updater(cfg, loss)
+    # reward-only transfer bootstraps nothing: no target network
+    target_updater = (
+        None if isinstance(loss, SFRewardLoss) else builders.make_target_updater(cfg, loss)
+    )
     optimizers = builders.make_optimizers(cfg, loss, lr)
     param_names = {id(p): n for n, p in loss.named_parameters()}
     param_names.update({id(p): n for n, p in model.named_parameters()})  # readable names first
@@ -500,8 +504,14 @@ def _transfer_source(cfg: TrainConfig) -> dict[str, Any] | None:
             f"transfer.checkpoint: {cfg.transfer.checkpoint!r} is not a torchrl-sosf training "
             f"checkpoint (it holds {sorted(map(str, trained))}, not 'config' and 'model')"
         )
+    if config["env"]["name"] != cfg.env.name:
+        raise ConfigError(
+            f"transfer.checkpoint: {cfg.transfer.checkpoint!r} was trained on env "
+            f"{config['env']['name']!r}, this run's env.name is {cfg.env.name!r}: pass "
+            f"env={config['env']['name']} (transfer keeps the training env)"
+        )
     cfg.model = ModelConfig(**config["model"])
-    cfg.env.name, cfg.env.variant = config["env"]["name"], config["env"]["variant"]
+    cfg.env.variant = config["env"]["variant"]
     # the model's input layout (Axes); checkpoints from before the option: contextual
     cfg.env.observation = config["env"].get("observation", "contextual")
     return trained

@@ -253,6 +253,31 @@ class SecondOrderReward(nn.Module):
         self.R.fill_(value)
 
     @torch.no_grad()
+    def reinitialise_(self, init_value: float = 0.1, init_noise: float = 0.0) -> None:
+        """Sets ``o``, ``L`` and ``R`` (every row) to ``init_value`` plus
+        ``N(0, init_noise^2)`` noise: the reward model of a transfer restarts from it
+        (Appendix E's constant init when ``init_noise=0``; the noise breaks the
+        ``L``/``R`` symmetry that keeps a constant ``A = L R^T`` rank one).
+
+        Examples:
+            >>> torch.manual_seed(0)
+            <torch._C.Generator object at ...>
+            >>> reward = SecondOrderReward(4, rank=2)
+            >>> reward.reinitialise_(0.1)
+            >>> bool((reward.o == 0.1).all()), torch.linalg.matrix_rank(reward.matrix()).item()
+            (True, 1)
+            >>> reward.reinitialise_(0.1, init_noise=0.1)
+            >>> torch.linalg.matrix_rank(reward.matrix()).item()
+            2
+        """
+        init_value = check_number("init_value", init_value)
+        init_noise = check_number("init_noise", init_noise, minimum=0)
+        self.reset_constant_(init_value)
+        if init_noise:
+            for p in self.parameters():
+                p.add_(torch.randn_like(p) * init_noise)
+
+    @torch.no_grad()
     def add_tasks(
         self, num_new: int, *, init_value: float = 0.1, init_noise: float = 0.0
     ) -> torch.Tensor:

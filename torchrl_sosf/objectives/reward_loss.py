@@ -13,6 +13,7 @@ from torch import nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
+from torchrl_sosf._compat import priority_weight, reduce_loss
 from torchrl_sosf._validation import check_int
 from torchrl_sosf.modules.reward import SecondOrderReward, task_index
 from torchrl_sosf.modules.value_operator import SFValueOperator
@@ -209,11 +210,7 @@ class SFRewardLoss(LossModule):
 
     def reinitialise_(self, init_value: float = 0.1, init_noise: float = 0.0) -> None:
         """Resets ``o``, ``L``, ``R`` to ``init_value`` (+ noise), freezes the rest."""
-        self.reward_model.reset_constant_(init_value)
-        if init_noise:
-            with torch.no_grad():
-                for p in self.reward_model.parameters():
-                    p.add_(torch.randn_like(p) * init_noise)
+        self.reward_model.reinitialise_(init_value, init_noise)
         self._freeze_all_but_reward()
 
     def _freeze_all_but_reward(self) -> None:
@@ -256,10 +253,10 @@ class SFRewardLoss(LossModule):
         prediction, err = _reward_regression(
             self.reward_model, phi_next, reward, self.beta, self.loss_function, task
         )
-        weights = self._maybe_get_priority_weight(tensordict)
+        weights = priority_weight(self, tensordict)
         if weights is not None:
             weights = weights.reshape(err.shape)
-        out = {"loss_reward": self._reduce_loss(err, tensordict, weights=weights)}
+        out = {"loss_reward": reduce_loss(self, err, tensordict, weights)}
         if self.diagnostics:
             out["reward_error"] = (prediction - reward).detach().abs().mean()
         return TensorDict(out, [])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple, cast
 
@@ -16,9 +17,10 @@ from torch import nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
+from torchrl_sosf._compat import priority_weight, reduce_loss
 from torchrl_sosf._validation import check_number
 from torchrl_sosf.modules.packed import packed_diagonal, packed_outer
-from torchrl_sosf.modules.reward import SecondOrderReward
+from torchrl_sosf.modules.reward import SecondOrderReward, task_index
 from torchrl_sosf.modules.value_operator import SFValueOperator
 from torchrl_sosf.objectives._checks import check_batch
 from torchrl_sosf.objectives.reward_loss import (
@@ -47,6 +49,7 @@ class _Batch(NamedTuple):
     weights: torch.Tensor | None  # [*B] importance weights, if any
     task: torch.Tensor | None = None  # [*B] task id (policy and reward row), multi-task only
     n_step: _NStep | None = None  # the n-step entries, with q_n_step only
+    policy: torch.Tensor | None = None  # [*B] the policy of each task (policy_of_task)
 
 
 class _NStep(NamedTuple):
@@ -128,7 +131,11 @@ class SecondOrderSFLoss(LossModule):
 
     Transfer (Section 4.4, Appendix E) is a separate loss,
     :class:`~torchrl_sosf.objectives.SFRewardLoss`: it re-initialises ``o``, ``L``,
-    ``R``, freezes everything else and computes only ``loss_reward``.
+    ``R``, freezes everything else and computes only ``loss_reward``. SF transfer
+    (Barreto et al. 2017: psi and Lambda keep learning, under the new task's greedy
+    policy) is this loss with ``freeze_encoder=True`` on a model whose reward was reset
+    (:meth:`~torchrl_sosf.modules.SecondOrderReward.reinitialise_`); fine-tuning is this
+    loss on the loaded model (docs/transfer.md).
 
     **Several tasks** (an operator with ``num_policies=P``): each transition's task
     id ``k`` (int64, read at ``task_id`` or ``("next", task_id)``, in ``[0, P)``)
@@ -215,6 +222,16 @@ class SecondOrderSFLoss(LossModule):
             regression stays one-step; the psi / Lambda TD losses too, unless
             ``sf_n_step``. Needs ``q_td_weight > 0`` and ``terminal="stop"``. Defaults
             to ``False`` (one-step).
+        policy_of_task (sequence of int, optional): for a multi-task operator whose
+            reward has more rows than it has policies (a transfer that added the test
+            tasks' rows): task ``t`` (reward row ``t``) trains and bootstraps policy
+            ``policy_of_task[t]``; one entry per reward row. Defaults to ``None``
+            (task ``k`` is policy ``k``).
+        freeze_encoder (bool): freeze the encoder and the decoder (``requires_grad``
+            set to ``False`` at construction): ``phi`` is computed without a graph,
+            ``loss_reconstruction`` is left out, ``loss_reward`` trains ``o``, ``L``,
+            ``R`` only and the TD losses train the psi / Lambda heads only. The
+            ``sf`` transfer mode. Defaults to ``False``.
 
     Examples:
         >>> import torch
@@ -314,6 +331,8 @@ class SecondOrderSFLoss(LossModule):
         reconstruction_weight: float = 1.0,
         reward_weight: float = 1.0,
         reconstruction_batch: int | None = None,
+        freeze_encoder: bool = False,
+        policy_of_task: Sequence[int] | None = None,
     ) -> None:
         if not isinstance(value_operator, SFValueOperator):
             raise TypeError(
@@ -366,6 +385,19 @@ class SecondOrderSFLoss(LossModule):
             )
         self.sf_n_step = sf_n_step
         self.lagged_reward = lagged_reward
+        if not isinstance(freeze_encoder, bool):
+            raise TypeError(f"freeze_encoder must be a bool, got {freeze_encoder!r}")
+        if freeze_encoder and td_trains_encoder:
+            raise ValueError(
+                "freeze_encoder=True and td_trains_encoder=True contradict each other: a frozen "
+                "encoder is trained by no loss"
+            )
+        self.freeze_encoder = freeze_encoder
+        if freeze_encoder:  # before convert_to_functional, which keeps these Parameters
+            frozen = [value_operator.encoder, value_operator.decoder]
+            for module in frozen:
+                for p in module.parameters() if module is not None else ():
+                    p.requires_grad_(False)
         self.reward_scale = check_number("reward_scale", reward_scale, minimum=0)
         if self.reward_scale == 0:
             raise ValueError("reward_scale must be a finite number > 0, got 0")
@@ -416,6 +448,19 @@ class SecondOrderSFLoss(LossModule):
         self.num_policies = value_operator.num_policies
         if self.num_policies is not None and value_operator.keys.task_id != "task_id":
             self.set_keys(task_id=value_operator.keys.task_id)
+        table = None
+        if policy_of_task is not None:
+            rows = self.reward_model.num_tasks
+            if self.num_policies is None or len(policy_of_task) != rows:
+                raise ValueError(
+                    f"policy_of_task needs a multi-task operator (num_policies) with one entry "
+                    f"per reward row ({rows}), got {len(policy_of_task)} entries for "
+                    f"num_policies={self.num_policies}"
+                )
+            table = torch.as_tensor(list(policy_of_task))
+            table = task_index(table, self.num_policies, key="policy_of_task", what="policies")
+        self.policy_of_task: torch.Tensor | None
+        self.register_buffer("policy_of_task", table, persistent=False)  # not checkpointed
 
     # -- keys -----------------------------------------------------------------
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -457,13 +502,16 @@ class SecondOrderSFLoss(LossModule):
 
         ``"features"``: encoder, decoder and reward (``o``, ``L``, ``R``), trained by
         ``loss_reconstruction + loss_reward``; ``"successor"``: psi and Lambda heads,
-        trained by ``loss_psi + loss_lambda`` (:attr:`GROUP_LOSSES`).
+        trained by ``loss_psi + loss_lambda`` (:attr:`GROUP_LOSSES`). With
+        ``freeze_encoder``, ``"features"`` holds only ``o``, ``L``, ``R``.
         """
         if self._transfer_loss is not None:  # the deprecated transfer_mode()
             return self._transfer_loss.parameter_groups()
-        features = list(self.encoder_network_params.values(True, True))
-        if self.decoder is not None:
-            features += list(self.decoder.parameters())
+        features = []
+        if not self.freeze_encoder:
+            features += list(self.encoder_network_params.values(True, True))
+            if self.decoder is not None:
+                features += list(self.decoder.parameters())
         features += list(self.reward_model.parameters())
         successor = list(self.psi_network_params.values(True, True))
         if self.has_lambda:
@@ -559,9 +607,9 @@ class SecondOrderSFLoss(LossModule):
 
     def _policy(self, values: torch.Tensor, batch: _Batch) -> torch.Tensor:
         """The values [..., A, w] of each transition's own policy (multi-task), or as is."""
-        if batch.task is None:
+        if batch.policy is None:
             return values
-        return self.value_operator.select_policy(values, batch.task)
+        return self.value_operator.select_policy(values, batch.policy)
 
     @staticmethod
     def _pick(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
@@ -571,7 +619,7 @@ class SecondOrderSFLoss(LossModule):
 
     def _reduce(self, per_sample: torch.Tensor, tensordict, batch: _Batch) -> torch.Tensor:
         """TorchRL's reduction (``reduction``, importance weights, loss masks)."""
-        return self._reduce_loss(per_sample, tensordict, weights=batch.weights)
+        return reduce_loss(self, per_sample, tensordict, batch.weights)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
@@ -593,7 +641,7 @@ class SecondOrderSFLoss(LossModule):
             out["loss_reward"] = self.reward_weight * out["loss_reward"]
         if self.q_td_weight > 0:
             out["loss_q"] = self._q_loss(phi, psi, lam, batch, targets, tensordict)
-        if self.decoder is not None:
+        if self.decoder is not None and not self.freeze_encoder:
             out["loss_reconstruction"] = self._reconstruction_loss(phi, tensordict, batch)
             if self.reconstruction_weight != 1.0:
                 out["loss_reconstruction"] = self.reconstruction_weight * out["loss_reconstruction"]
@@ -606,7 +654,13 @@ class SecondOrderSFLoss(LossModule):
         op, keys, shape = self.value_operator, self.tensor_keys, tensordict.shape
         reward = tensordict.get(("next", keys.reward)).reshape(shape) * self.reward_scale
         terminated = tensordict.get(("next", keys.terminated)).reshape(*shape, 1)
-        weights = self._maybe_get_priority_weight(tensordict)
+        weights = priority_weight(self, tensordict)
+        task = policy = None
+        if self.policy_of_task is not None:  # task t: reward row t, policy policy_of_task[t]
+            task = _read_task(tensordict, keys.task_id, len(self.policy_of_task), "tasks")
+            policy = self.policy_of_task[task]
+        elif op.num_policies is not None:
+            task = policy = _read_task(tensordict, keys.task_id, op.num_policies, "policies")
         return _Batch(
             obs=[tensordict.get(key) for key in op.observation_keys],
             next_obs=[tensordict.get(_next_key(key)) for key in op.observation_keys],
@@ -614,10 +668,9 @@ class SecondOrderSFLoss(LossModule):
             continuing=(~terminated.bool()).to(reward.dtype),
             taken=self._action_index(tensordict.get(keys.action), shape),
             weights=None if weights is None else weights.reshape(shape),
-            task=None
-            if op.num_policies is None
-            else _read_task(tensordict, keys.task_id, op.num_policies, "policies"),
+            task=task,
             n_step=self._read_n_step(tensordict) if self.q_n_step or self.sf_n_step else None,
+            policy=policy,
         )
 
     def _read_n_step(self, tensordict: TensorDictBase) -> _NStep:
@@ -657,7 +710,8 @@ class SecondOrderSFLoss(LossModule):
     def _online_features(self, batch: _Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """Online ``phi(s)`` and ``phi(s')``, in one encoder call."""
         shape = batch.reward.shape
-        with self._online("encoder_network"):
+        grad = torch.no_grad() if self.freeze_encoder else contextlib.nullcontext()
+        with self._online("encoder_network"), grad:
             both = self.value_operator.features(
                 *(_cat_batch(o, no, len(shape)) for o, no in zip(batch.obs, batch.next_obs))
             )
@@ -709,10 +763,10 @@ class SecondOrderSFLoss(LossModule):
         lam = None
         if self.has_lambda:
             lam = op.reshape_head(self._target("lambda_network")(phi), "lambda_head", lead)
-        if batch.task is not None:  # policy k of task k, under reward row k
-            psi = op.select_policy(psi, batch.task)
+        if batch.policy is not None:  # policy k of task k (or policy_of_task), reward row k
+            psi = op.select_policy(psi, batch.policy)
             if lam is not None:
-                lam = op.select_policy(lam, batch.task)
+                lam = op.select_policy(lam, batch.policy)
         reward: SecondOrderReward = (
             cast(SecondOrderReward, self._target("reward_network"))
             if self.lagged_reward
@@ -806,7 +860,7 @@ class SecondOrderSFLoss(LossModule):
             )
             weights = None if batch.weights is None else batch.weights.flatten()[:k]
             sub = tensordict.reshape(-1)[:k]  # for loss masks, if any
-            return self._reduce_loss(err.reshape(k, -1).mean(-1), sub, weights=weights)
+            return reduce_loss(self, err.reshape(k, -1).mean(-1), sub, weights)
         recon = self.decoder(phi)
         err = distance_loss(recon, target.to(recon.dtype), self.loss_function)
         return self._reduce(err.reshape(*batch.reward.shape, -1).mean(-1), tensordict, batch)

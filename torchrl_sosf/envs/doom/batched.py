@@ -14,13 +14,14 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
-from torchrl_sosf._compat import new_tensordict
+from torchrl_sosf._compat import bilinear_aa_resize_into, native_frame_skip, new_tensordict
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
 from torchrl_sosf.envs.doom.stacked import DoomStackEnv
 
 __all__ = ["DoomBatchEnv"]
 
 
+@native_frame_skip  # each game repeats its action itself
 class DoomBatchEnv(CompleteOutputMixin, EnvBase):
     """``num_envs`` :class:`DoomStackEnv` games as one env of batch size ``[num_envs]``.
 
@@ -69,7 +70,6 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
     """
 
     batch_locked = True
-    _has_frame_skip = True
 
     def __init__(
         self,
@@ -128,9 +128,7 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
         if g._direct:  # DoomStackEnv's kernel, on the same channels-last views, batched
             src = self._raw if len(index) == self.num_envs else self._raw[index]
             out = self._small if len(index) == self.num_envs else self._small[: len(index)]
-            torch.ops.aten._upsample_bilinear2d_aa.out(
-                src.permute(0, 3, 1, 2), list(self._hw), False, None, None, out=out
-            )
+            bilinear_aa_resize_into(src.permute(0, 3, 1, 2), list(self._hw), out=out)
             return out
         # other modes: each game's own resize (its DoomStackEnv path), frame by frame
         out = self._small[: len(index)]

@@ -17,7 +17,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
-from torchrl_sosf._compat import new_tensordict
+from torchrl_sosf._compat import native_frame_skip, new_tensordict
 from torchrl_sosf.envs.doom.engine import EngineLeash
 from torchrl_sosf.envs.doom.scenario import (
     GOAL_CLASS,
@@ -115,6 +115,7 @@ def _make_td(source: dict, device) -> TensorDict:
     return new_tensordict(source, batch_size=_EMPTY, device=device)
 
 
+@native_frame_skip  # make_action(action, frame_skip) repeats the action itself
 class DoomEnv(EnvBase):
     """The Doom navigation task of the paper as a TorchRL environment.
 
@@ -226,7 +227,6 @@ class DoomEnv(EnvBase):
     """
 
     batch_locked = True
-    _has_frame_skip = True  # make_action(action, frame_skip) repeats the action itself
 
     def __init__(
         self,

@@ -15,6 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
 
+from torchrl_sosf._compat import bilinear_aa_resize_into
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
 from torchrl_sosf.envs.doom.env import DoomEnv, _make_td
 from torchrl_sosf.envs.doom.transforms import TorchResize
@@ -166,12 +167,9 @@ class DoomStackEnv(CompleteOutputMixin, DoomEnv):
         if self._take is not None:
             np.take(frame.reshape(-1), self._take, out=self._frames_np[k].reshape(-1))
         elif self._direct:  # F.interpolate's kernel, on the same channels-last view
-            torch.ops.aten._upsample_bilinear2d_aa.out(
+            bilinear_aa_resize_into(
                 torch.from_numpy(frame).permute(2, 0, 1).unsqueeze(0),
                 [self._resize.h, self._resize.w],
-                False,
-                None,
-                None,
                 out=frames[k : k + 1],
             )
         else:

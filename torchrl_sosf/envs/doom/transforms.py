@@ -11,7 +11,8 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import ObservationTransform
-from torchrl.envs.transforms.utils import _set_missing_tolerance
+
+from torchrl_sosf._compat import missing_tolerance
 
 __all__ = ["TorchResize"]
 
@@ -122,7 +123,7 @@ class TorchResize(ObservationTransform):
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
-        with _set_missing_tolerance(self, True):
+        with missing_tolerance(self, True):
             tensordict_reset = self._call(tensordict_reset)
         return tensordict_reset
 
