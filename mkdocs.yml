@@ -71,6 +71,7 @@ nav:
   - Concepts:
       - Concepts and conventions: concepts.md
       - Exploration with Lambda: exploration.md
+      - Transfer to new goals: transfer.md
       - "Runs that survive, runs that scale": scaling.md
   - Environments:
       - Axes: envs/axes.md
@@ -86,6 +87,7 @@ nav:
       - Lambda (Figures 5 and 6): results/lambda/README.md
       - Doom: results/doom/README.md
       - GPI (multi-task SFs): results/gpi/README.md
+      - Transfer (frames to the test goals): results/transfer/README.md
       - Benchmarks: benchmarks.md
   - API reference:
       - api/index.md

@@ -43,8 +43,9 @@ The last line is ``SUMMARY {json}`` (:func:`train_dqn`'s dict).
 
 from __future__ import annotations
 
-import argparse
 import json
+import os
+import sys
 import time
 from collections.abc import Callable
 
@@ -59,9 +60,14 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MLP, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
+from torchrl_sosf._validation import is_int
 from torchrl_sosf.envs.axes import GOAL_SETS, OBSERVATIONS, VARIANTS
 from torchrl_sosf.experiments.builders import make_env
 from torchrl_sosf.experiments.config import EnvConfig
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_seed, add_threads, make_parser  # noqa: E402
 
 NUM_GOALS = 8  # AxesEnv's goal table: train 0-3, test 4-7
 GOAL_IDS = {"train": (0, 1, 2, 3), "test": (4, 5, 6, 7)}
@@ -199,7 +205,7 @@ def train_dqn(
     _check("observation", observation in OBSERVATIONS, f"one of {OBSERVATIONS}", observation)
     _check("target", target in ("soft", "hard"), "one of ('soft', 'hard')", target)
     for name, value in (("frames", frames), ("eval_every", eval_every), ("num_envs", num_envs)):
-        _check(name, isinstance(value, int) and value >= 1, "a positive integer", value)
+        _check(name, is_int(value) and value >= 1, "a positive integer", value)
     _check(
         "frames_per_batch",
         frames_per_batch % num_envs == 0,
@@ -300,12 +306,12 @@ def train_dqn(
 
 
 def main(argv: list[str] | None = None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = make_parser(__doc__)
     p.add_argument("--variant", default="hard", choices=VARIANTS)
     p.add_argument("--goals", default="test", choices=GOAL_SETS)
     p.add_argument("--observation", default="paper", choices=OBSERVATIONS)
     p.add_argument("--frames", type=int, default=250_000)
-    p.add_argument("--seed", type=int, default=0)
+    add_seed(p, 0)
     p.add_argument("--eval-every", type=int, default=5_000)
     p.add_argument("--anneal-frames", type=int, default=200_000)
     p.add_argument("--eps-end", type=float, default=0.1)
@@ -318,7 +324,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--target-period-frames", type=int, default=25_000)
     p.add_argument("--double-dqn", action="store_true")
     p.add_argument("--hidden", type=int, default=64)
-    p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
+    add_threads(p, None)
     args = p.parse_args(argv)
     if args.threads is not None:
         torch.set_num_threads(args.threads)

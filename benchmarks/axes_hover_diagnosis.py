@@ -36,9 +36,10 @@ Prints one JSON line of the figures (also written to ``<out>/diagnosis.json``).
 
 from __future__ import annotations
 
-import argparse
 import json
+import os
 import statistics
+import sys
 from pathlib import Path
 
 import torch
@@ -51,6 +52,10 @@ from torchrl_sosf.experiments.config import TrainConfig
 from torchrl_sosf.experiments.loop import run
 from torchrl_sosf.modules import SFValueOperator
 from torchrl_sosf.objectives import SecondOrderSFLoss
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import make_parser  # noqa: E402
 
 START = [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)]
 
@@ -353,7 +358,7 @@ def probe(cfg: TrainConfig, checkpoint: Path, w: int = 8) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = make_parser(__doc__)
     parser.add_argument("--out", required=True)
     parser.add_argument("--skip-train", action="store_true", help="diagnose <out> as it is")
     parser.add_argument("--try", dest="try_", default="none", choices=TRIES)

@@ -34,6 +34,8 @@ the open lattice.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 
 import torch
@@ -41,6 +43,10 @@ from tensordict.nn import TensorDictModule
 
 from torchrl_sosf.envs import AxesEnv
 from torchrl_sosf.envs.axes import CALIBRATION_POLICIES, exact_score
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_seed, add_threads, make_parser  # noqa: E402
 
 
 def _random_actions(env: AxesEnv, steps: int, seed: int = 0) -> torch.Tensor:
@@ -177,14 +183,14 @@ def calibrate(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = make_parser(__doc__)
     parser.add_argument("--steps", type=int, default=200, help="timed steps per measurement")
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 64, 4096])
     parser.add_argument("--variant", default="easy", choices=AxesEnv.VARIANTS)
-    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
+    add_threads(parser, 1)
     parser.add_argument("--calibrate", action="store_true", help="print calibration table")
     parser.add_argument("--calib-batch", type=int, default=65536)
-    parser.add_argument("--seed", type=int, default=0)
+    add_seed(parser, 0)
     parser.add_argument(
         "--goal-radius", type=float, default=None, help="calibrate another geometry"
     )

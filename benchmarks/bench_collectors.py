@@ -20,10 +20,13 @@ thread each (``OMP_NUM_THREADS=1``).
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_repeats, make_parser  # noqa: E402
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # inherited by the worker processes
 
@@ -72,11 +75,11 @@ def _measure(env_name: str, backend: str, workers: int, batches: int, warmup: in
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = make_parser(__doc__)
     parser.add_argument("--envs", nargs="+", default=["axes", "doom"], choices=["axes", "doom"])
     parser.add_argument("--batches", type=int, default=None, help="timed batches per round")
     parser.add_argument("--warmup", type=int, default=3)
-    parser.add_argument("--repeats", type=int, default=2)
+    add_repeats(parser, 2)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     print(

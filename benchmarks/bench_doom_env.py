@@ -49,12 +49,15 @@ and the load average before and after.
 
 from __future__ import annotations
 
-import argparse
 import functools
 import os
 import statistics
 import sys
 import time
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import LoadAverage, add_repeats, add_seed, make_parser  # noqa: E402
 
 
 def _children() -> set[int]:
@@ -78,12 +81,12 @@ def _cpu(pid: int) -> float:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = make_parser(__doc__)
     parser.add_argument("--steps", type=int, default=2000, help="agent steps per round")
-    parser.add_argument("--repeats", type=int, default=3, help="rounds")
+    add_repeats(parser, 3, "rounds")
     parser.add_argument("--resolution", default="160x120")
     parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU (with ViZDoom)")
-    parser.add_argument("--seed", type=int, default=0)
+    add_seed(parser, 0)
     parser.add_argument("--num-envs", type=int, default=8, help="games of the batched part")
     parser.add_argument("--batch-steps", type=int, default=300, help="batched steps per round")
     parser.add_argument("--only", choices=("all", "single", "batch"), default="all")
@@ -130,7 +133,7 @@ def batch(args) -> None:
     n, steps = args.num_envs, args.batch_steps
     w, h = (int(v) for v in args.resolution.lower().split("x"))
     kw = dict(screen_resolution=(w, h), pixels_dtype=torch.uint8)
-    load_before = os.getloadavg()
+    load = LoadAverage()
     env = DoomBatchEnv(n, seed=args.seed, **kw)
     serial = SerialEnv(
         n,
@@ -184,7 +187,6 @@ def batch(args) -> None:
         run()
     rates = {name: [] for name in variants}
     cpu = {name: [] for name in variants}
-    loads = []
     for _ in range(args.repeats):
         for name, (prepare, run) in variants.items():
             prepare()
@@ -193,15 +195,12 @@ def batch(args) -> None:
             dt = time.perf_counter() - t0
             cpu[name].append((time.process_time() - c0) / (n * steps) * 1e6)
             rates[name].append(n * steps / dt)
-        loads.append(os.getloadavg()[0])
-    load_after = os.getloadavg()
+        load.round()
+    load.stop()
     print(
         f"Doom batched env benchmark: {n} games, {args.resolution} RGB, action repeat 5, "
         f"{steps} batched steps ({n * steps} agent steps) x {args.repeats} rounds, torch "
-        f"threads 1, cpu pin {args.cpu}, {os.cpu_count()} CPUs, load average (1, 5, 15 min) "
-        f"before {load_before[0]:.1f} {load_before[1]:.1f} {load_before[2]:.1f}, after "
-        f"{load_after[0]:.1f} {load_after[1]:.1f} {load_after[2]:.1f}; 1-min load after each "
-        f"round: {' '.join(f'{v:.1f}' for v in loads)}"
+        f"threads 1, cpu pin {args.cpu}, {load.header(rounds=True)}"
     )
     print()
     _table(rates, cpu, next(iter(rates)), unit="agent steps/s")
@@ -236,7 +235,7 @@ def single(args) -> None:
         new = _children() - before
         return env, (new.pop() if len(new) == 1 else None)
 
-    load_before = os.getloadavg()
+    load = LoadAverage()
     base, base_pid = build(lambda: DoomEnv(**kw))
     full, full_pid = build(lambda: make_doom_env(**kw))
     fullu, fullu_pid = build(lambda: make_doom_env(pixels_dtype=torch.uint8, **kw))
@@ -310,7 +309,7 @@ def single(args) -> None:
             rates[name].append(n / dt)
             cpu[name].append(((c1 - c0) / n * 1e6, (d1 - d0) / n * 1e6))
 
-    load_after = os.getloadavg()
+    load.stop()
     raw_name = variants[0][0]
     raw_best = max(rates[raw_name])
 
@@ -319,9 +318,7 @@ def single(args) -> None:
 
     print(
         f"Doom env benchmark: {args.resolution} RGB, action repeat 5, {n} steps x "
-        f"{args.repeats} rounds, torch threads 1, cpu pin {args.cpu}, {os.cpu_count()} CPUs, "
-        f"load average (1, 5, 15 min) before {load_before[0]:.1f} {load_before[1]:.1f} "
-        f"{load_before[2]:.1f}, after {load_after[0]:.1f} {load_after[1]:.1f} {load_after[2]:.1f}"
+        f"{args.repeats} rounds, torch threads 1, cpu pin {args.cpu}, {load.header()}"
     )
     print()
     print(

@@ -38,11 +38,14 @@ included (it is part of an update in the loop); collection is not.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
 from pathlib import Path
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import LoadAverage, add_threads, make_parser  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -280,7 +283,7 @@ def profile(row: dict, n: int) -> str:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = make_parser(__doc__)
     parser.add_argument("--presets", nargs="+", default=["cpu", "paper"])
     parser.add_argument(
         "--variants",
@@ -290,7 +293,7 @@ def main(argv=None) -> int:
         "'' 'model.channels_last=true' 'optim.compile=true'",
     )
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--threads", type=int, default=1)
+    add_threads(parser, 1)
     parser.add_argument("--batch-size", type=int, default=None, help="default: the preset's")
     parser.add_argument("--frames", type=int, default=256, help="frames in the replay buffer")
     parser.add_argument("--warmup", type=int, default=2)
@@ -314,23 +317,19 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    load_before = os.getloadavg()
+    load = LoadAverage()
     rows = [setup(p, v, args) for p in args.presets for v in args.variants]
     if args.dqn_control:
         rows.append(setup_dqn(args.presets[0], args))
-    loads = []
     for _ in range(args.rounds):  # A/B/A/B: other load hits every variant alike
         for r in rows:
             r["rates"].append(args.updates / r["run"](args.updates))
-        loads.append(os.getloadavg()[0])
-    load_after = os.getloadavg()
+        load.round()
+    load.stop()
     print(
         f"Doom learner benchmark: device {args.device}, torch threads {args.threads}, "
         f"{args.warmup} warm-up + {args.updates} timed updates x {args.rounds} rounds, "
-        f"{os.cpu_count()} CPUs, load average (1, 5, 15 min) before {load_before[0]:.1f} "
-        f"{load_before[1]:.1f} {load_before[2]:.1f}, after {load_after[0]:.1f} "
-        f"{load_after[1]:.1f} {load_after[2]:.1f}; 1-min load after each round: "
-        f"{' '.join(f'{v:.1f}' for v in loads)}"
+        f"{load.header(rounds=True)}"
     )
     print()
     print(

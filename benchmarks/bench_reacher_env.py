@@ -25,11 +25,16 @@ are interleaved over ``--repeats`` rounds and the best round of each row is repo
 
 from __future__ import annotations
 
-import argparse
+import os
+import sys
 import time
 
 import numpy as np
 import torch
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_repeats, add_threads, make_parser  # noqa: E402
 
 
 def _actions(steps: int, seed: int = 0) -> np.ndarray:
@@ -96,10 +101,10 @@ def bench_ours(env, acts) -> float:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = make_parser(__doc__)
     parser.add_argument("--steps", type=int, default=3000, help="environment steps per measurement")
-    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds (best is kept)")
-    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
+    add_repeats(parser, 3, "interleaved rounds (best is kept)")
+    add_threads(parser, 1)
     parser.add_argument(
         "--full-step", action="store_true", help="also time ReacherEnv(lean_step=False)"
     )

@@ -22,13 +22,13 @@ the same ``uint8 (12, 84, 84)``).
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
+from _common import make_parser  # noqa: E402
 from bench_doom_learner import compose  # noqa: E402 - the resolved train_doom preset
 
 
@@ -44,7 +44,7 @@ def sample_seconds(buffer, repeats: int) -> float:
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = make_parser(__doc__)
     p.add_argument("--size", type=int, default=2000, help="buffer.size of both buffers")
     p.add_argument("--frames", type=int, default=4096, help="transitions collected")
     p.add_argument("--samples", type=int, default=50, help="timed batches per buffer")

@@ -30,7 +30,9 @@ its median and range over the rounds are printed.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import sys
 import time
 
 import torch
@@ -42,6 +44,10 @@ from torchrl_sosf._compat import anneal, target_update
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import LOSS_SETUPS, TrainConfig
 from torchrl_sosf.experiments.update import Updater
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_repeats  # noqa: E402
 
 
 def _dqn(cfg: TrainConfig, env):
@@ -154,7 +160,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--frames", type=int, default=60_000)
-    parser.add_argument("--repeats", type=int, default=3)
+    add_repeats(parser, 3)
     parser.add_argument(
         "--threads",
         type=int,

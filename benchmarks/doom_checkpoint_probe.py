@@ -22,14 +22,19 @@ Probes of ``runs/<run>/checkpoint.pt`` (``examples/train_doom.py``):
 
 from __future__ import annotations
 
-import argparse
 import json
+import os
 import pathlib
 import statistics
+import sys
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_seed, make_parser  # noqa: E402
 
 
 def main(argv=None) -> dict:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = make_parser(__doc__)
     p.add_argument("checkpoint")
     p.add_argument("--games", type=int, default=4)
     p.add_argument("--random-steps", type=int, default=1000, help="steps per game, probe 1")
@@ -41,7 +46,7 @@ def main(argv=None) -> dict:
         default="full",
         help="probe 2: the full task, or the goal near the agent (the curriculum's start)",
     )
-    p.add_argument("--seed", type=int, default=7)
+    add_seed(p, 7)
     p.add_argument("--epsilon", type=float, default=0.0, help="probe 2: epsilon-greedy (0: greedy)")
     args = p.parse_args(argv)
     if not 0.0 <= args.epsilon <= 1.0:

@@ -40,9 +40,10 @@ per episode, training goal-reached rate); the last line is a JSON summary.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
+import os
+import sys
 import time
 
 import torch
@@ -60,6 +61,10 @@ from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.episodes import EpisodeReturns
 from torchrl_sosf.experiments.loop import evaluate_policy, to_config
 from torchrl_sosf.modules import EzGreedyModule
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_seed, make_parser  # noqa: E402
 
 
 def cpu_preset_config(overrides: list[str] = ()):
@@ -182,10 +187,10 @@ def to_buffer(data: TensorDictBase, n_step: MultiStep | None, frame_once: bool) 
 
 
 def main(argv=None) -> list[dict]:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = make_parser(__doc__)
     p.add_argument("--run-config", default=None, help="a train_doom run's config.yaml")
     p.add_argument("--terminal-fraction", type=float, default=None)
-    p.add_argument("--seed", type=int, default=0)
+    add_seed(p, 0)
     p.add_argument(
         "--eval-spawn",
         choices=("full", "near"),

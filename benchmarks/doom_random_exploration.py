@@ -20,7 +20,8 @@ the agent spawned in, and the mean number of rooms visited (positions from the e
 
 from __future__ import annotations
 
-import argparse
+import os
+import sys
 import time
 
 import torch
@@ -31,6 +32,10 @@ from torchrl.modules import EGreedyModule
 from torchrl_sosf.envs.doom import DOOR_MODES, DoomEnv, four_rooms_layout
 from torchrl_sosf.envs.options import GOAL_DISTANCE_METRICS
 from torchrl_sosf.modules import EzGreedyModule
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_seed, make_parser  # noqa: E402
 
 
 def play(env: DoomEnv, explore, episodes: int, steps: int) -> dict[str, float]:
@@ -61,14 +66,14 @@ def play(env: DoomEnv, explore, episodes: int, steps: int) -> dict[str, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = make_parser(__doc__)
     parser.add_argument("--episodes", type=int, default=30)
     parser.add_argument("--steps", type=int, default=300, help="agent steps per episode")
     parser.add_argument("--mu", type=float, nargs="*", default=[2.0, 1.5])
     parser.add_argument("--metric", choices=GOAL_DISTANCE_METRICS, default="euclidean")
     parser.add_argument("--limit", type=float, default=None, help="max goal distance")
     parser.add_argument("--door-mode", choices=DOOR_MODES, default="raise")
-    parser.add_argument("--seed", type=int, default=0)
+    add_seed(parser, 0)
     args = parser.parse_args()
 
     env = DoomEnv(

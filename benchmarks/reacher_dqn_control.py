@@ -20,8 +20,9 @@ The last line is a summary: frames, wall, greedy goal-reached rates, returns.
 
 from __future__ import annotations
 
-import argparse
 import json
+import os
+import sys
 import time
 
 import torch
@@ -33,20 +34,29 @@ from torchrl.modules import MLP, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
 from torchrl_sosf.envs.reacher import ReacherEnv
+from torchrl_sosf.experiments import builders
+from torchrl_sosf.experiments.config import EnvConfig
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_seed, make_parser  # noqa: E402
 
 
-def make_env(args, batch, seed, goals="train"):
-    return ReacherEnv(
-        (batch,),
-        args.variant,
-        goals,
+def make_env(args, batch, seed, goals="train") -> ReacherEnv:
+    """The ``ReacherEnv`` of an SF run with these settings (``builders.make_env``; plain, as
+    ``max_restarts=0``: no ``RestartingEnv`` around it)."""
+    cfg = EnvConfig(
+        name="reacher",
+        variant=args.variant,
+        goals=goals,
         max_steps=args.max_steps,
         action_repeat=args.action_repeat,
         action_scale=args.action_scale,
         observation_norm=args.observation_norm,
         observe_mocap=args.observe_mocap,
-        seed=seed,
+        max_restarts=0,
     )
+    return builders.make_env(cfg, num_envs=batch, seed=seed)
 
 
 @torch.no_grad()
@@ -80,7 +90,7 @@ def greedy_eval(actor, env: ReacherEnv, goal_ids: torch.Tensor, nudges: torch.Te
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = make_parser(__doc__)
     p.add_argument("--variant", default="hard", choices=("easy", "hard"))
     p.add_argument("--max-steps", type=int, default=150)
     p.add_argument("--action-repeat", type=int, default=1)
@@ -101,7 +111,7 @@ def main(argv=None):
     p.add_argument("--init-random-frames", type=int, default=5_000)
     p.add_argument("--eval-every", type=int, default=25_000)
     p.add_argument("--nudged-episodes", type=int, default=32)
-    p.add_argument("--seed", type=int, default=0)
+    add_seed(p, 0)
     args = p.parse_args(argv)
     torch.manual_seed(args.seed)
     torch.set_num_threads(1)

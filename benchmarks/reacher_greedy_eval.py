@@ -10,11 +10,16 @@ is deterministic) and from starts nudged by 1-5 uniform random actions, as
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import importlib.util
 import json
 import os
 import pathlib
+import sys
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_seed, make_parser  # noqa: E402
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -28,11 +33,11 @@ def _control():
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = make_parser(__doc__)
     p.add_argument("checkpoint")
     p.add_argument("--goals", default="train", choices=("train", "test"))
     p.add_argument("--nudged-episodes", type=int, default=32)
-    p.add_argument("--seed", type=int, default=0)
+    add_seed(p, 0)
     args = p.parse_args(argv)
 
     import torch
@@ -49,18 +54,11 @@ def main(argv=None):
     if e.name != "reacher":
         raise SystemExit(f"checkpoint must be a Reacher run, got env.name={e.name!r}")
 
+    # the run's env on the chosen goals; plain (max_restarts=0: no RestartingEnv around it)
+    env_cfg = dataclasses.replace(e, goals=args.goals, max_restarts=0)
+
     def env(batch, seed):
-        return ReacherEnv(
-            (batch,),
-            e.variant,
-            args.goals,
-            max_steps=e.max_steps,
-            action_repeat=e.action_repeat,
-            action_scale=e.action_scale,
-            observation_norm=e.observation_norm,
-            observe_mocap=e.observe_mocap,
-            seed=seed,
-        )
+        return builders.make_env(env_cfg, num_envs=batch, seed=seed)
 
     model = builders.make_model(cfg, env(1, 0))
     model.load_state_dict(state["model"])

@@ -12,7 +12,8 @@ updates. Results are in docs/results/reacher/README.md.
 
 from __future__ import annotations
 
-import argparse
+import os
+import sys
 import time
 
 import torch
@@ -26,6 +27,10 @@ from torchrl_sosf.envs.reacher import ReacherEnv
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import TrainConfig
 from torchrl_sosf.experiments.episodes import EpisodeReturns
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import make_parser  # noqa: E402
 
 
 def collect(steps: int, eps: float, num_envs: int = 8) -> TensorDictReplayBuffer:
@@ -69,7 +74,7 @@ def make_learner(kind: str, env: ReacherEnv):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = make_parser(__doc__)
     parser.add_argument("--learner", choices=("dqn", "sf"), default="dqn")
     parser.add_argument("--steps", type=int, default=12_000, help="collection steps of 8 envs")
     parser.add_argument("--eps", type=float, default=0.5, help="noise on the scripted reach")

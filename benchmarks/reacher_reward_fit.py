@@ -16,9 +16,14 @@ prints the reward's RMS error on fresh states: the reward of a greedy step chang
 
 from __future__ import annotations
 
-import argparse
+import os
+import sys
 
 import torch
+
+# benchmarks/ is no package: _common is found there, also when this file is loaded by path
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import add_seed, make_parser  # noqa: E402
 
 GOALS = torch.tensor([[-0.2, 0.45, 0.10], [0.2, 0.75, 0.10], [0.2, 0.45, 0.30], [-0.2, 0.75, 0.30]])
 CENTRE = torch.tensor([0.0, 0.6, 0.2])
@@ -66,9 +71,9 @@ def fit(
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p = make_parser(__doc__)
     p.add_argument("--steps", type=int, default=6000)
-    p.add_argument("--seed", type=int, default=0)
+    add_seed(p, 0)
     p.add_argument(
         "--reward-weight", type=float, default=1.0, help="weight of the reward loss (SF loss: 1)"
     )

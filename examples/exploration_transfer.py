@@ -103,6 +103,10 @@ class ExplorationTransferConfig:
     transfer_frames: int | None = None
     transfer_annealing_frames: int | None = None
     workers: int = 2  # parallel runs, one thread each
+    # the learning set-up of every run (config.LOSS_SETUPS: paper, the committed figure's, or
+    # sf_dqn) and what the transfers re-learn (transfer.mode: reward, Appendix E; sf; finetune)
+    loss: str = "paper"
+    transfer_mode: str = "reward"
     overrides: dict[str, Any] = field(default_factory=dict)  # dotted TrainConfig keys, every run
     transfer_overrides: dict[str, Any] = field(default_factory=dict)  # transfer runs only
     progress: bool = False
@@ -121,7 +125,10 @@ def _config(ec: ExplorationTransferConfig, seed: int, out: Path, extra: dict[str
     cfg.logger.backend = "none"
     cfg.progress = ec.progress
     cfg.output_dir = str(out)
-    for key, value in {**env_settings(ec.env), **ec.overrides, **extra}.items():
+    from torchrl_sosf.experiments.config import LOSS_SETUPS
+
+    settings = {**LOSS_SETUPS[ec.loss], **env_settings(ec.env), **ec.overrides, **extra}
+    for key, value in settings.items():
         OmegaConf.update(cfg, key, value, merge=False)
     return OmegaConf.to_object(cfg)
 
@@ -174,6 +181,7 @@ def _transfer(args) -> dict[str, Any]:
             "mode": "transfer",
             "env.goals": "test",
             "transfer.checkpoint": checkpoint,
+            "transfer.mode": ec.transfer_mode,
             "collector.total_frames": ec.transfer_frames,
             "exploration.annealing_frames": ec.transfer_annealing_frames,
             "exploration.kind": kind,
@@ -292,6 +300,13 @@ def _validate(ec: ExplorationTransferConfig) -> None:
             setattr(ec, name, default)
         elif not isinstance(value, int) or value < 1:
             raise ConfigError(f"{name} must be an integer >= 1 or null (the env's), got {value!r}")
+    from torchrl_sosf.experiments.config import TRANSFER_MODES, loss_setup
+
+    loss_setup(ec.loss)  # a named error for an unknown set-up
+    if ec.transfer_mode not in TRANSFER_MODES:
+        raise ConfigError(
+            f"transfer_mode must be one of {TRANSFER_MODES}, got {ec.transfer_mode!r}"
+        )
     bad = [k for k in ec.kinds if k not in KINDS]
     if bad or not ec.kinds:
         raise ConfigError(f"kinds must be a non-empty list of {KINDS}, got {list(ec.kinds)!r}")

@@ -250,7 +250,8 @@ def plot_entry(grid, entry: int, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def main_impl(lc: LambdaMapConfig) -> Path:
+def _check(lc: LambdaMapConfig) -> None:
+    """Refuses a bad setting by name before anything is trained."""
     from torchrl_sosf.experiments.config import ConfigError
 
     if not 0.0 < lc.random_prob <= 1.0:
@@ -261,91 +262,97 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         raise ConfigError(f"inner_cells must be in [1, grid_cells], got {lc.inner_cells!r}")
     if not lc.seeds:
         raise ConfigError("seeds must name at least one seed, got []")
-    start = time.perf_counter()
-    out = Path(lc.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    root = Path(lc.runs_dir) / lc.variant
-    seeds = list(lc.seeds)
-    jobs = [(lc, name, seed, root) for seed in seeds for name in RUNS]
-    trained = _pool_map(_train, jobs, lc.workers)
-    rows = []
-    for t in trained:
-        grid = evaluate_grid(t["checkpoint"], lc.grid_cells)
-        z = grid["psi"].shape[-1]
-        if t["seed"] == seeds[0]:
-            label = (
-                f"half-random (x > 0: p = {lc.random_prob:g})"
-                if t["run"] == "half_random"
-                else "deterministic control"
-            )
-            for i in range(z):
-                plot_entry(
-                    grid,
-                    i,
-                    out / f"lambda_map_{t['run']}_entry{i}.png",
-                    f"diag(Lambda)[{i}] on Axes-{lc.variant}, {label}, seed {t['seed']}",
-                )
-        t["scores"] = s = region_scores(grid)
-        step = (grid["position"][0, 1, 0] - grid["position"][0, 0, 0]).item()
-        t["inner_scores"] = region_scores(grid, within=lc.inner_cells * step)
+
+
+def _score_run(t: dict[str, Any], lc: LambdaMapConfig, out: Path, maps: bool) -> list[dict]:
+    """Evaluates a trained run on the grid: its maps (``maps``: the first seed's), its
+    region scores (added to ``t``: ``scores``, ``inner_scores``) and its CSV rows."""
+    grid = evaluate_grid(t["checkpoint"], lc.grid_cells)
+    z = grid["psi"].shape[-1]
+    if maps:
+        label = (
+            f"half-random (x > 0: p = {lc.random_prob:g})"
+            if t["run"] == "half_random"
+            else "deterministic control"
+        )
         for i in range(z):
-            rows.append(
-                {
-                    "run": t["run"],
-                    "seed": t["seed"],
-                    "entry": i,
-                    "variance_score": s["variance"][i],
-                    "diag_max_score": s["diag_max"][i],
-                }
+            plot_entry(
+                grid,
+                i,
+                out / f"lambda_map_{t['run']}_entry{i}.png",
+                f"diag(Lambda)[{i}] on Axes-{lc.variant}, {label}, seed {t['seed']}",
             )
-        for key in ("trace", "reward_std"):
+    t["scores"] = s = region_scores(grid)
+    step = (grid["position"][0, 1, 0] - grid["position"][0, 0, 0]).item()
+    t["inner_scores"] = region_scores(grid, within=lc.inner_cells * step)
+    rows = [
+        {
+            "run": t["run"],
+            "seed": t["seed"],
+            "entry": i,
+            "variance_score": s["variance"][i],
+            "diag_max_score": s["diag_max"][i],
+        }
+        for i in range(z)
+    ]
+    for key in ("trace", "reward_std"):
+        for entry, scores in ((key, s), (f"inner_{key}", t["inner_scores"])):
             rows.append(
                 {
                     "run": t["run"],
                     "seed": t["seed"],
-                    "entry": key,
-                    "variance_score": s[key],
+                    "entry": entry,
+                    "variance_score": scores[key],
                     "diag_max_score": "",
                 }
             )
-            rows.append(
-                {
-                    "run": t["run"],
-                    "seed": t["seed"],
-                    "entry": f"inner_{key}",
-                    "variance_score": t["inner_scores"][key],
-                    "diag_max_score": "",
-                }
-            )
-    wall = time.perf_counter() - start
+    return rows
 
-    with open(out / "lambda_score.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, ["run", "seed", "entry", "variance_score", "diag_max_score"])
-        w.writeheader()
-        w.writerows(rows)
 
-    def pm(values):
-        values = list(values)
-        std = statistics.stdev(values) if len(values) > 1 else 0.0
-        return f"{statistics.fmean(values):+.2f} +- {std:.2f}"
+# the rows of the mean +- std tables: key of _summary_values -> label
+SUMMARY_KEYS = {
+    "reward_std": "reward std sigma (the score)",
+    "trace": "tr(C)",
+    "max_entry": "max_i C_ii score",
+    "mean_entry": "mean_i C_ii score",
+}
 
-    by_run = {name: [t for t in trained if t["run"] == name] for name in RUNS}
-    summary_keys = {
-        "reward_std": "reward std sigma (the score)",
-        "trace": "tr(C)",
-        "max_entry": "max_i C_ii score",
-        "mean_entry": "mean_i C_ii score",
+
+def _pm(values) -> str:
+    """``"+0.12 +- 0.03"``: mean and standard deviation over the seeds (0 for one seed)."""
+    values = list(values)
+    std = statistics.stdev(values) if len(values) > 1 else 0.0
+    return f"{statistics.fmean(values):+.2f} +- {std:.2f}"
+
+
+def _summary_values(t: dict[str, Any], which: str = "scores") -> dict[str, float]:
+    """A run's values for the rows of :data:`SUMMARY_KEYS` (``which``: ``scores`` on the
+    whole grid, ``inner_scores`` on the inner square)."""
+    s = t[which]
+    return {
+        "reward_std": s["reward_std"],
+        "trace": s["trace"],
+        "max_entry": max(s["variance"]),
+        "mean_entry": statistics.fmean(s["variance"]),
     }
 
-    def summary_values(t, which="scores"):
-        s = t[which]
-        return {
-            "reward_std": s["reward_std"],
-            "trace": s["trace"],
-            "max_entry": max(s["variance"]),
-            "mean_entry": statistics.fmean(s["variance"]),
-        }
 
+def _seed_table(by_run: dict[str, list[dict]], which: str) -> list[str]:
+    """The mean +- std over seeds of each summary score, half-random against the control."""
+    return [
+        "| score | half-random | deterministic |",
+        "|---|---:|---:|",
+        *[
+            f"| {label} | {_pm(_summary_values(t, which)[key] for t in by_run['half_random'])} | "
+            f"{_pm(_summary_values(t, which)[key] for t in by_run['deterministic'])} |"
+            for key, label in SUMMARY_KEYS.items()
+        ],
+    ]
+
+
+def _report_lines(lc: LambdaMapConfig, trained: list[dict], seeds: list[int], wall: float):
+    """The lines of ``lambda_score.md``, and the entry with the largest half-random score."""
+    by_run = {name: [t for t in trained if t["run"] == name] for name in RUNS}
     first = {t["run"]: t for t in trained if t["seed"] == seeds[0]}
     hr, det = first["half_random"]["scores"], first["deterministic"]["scores"]
     best = max(range(len(hr["variance"])), key=lambda i: hr["variance"][i])
@@ -379,24 +386,12 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         "",
         f"Mean +- std over seeds {seeds}:",
         "",
-        "| score | half-random | deterministic |",
-        "|---|---:|---:|",
-        *[
-            f"| {label} | {pm(summary_values(t)[key] for t in by_run['half_random'])} | "
-            f"{pm(summary_values(t)[key] for t in by_run['deterministic'])} |"
-            for key, label in summary_keys.items()
-        ],
+        *_seed_table(by_run, "scores"),
         "",
         f"The same on the inner square [-{lc.inner_cells}, {lc.inner_cells}]^2 steps (the "
         "square of the train goals, where the trained agent actually walks):",
         "",
-        "| score | half-random | deterministic |",
-        "|---|---:|---:|",
-        *[
-            f"| {label} | {pm(summary_values(t, 'inner_scores')[key] for t in by_run['half_random'])} | "
-            f"{pm(summary_values(t, 'inner_scores')[key] for t in by_run['deterministic'])} |"
-            for key, label in summary_keys.items()
-        ],
+        *_seed_table(by_run, "inner_scores"),
         "",
         f"Per diagonal entry, seed {seeds[0]} (the maps): score of C_ii, and in brackets of the "
         "plotted diag(Lambda), max over actions. Entries are not comparable across runs "
@@ -418,6 +413,28 @@ def main_impl(lc: LambdaMapConfig) -> Path:
         + ").",
         "",
     ]
+    return lines, best
+
+
+def main_impl(lc: LambdaMapConfig) -> Path:
+    """Trains (or reuses) the runs, draws the first seed's maps and writes the score
+    tables and ``lambda_map.json`` under ``lc.output_dir``; returns ``lambda_score.md``."""
+    _check(lc)
+    start = time.perf_counter()
+    out = Path(lc.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    root = Path(lc.runs_dir) / lc.variant
+    seeds = list(lc.seeds)
+    jobs = [(lc, name, seed, root) for seed in seeds for name in RUNS]
+    trained = _pool_map(_train, jobs, lc.workers)
+    rows = [row for t in trained for row in _score_run(t, lc, out, maps=t["seed"] == seeds[0])]
+    wall = time.perf_counter() - start
+
+    with open(out / "lambda_score.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, ["run", "seed", "entry", "variance_score", "diag_max_score"])
+        w.writeheader()
+        w.writerows(rows)
+    lines, best = _report_lines(lc, trained, seeds, wall)
     table = out / "lambda_score.md"
     table.write_text("\n".join(lines))
     (out / "lambda_map.json").write_text(

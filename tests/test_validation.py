@@ -131,3 +131,50 @@ def test_check_batch_size():
     for bad in (0, (0,), (2, -1), True, (True,), "four", 2.0, (2.0,), None):
         with _raises(message.format(bad)):
             check_batch_size(bad)
+
+
+def _int_arguments():
+    """``(name, minimum, build)``: int arguments of the library that go through ``check_int``."""
+    from torchrl.data import LazyTensorStorage
+
+    from torchrl_sosf.data import FrameOnceReplayBuffer, NStepReturns
+    from torchrl_sosf.envs.restart import RestartingEnv
+    from torchrl_sosf.modules import LambdaNoiseExploration, make_sf_mlp, packed_size
+
+    def no_env():  # never built: the argument is checked first
+        raise AssertionError("env_fn called before max_restarts was checked")
+
+    op = make_sf_mlp(3, 2, feature_dim=2)
+    return [
+        ("n_steps", 1, lambda v: NStepReturns(v, 0.9).n_steps),
+        ("feature_dim", 1, packed_size),
+        ("num_actions", 1, lambda v: make_sf_mlp(3, v, feature_dim=2).num_actions),
+        (
+            "annealing_num_steps",
+            1,
+            lambda v: LambdaNoiseExploration(op, annealing_num_steps=v).annealing_num_steps,
+        ),
+        ("max_restarts", 0, lambda v: RestartingEnv(no_env, max_restarts=v)),
+        (
+            "frame_stack",
+            1,
+            lambda v: (
+                FrameOnceReplayBuffer(storage=LazyTensorStorage(4), frame_stack=v).frame_stack
+            ),
+        ),
+    ]
+
+
+def test_library_int_arguments_share_the_check():
+    """Each refuses ``minimum - 1``, a float and a bool with check_int's message, and takes
+    a NumPy integer as a Python ``int``."""
+    for name, minimum, build in _int_arguments():
+        allowed = "a positive int" if minimum == 1 else f"an int >= {minimum}"
+        for bad in (minimum - 1, 2.0, True):
+            with pytest.raises(
+                ValueError, match=re.escape(f"{name} must be {allowed}, got {bad!r}")
+            ):
+                build(bad)
+        if name != "max_restarts":
+            value = build(np.int64(2))
+            assert value == (3 if name == "feature_dim" else 2) and type(value) is int, name

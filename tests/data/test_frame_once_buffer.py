@@ -297,7 +297,7 @@ def test_the_ring_grows_when_episodes_are_short():
 def test_bad_inputs_name_the_problem():
     with pytest.raises(TypeError, match="one-dimensional TensorStorage"):
         FrameOnceReplayBuffer(storage=LazyTensorStorage(10, ndim=2))
-    with pytest.raises(ValueError, match="frame_stack must be an integer >= 1"):
+    with pytest.raises(ValueError, match="frame_stack must be a positive int, got 0"):
         FrameOnceReplayBuffer(storage=LazyTensorStorage(10), frame_stack=0)
     with pytest.raises(ValueError, match="shifted_keys: 'pixels' is the buffer's pixels_key"):
         FrameOnceReplayBuffer(storage=LazyTensorStorage(10), shifted_keys={"pixels": "steps"})

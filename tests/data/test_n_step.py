@@ -101,9 +101,9 @@ def test_more_leading_dims_and_other_keys():
 
 
 def test_bad_arguments_are_named():
-    with pytest.raises(ValueError, match="n_steps must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="n_steps must be a positive int, got 0"):
         NStepReturns(0, 0.9)
-    with pytest.raises(ValueError, match="n_steps must be an integer >= 1, got 2.5"):
+    with pytest.raises(ValueError, match="n_steps must be a positive int, got 2.5"):
         NStepReturns(2.5, 0.9)
     with pytest.raises(ValueError, match=r"gamma must be in \[0, 1\], got 1.5"):
         NStepReturns(3, 1.5)

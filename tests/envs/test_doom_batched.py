@@ -141,7 +141,7 @@ def test_batch_proc_data_is_noop_and_errors():
     finally:
         env.close()
     for bad in (0, 1.5, True):
-        with pytest.raises(ValueError, match="num_envs must be an int >= 1"):
+        with pytest.raises(ValueError, match="num_envs must be a positive int, got"):
             DoomBatchEnv(bad)
     with pytest.raises(ValueError, match="max_steps"):
         DoomBatchEnv(2, max_steps=0)

@@ -126,6 +126,8 @@ def _load(name: str):
         ("env", "doom", "env must be one of"),
         ("seeds", [], "seeds must name at least one seed"),
         ("train_frames", 0, r"train_frames must be an integer >= 1 or null \(the env's\), got 0"),
+        ("loss", "fast", r"loss must be one of \('paper', 'sf_dqn'\), got 'fast'"),
+        ("transfer_mode", "psi", r"transfer_mode must be one of \('reward', 'sf', 'finetune'\)"),
     ],
 )
 def test_exploration_transfer_rejects_bad_config(tmp_path, field, value, match):
@@ -135,6 +137,20 @@ def test_exploration_transfer_rejects_bad_config(tmp_path, field, value, match):
     with pytest.raises(ConfigError, match=match):
         script.main_impl(cfg)
     assert not any(tmp_path.iterdir())  # nothing trained or written
+
+
+def test_exploration_transfer_runs_the_named_set_up_and_transfer_mode(tmp_path):
+    """loss=sf_dqn transfer_mode=finetune: every run gets the set-up's fields, the
+    transfers their mode; the default is the committed figure's (paper, reward)."""
+    script = _load("exploration_transfer")
+    ec = script.ExplorationTransferConfig(loss="sf_dqn", transfer_mode="finetune")
+    script._validate(ec)
+    train = script._config(ec, 0, tmp_path, {})
+    assert (train.model.phi_norm, train.loss.q_td_weight, train.loss.double_q) == ("l2", 1.0, True)
+    default = script.ExplorationTransferConfig()
+    script._validate(default)
+    assert script._config(default, 0, tmp_path, {}).model.phi_norm == "none"
+    assert (default.loss, default.transfer_mode) == ("paper", "reward")
 
 
 def test_exploration_transfer_on_reacher_uses_the_learnable_setting(tmp_path):

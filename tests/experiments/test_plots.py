@@ -1,4 +1,5 @@
-"""`sosf-plot` / examples/rendering/plot_run.py: a real run's metrics.csv becomes PNG plots."""
+"""`sosf-plot` (``python -m torchrl_sosf.experiments.plots``): a real run's metrics.csv becomes
+PNG plots."""
 
 from __future__ import annotations
 
@@ -12,8 +13,6 @@ import pytest
 
 from torchrl_sosf.experiments import TrainConfig, plots, run
 from torchrl_sosf.experiments.plots import main, plot_comparison, plot_run, read_metrics
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +33,8 @@ def test_script_writes_the_standard_plots(run_dir, tmp_path):
     proc = subprocess.run(
         [
             sys.executable,
-            str(ROOT / "examples" / "rendering" / "plot_run.py"),
+            "-m",
+            "torchrl_sosf.experiments.plots",  # sosf-plot's main (pyproject.toml)
             str(run_dir),
             "--out",
             str(tmp_path),

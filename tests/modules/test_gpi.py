@@ -265,6 +265,10 @@ def test_gpi_set_keys_and_bad_input():
     gpi.set_keys(gpi_index="which", action_value="q")
     td = gpi(_td().rename_key_("task_id", "goal"))
     assert td["which"].shape == (6, A) and td["q"].shape == (6, A)
+    # the spec follows the renamed keys; the action's encoding is the operator's
+    assert set(gpi.spec.keys()) == {"action", "q", "chosen_action_value"}
+    assert gpi.action_spec is gpi.spec["action"] and gpi.action_spec == op.action_spec
+    assert gpi.spec["q"].shape == (A,) and "q" not in op.spec.keys()
     with pytest.raises(ValueError, match="needs an operator with several policies"):
         GPIPolicy(make_sf_mlp(OBS, A, feature_dim=Z))
     with pytest.raises(ValueError, match=r"goal must hold task ids in \[0, 2\) \(2 reward rows"):

@@ -344,10 +344,11 @@ def test_set_keys():
         loss.set_keys(not_a_key="x")
 
 
-def test_transfer_mode_freezes_everything_but_o_and_A():
+def test_reward_loss_steps_only_o_and_A():
+    from torchrl_sosf.objectives import SFRewardLoss
+
     op = model()
-    loss = SecondOrderSFLoss(op, gamma=0.9)
-    loss.transfer_mode(init_value=0.1)
+    loss = SFRewardLoss(op, init_value=0.1)
     trainable = {n for n, p in op.named_parameters() if p.requires_grad}
     assert trainable == {"reward.o", "reward.L", "reward.R"}
     for p in op.reward.parameters():
@@ -434,24 +435,6 @@ def test_reward_loss_reinitialises_freezes_and_regresses_the_reward():
     assert loss.in_keys == [("next", "observation"), ("next", "reward")]
     loss.diagnostics = False
     assert set(loss(data).keys()) == {"loss_reward"}
-
-
-def test_reward_loss_equals_the_deprecated_transfer_mode():
-    from torchrl_sosf.objectives import SFRewardLoss
-
-    data = batch()
-    op = model(seed=1)
-    torch.manual_seed(3)
-    new = SFRewardLoss(op, init_value=0.2, init_noise=0.05)(data.clone())
-    old_loss = SecondOrderSFLoss(model(seed=1), gamma=0.9)
-    torch.manual_seed(3)  # the same noise draws
-    with pytest.warns(DeprecationWarning, match="SFRewardLoss"):
-        old_loss.transfer_mode(init_value=0.2, init_noise=0.05)
-    assert old_loss.transfer
-    old = old_loss(data.clone())
-    assert set(old.keys()) == set(new.keys())
-    for key in new.keys():
-        assert torch.equal(old[key], new[key]), key
 
 
 def test_reward_loss_bad_arguments():

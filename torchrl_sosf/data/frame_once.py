@@ -24,6 +24,7 @@ from torchrl.data.replay_buffers.storages import TensorStorage
 from torchrl.envs.transforms import Transform
 
 from torchrl_sosf._compat import tensor_storage_data
+from torchrl_sosf._validation import check_int, is_int
 
 __all__ = ["FrameOnceReplayBuffer", "bytes_per_transition", "replay_nbytes"]
 
@@ -244,13 +245,8 @@ class FrameOnceReplayBuffer(TensorDictReplayBuffer):
                 f"(e.g. LazyTensorStorage(size)), got {type(storage).__name__}"
                 + (f" with ndim={storage.ndim}" if isinstance(storage, TensorStorage) else "")
             )
-        if isinstance(frame_stack, bool) or not isinstance(frame_stack, int) or frame_stack < 1:
-            raise ValueError(f"frame_stack must be an integer >= 1, got {frame_stack!r}")
-        if frame_capacity is not None and (
-            isinstance(frame_capacity, bool)
-            or not isinstance(frame_capacity, int)
-            or frame_capacity < 1
-        ):
+        frame_stack = check_int("frame_stack", frame_stack, 1)
+        if frame_capacity is not None and not (is_int(frame_capacity) and frame_capacity >= 1):
             raise ValueError(
                 f"frame_capacity must be an integer >= 1 or None, got {frame_capacity!r}"
             )

@@ -9,6 +9,8 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 
+from torchrl_sosf._validation import check_int
+
 __all__ = ["NStepReturns"]
 
 
@@ -93,8 +95,7 @@ class NStepReturns(nn.Module):
         path: bool = False,
     ) -> None:
         super().__init__()
-        if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
-            raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
+        n_steps = check_int("n_steps", n_steps, 1)
         gamma = float(gamma)
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")

@@ -221,6 +221,56 @@ _OBS_SCALE = 0.2
 _MOCAP_OFFSET_SCALE = 0.05
 
 
+def _check_arguments(
+    variant: str,
+    goals: str,
+    *,
+    max_steps,
+    goal_tolerance,
+    lean_step,
+    action_repeat,
+    action_scale,
+    observation_norm: str,
+    observe_mocap,
+    seed,
+) -> None:
+    """Refuses a bad :class:`ReacherEnv` argument by name, with the values it allows."""
+    check_choice("variant", variant, VARIANTS)
+    check_choice("goals", goals, GOAL_SETS)
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+        raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+    if (
+        isinstance(goal_tolerance, bool)
+        or not isinstance(goal_tolerance, (int, float, np.floating))
+        or not math.isfinite(goal_tolerance)
+        or goal_tolerance <= 0
+    ):
+        raise ValueError(
+            f"goal_tolerance must be a positive number of metres, got {goal_tolerance!r}"
+        )
+    if not isinstance(lean_step, (bool, np.bool_)):
+        raise ValueError(f"lean_step must be one of (True, False), got {lean_step!r}")
+    if (
+        isinstance(action_repeat, bool)
+        or not isinstance(action_repeat, (int, np.integer))
+        or action_repeat < 1
+    ):
+        raise ValueError(
+            f"action_repeat must be a positive integer (1: the paper's setting, 3: the "
+            f"learnable preset), got {action_repeat!r}"
+        )
+    if not is_number(action_scale) or action_scale <= 0:
+        raise ValueError(
+            "action_scale must be a positive number of metres per step (0.01: Metaworld's "
+            f"1 cm), got {action_scale!r}"
+        )
+    check_choice("observation_norm", observation_norm, OBSERVATION_NORMS)
+    if not isinstance(observe_mocap, (bool, np.bool_)):
+        raise ValueError(f"observe_mocap must be one of (True, False), got {observe_mocap!r}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
+        raise ValueError(f"seed must be an integer or None, got {seed!r}")
+
+
 class ReacherEnv(CompleteOutputMixin, EnvBase):
     """Batched Sawyer Reacher of the paper, as a stateful TorchRL environment.
 
@@ -312,44 +362,18 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         seed: int | None = None,
     ):
         batch_size = check_batch_size(batch_size)
-        check_choice("variant", variant, VARIANTS)
-        check_choice("goals", goals, GOAL_SETS)
-        if (
-            isinstance(max_steps, bool)
-            or not isinstance(max_steps, (int, np.integer))
-            or max_steps < 1
-        ):
-            raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
-        if (
-            isinstance(goal_tolerance, bool)
-            or not isinstance(goal_tolerance, (int, float, np.floating))
-            or not math.isfinite(goal_tolerance)
-            or goal_tolerance <= 0
-        ):
-            raise ValueError(
-                f"goal_tolerance must be a positive number of metres, got {goal_tolerance!r}"
-            )
-        if not isinstance(lean_step, (bool, np.bool_)):
-            raise ValueError(f"lean_step must be one of (True, False), got {lean_step!r}")
-        if (
-            isinstance(action_repeat, bool)
-            or not isinstance(action_repeat, (int, np.integer))
-            or action_repeat < 1
-        ):
-            raise ValueError(
-                f"action_repeat must be a positive integer (1: the paper's setting, 3: the "
-                f"learnable preset), got {action_repeat!r}"
-            )
-        if not is_number(action_scale) or action_scale <= 0:
-            raise ValueError(
-                "action_scale must be a positive number of metres per step (0.01: Metaworld's "
-                f"1 cm), got {action_scale!r}"
-            )
-        check_choice("observation_norm", observation_norm, OBSERVATION_NORMS)
-        if not isinstance(observe_mocap, (bool, np.bool_)):
-            raise ValueError(f"observe_mocap must be one of (True, False), got {observe_mocap!r}")
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
-            raise ValueError(f"seed must be an integer or None, got {seed!r}")
+        _check_arguments(
+            variant,
+            goals,
+            max_steps=max_steps,
+            goal_tolerance=goal_tolerance,
+            lean_step=lean_step,
+            action_repeat=action_repeat,
+            action_scale=action_scale,
+            observation_norm=observation_norm,
+            observe_mocap=observe_mocap,
+            seed=seed,
+        )
 
         super().__init__(device=device, batch_size=batch_size)
         self.variant = variant
@@ -367,8 +391,19 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
         self._n = n = int(np.prod(batch_size)) if len(batch_size) else 1
         self._out_cpu = self.device is None or torch.device(self.device).type == "cpu"
 
-        # Simulation: one Metaworld env for the model and the settled start state; one MjData
-        # per batch element (lean) or one Metaworld env per element (full step).
+        self._bs = tuple(batch_size)
+        self._renderers: dict = {}
+        self._build_simulation(n)
+        self._init_episode_state(n)
+        self._make_specs()
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_().item())
+        self.set_seed(int(seed))
+
+    # ---------------------------------------------------------------- construction helpers
+    def _build_simulation(self, n: int) -> None:
+        """One Metaworld env for the model and the settled start state; one ``MjData`` per
+        batch element (lean) or one Metaworld env per element (full step)."""
         self._mw = make_metaworld_reach_env()
         self._model = self._mw.model
         self._frame_skip = int(self._mw.frame_skip)
@@ -392,21 +427,14 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
             mujoco.mj_setState(self._model, d, self._init_state, _STATE_SIG)
             mujoco.mj_forward(self._model, d)
 
-        # Episode state (numpy, one row per batch element).
+    def _init_episode_state(self, n: int) -> None:
+        """The episode state: numpy, one row per batch element."""
         self._pos = np.repeat(self._init_pos[None], n, 0)
         self._goal_ids = np.zeros(n, dtype=np.int64)
         self._steps = np.zeros(n, dtype=np.int64)
         self._goals_np = GOAL_POSITIONS.copy()
         self._arange = np.arange(n)
-        self._bs = tuple(batch_size)
-        self._renderers: dict = {}
 
-        self._make_specs()
-        if seed is None:
-            seed = int(torch.empty((), dtype=torch.int64).random_().item())
-        self.set_seed(int(seed))
-
-    # ---------------------------------------------------------------- construction helpers
     def _make_specs(self):
         bs = self.batch_size
         obs_dim = (13 if self.variant == "easy" else 6) + 3 * self.observe_mocap

@@ -21,6 +21,7 @@ from torchrl.data import Categorical
 from torchrl.envs import EnvBase
 
 from torchrl_sosf._compat import inner_step
+from torchrl_sosf._validation import check_int
 
 __all__ = ["RestartingEnv", "EnvHangError", "RESTART_KEY"]
 
@@ -87,8 +88,7 @@ class RestartingEnv(EnvBase):
         step_timeout: float | None = None,
         exceptions: tuple[type[BaseException], ...] = (Exception,),
     ) -> None:
-        if isinstance(max_restarts, bool) or not isinstance(max_restarts, int) or max_restarts < 0:
-            raise ValueError(f"max_restarts must be an integer >= 0, got {max_restarts!r}")
+        max_restarts = check_int("max_restarts", max_restarts, 0)
         if step_timeout is not None and not step_timeout > 0:
             raise ValueError(f"step_timeout must be > 0 seconds or None, got {step_timeout!r}")
         env = env_fn()

@@ -1,9 +1,9 @@
 """What guards a run: its folder, its memory, its signals and its log.
 
-* :func:`output_folder`: where a run writes. A new run never writes into a folder that
-  holds another run (``checkpoint.pt`` or ``metrics.csv``): it is refused, naming the
-  folder and the two ways out. ``resume=true`` needs a checkpoint to continue; without
-  ``output_dir`` it continues the latest run of the same config under ``runs/``.
+* :func:`holds_run`: whether a folder holds a run's files (``checkpoint.pt`` or
+  ``metrics.csv``); the run set-up (:func:`~torchrl_sosf.experiments.run_setup.output_folder`)
+  refuses such a folder for a new run. :func:`remove_if_never_started` removes the
+  folder of a run that stopped before its first batch.
 * :func:`check_memory`: the replay buffer and a sampled batch must fit the memory.
 * :func:`estimate_disk`: about how much disk the run folder will take (the line a run
   prints before its first frame).
@@ -21,22 +21,16 @@ import os
 import shutil
 import signal
 import threading
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from omegaconf import OmegaConf
 from tqdm.auto import tqdm
 
-from torchrl_sosf.experiments.config import ConfigError, TrainConfig, check_resumable
+from torchrl_sosf.experiments.config import ConfigError, TrainConfig
 
 __all__ = [
     "RUN_FILES",
     "holds_run",
-    "output_folder",
-    "latest_run",
-    "default_folder_name",
     "check_memory",
     "DiskEstimate",
     "estimate_disk",
@@ -86,118 +80,6 @@ def holds_run(folder: str | Path) -> bool:
     """
     folder = Path(folder)
     return any((folder / name).is_file() for name in RUN_FILES)
-
-
-def default_folder_name(cfg: TrainConfig) -> str:
-    """``<time>_<mode>_<env>-<variant>_<model>_seed<seed>``, the name of a default run folder.
-
-    Examples:
-        >>> default_folder_name(TrainConfig())  # doctest: +ELLIPSIS
-        '..._train_axes-hard_second_order_seed0'
-    """
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    return f"{stamp}_{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}_seed{cfg.seed}"
-
-
-def _saved_config(folder: Path) -> dict | None:
-    try:
-        loaded = OmegaConf.to_container(OmegaConf.load(folder / "config.yaml"))
-    except Exception:  # noqa: BLE001 - any unreadable config: not a run to continue
-        return None
-    return loaded if isinstance(loaded, dict) else None
-
-
-def latest_run(cfg: TrainConfig, root: str | Path) -> Path:
-    """The run folder under ``root`` with a checkpoint of ``cfg``'s experiment (every
-    field but the run-control ones equal), most recently checkpointed first.
-
-    Raises:
-        ConfigError: when there is none, with the command-line ways out.
-
-    Examples:
-        >>> import tempfile
-        >>> root = Path(tempfile.mkdtemp())
-        >>> latest_run(TrainConfig(), root)  # doctest: +ELLIPSIS +NORMALIZE_WHITESPACE
-        Traceback (most recent call last):
-        ...
-        torchrl_sosf.experiments.config.ConfigError: resume: no run of this config under ...
-    """
-    root = Path(root)
-    found, others = [], 0
-    for folder in sorted(root.iterdir()) if root.is_dir() else ():
-        if not (folder / "checkpoint.pt").is_file():
-            continue
-        saved = _saved_config(folder)
-        try:
-            if saved is None:
-                raise ConfigError("no config.yaml")
-            check_resumable(saved, cfg, folder)
-        except ConfigError:
-            others += 1
-            continue
-        found.append(folder)
-    if not found:
-        raise ConfigError(
-            f"resume: no run of this config under {display_path(root)} to continue ({others} "
-            "checkpointed run(s) there have other settings); pass output_dir=<run folder> "
-            "with resume=true, or drop resume=true to start a new run"
-        )
-    return max(found, key=lambda f: (f / "checkpoint.pt").stat().st_mtime_ns)
-
-
-def output_folder(cfg: TrainConfig, default: Callable[[], Path]) -> Path:
-    """The folder a run writes to; refuses the folder of another run.
-
-    ``cfg.output_dir`` if set; else, with ``resume``, the latest run of the same config
-    next to where ``default()`` would put a new one (:func:`latest_run`); else
-    ``default()``.
-
-    Raises:
-        ConfigError: a new run (no ``resume``) in a folder that holds a run, or a
-            ``resume`` with no checkpoint to continue.
-
-    Examples:
-        >>> import tempfile
-        >>> d = Path(tempfile.mkdtemp())
-        >>> cfg = TrainConfig(output_dir=str(d))
-        >>> output_folder(cfg, default=lambda: Path("unused")) == d
-        True
-        >>> _ = (d / "metrics.csv").write_text("frames\\n")
-        >>> output_folder(cfg, default=lambda: Path("unused"))  # doctest: +ELLIPSIS
-        Traceback (most recent call last):
-        ...
-        torchrl_sosf.experiments.config.ConfigError: output_dir: ... holds another run ...
-        >>> cfg.resume = True
-        >>> output_folder(cfg, default=lambda: Path("unused"))  # doctest: +ELLIPSIS
-        Traceback (most recent call last):
-        ...
-        torchrl_sosf.experiments.config.ConfigError: resume: ... holds a run that stopped ...
-    """
-    if cfg.output_dir:
-        out = Path(cfg.output_dir)
-    elif cfg.resume:
-        out = latest_run(cfg, default().parent)
-        say(f"[torchrl-sosf] resume: continuing {display_path(out)}, the latest run of this config")
-    else:
-        out = default()
-    shown = display_path(out)
-    if cfg.resume and not (out / "checkpoint.pt").is_file():
-        if holds_run(out):
-            raise ConfigError(
-                f"resume: {shown} holds a run that stopped before its first checkpoint: "
-                "nothing to resume; start a new run with another output_dir"
-            )
-        raise ConfigError(
-            f"resume: no checkpoint in {shown}: nothing to resume (is output_dir right?); "
-            "drop resume=true to start a new run there"
-        )
-    if not cfg.resume and holds_run(out):
-        files = ", ".join(name for name in RUN_FILES if (out / name).is_file())
-        raise ConfigError(
-            f"output_dir: {shown} holds another run ({files}); add resume=true to continue "
-            "it, or pass a new output_dir for a new run (nothing was changed)"
-        )
-    return out
 
 
 def is_new_folder(folder: Path) -> bool:
@@ -440,6 +322,7 @@ class StopSignals:
     thread it does nothing (Python delivers signals there only).
 
     Examples:
+        >>> import time
         >>> with StopSignals() as stop:
         ...     os.kill(os.getpid(), signal.SIGTERM)
         ...     time.sleep(0.1)  # doctest: +NORMALIZE_WHITESPACE

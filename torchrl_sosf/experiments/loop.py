@@ -6,8 +6,10 @@ frame, periodic greedy evaluation, a TorchRL logger, a tqdm bar, a metrics CSV a
 atomic checkpoints. ``examples/train.py`` and ``examples/transfer.py`` call
 :func:`run`; so does the reproduction command.
 
-:func:`run` reads like TorchRL's sota scripts: build the parts, restore, then the loop
-collect -> extend -> ``update(batch)`` -> log. The parts live beside it:
+:func:`run` reads like TorchRL's sota scripts: the set-up
+(:func:`~torchrl_sosf.experiments.run_setup.prepare_run`: the finished, validated config
+and the run folder), then build the parts, restore, and the loop collect -> extend ->
+``update(batch)`` -> log. The parts live beside it:
 :class:`~torchrl_sosf.experiments.update.Updater` (one gradient update),
 :class:`~torchrl_sosf.experiments.run_state.RunState` (counters and score trackers),
 :class:`~torchrl_sosf.experiments.metrics.MetricsWriter` (CSV, logger, progress bar) and
@@ -32,36 +34,21 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_sosf._compat import anneal
 from torchrl_sosf.envs.restart import RESTART_KEY
 from torchrl_sosf.experiments import builders
-from torchrl_sosf.experiments.checkpoint import (
-    CheckpointError,
-    RunCheckpoint,
-    load_checkpoint,
-    load_run_checkpoint,
-    save_checkpoint,
-)
-from torchrl_sosf.experiments.config import (
-    ConfigError,
-    ModelConfig,
-    TrainConfig,
-    as_dict,
-    check_resumable,
-    settings,
-    validate,
-)
+from torchrl_sosf.experiments.checkpoint import RunCheckpoint, load_checkpoint, save_checkpoint
+from torchrl_sosf.experiments.config import TrainConfig, as_dict, settings
 from torchrl_sosf.experiments.episodes import EpisodeReturns
 from torchrl_sosf.experiments.guards import (
+    DiskEstimate,
     RunInterrupted,
     RunLog,
     StopSignals,
     check_memory,
-    default_folder_name,
     estimate_disk,
-    is_new_folder,
-    output_folder,
     remove_if_never_started,
     say,
 )
 from torchrl_sosf.experiments.metrics import MetricsWriter
+from torchrl_sosf.experiments.run_setup import RunSetup, prepare_run, to_config
 from torchrl_sosf.experiments.run_state import CollectorState, RNGState, RunState
 from torchrl_sosf.experiments.update import NonFiniteUpdate, Updater
 from torchrl_sosf.modules import count_parameters
@@ -178,36 +165,6 @@ def evaluate_episodes(model, env, steps: int) -> tuple[float, float]:
     return result.reward_per_step, result.episode_return
 
 
-def _default_output_dir(cfg: TrainConfig) -> Path:
-    try:
-        from hydra.core.hydra_config import HydraConfig
-
-        return Path(HydraConfig.get().runtime.output_dir)
-    except (ImportError, ValueError):
-        out = Path("runs") / default_folder_name(cfg)
-        for n in range(2, 1000):  # two runs started in the same second: a new folder each
-            if not out.exists():
-                break
-            out = out.with_name(f"{default_folder_name(cfg)}-{n}")
-        return out
-
-
-def to_config(cfg: Any) -> TrainConfig:
-    """A :class:`TrainConfig` from a ``TrainConfig``, an OmegaConf config or a plain dict
-    (e.g. a checkpoint's ``"config"``), merged over the defaults.
-
-    Examples:
-        >>> cfg = to_config({"seed": 3, "env": {"variant": "easy"}})
-        >>> type(cfg).__name__, cfg.seed, cfg.env.variant, cfg.env.name
-        ('TrainConfig', 3, 'easy', 'axes')
-        >>> to_config(cfg) is cfg
-        True
-    """
-    if isinstance(cfg, TrainConfig):
-        return cfg
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg))
-
-
 class NonFiniteError(FloatingPointError):
     """A loss, gradient or parameter became NaN/inf; the message names it and the step.
 
@@ -230,7 +187,10 @@ def run(cfg: TrainConfig | Any) -> RunResult:
     docs/scaling.md for what is restored and what is bit-for-bit); without
     ``output_dir``, from the latest run of the same config under ``runs/``. A new run
     never writes into a folder that holds another run, and ``resume`` with nothing to
-    resume is an error (:func:`~torchrl_sosf.experiments.guards.output_folder`).
+    resume is an error (:func:`~torchrl_sosf.experiments.run_setup.output_folder`). The
+    config is finished and checked first, in one pass
+    (:func:`~torchrl_sosf.experiments.run_setup.prepare_run`); then the parts are built
+    and the loop runs.
     ``SIGINT`` / ``SIGTERM`` stop the run after its batch with a final checkpoint and
     raise :class:`~torchrl_sosf.experiments.guards.RunInterrupted`.
 
@@ -271,33 +231,154 @@ def run(cfg: TrainConfig | Any) -> RunResult:
         >>> summary["updates"]  # 4 per batch from frame 512 on: 7 batches
         28
     """
-    cfg = to_config(cfg)
-    validate(cfg)
-    trained = _transfer_source(cfg)  # transfer: the trained model; it sets model and env
-    output_dir = output_folder(cfg, default=lambda: _default_output_dir(cfg))
-    saved = _saved_run(cfg, output_dir)  # resume: the checkpoint to continue (None: new run)
-    was_new = is_new_folder(output_dir)
+    setup = prepare_run(cfg)  # the finished config, its folder, what the run starts from
     try:
-        with RunLog(output_dir, progress=cfg.progress), StopSignals() as stop:
-            return _run(cfg, output_dir, trained, saved, stop)
-    except BaseException:
-        remove_if_never_started(output_dir, was_new)  # no folder for a run that never ran
+        with RunLog(setup.output_dir, progress=setup.cfg.progress), StopSignals() as stop:
+            return _run(setup, stop)
+    except BaseException:  # no folder for a run that never ran
+        remove_if_never_started(setup.output_dir, setup.is_new)
         raise
 
 
-def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) -> RunResult:
-    """:func:`run` once its folder, log and signal handlers are set up."""
+class _Learner(NamedTuple):
+    """The learning parts: the model, its loss, the optimisers, the target updater and the
+    :class:`~torchrl_sosf.experiments.update.Updater` that steps them."""
+
+    model: Any
+    loss: Any
+    optimizers: dict[str, torch.optim.Optimizer]
+    target_updater: Any
+    update: Updater
+    # the model's, counted before the loss is built (a multi-task transfer's loss adds the
+    # test tasks' reward rows)
+    num_parameters: int
+
+
+@dataclass
+class _Parts:
+    """Every part of a run that :func:`_build` makes from its :class:`RunSetup`."""
+
+    device: torch.device
+    env: Any  # None once the collector's workers build their own
+    eval_env: Any
+    learner: _Learner
+    explore: Any  # the annealed exploration module
+    actor: Any  # greedy: the model, or GPI (multi-task transfer)
+    recomputed: list[str]  # the policy's outputs, left out of the buffer
+    collector: Any  # None: nothing left to collect (a finished run resumed)
+    buffer: Any
+    logger: Any
+    state: RunState
+    checkpoint: RunCheckpoint
+    disk: DiskEstimate
+
+
+def _run(setup: RunSetup, stop: StopSignals) -> RunResult:
+    """:func:`run` once its folder, log and signal handlers are set up: build the parts,
+    restore a resumed run, then the loop."""
+    cfg, output_dir = setup.cfg, setup.output_dir
     torch.manual_seed(cfg.seed)
-    device = builders.resolve_device(cfg.device)
     output_dir.mkdir(parents=True, exist_ok=True)
     (output_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(cfg)))
+    parts = _build(setup)
+    say(
+        f"[torchrl-sosf] {cfg.mode} {cfg.model.name} (beta={cfg.model.beta}, "
+        f"z={cfg.model.feature_dim}) on {cfg.env.name}-{cfg.env.variant}/{cfg.env.goals}: "
+        f"{parts.learner.num_parameters:,} parameters; output in {output_dir}"
+    )
+    say(parts.disk.describe())
+    learn_from = _restore(setup, parts)
+    wall_time = _loop(setup, parts, learn_from, stop)
+    if stop.signum is not None:
+        stopped = RunInterrupted(stop.signum, parts.state.frames, output_dir)
+        say(f"[torchrl-sosf] {stopped}: checkpoint written to {stopped.checkpoint}")
+        raise stopped
+    return _finish(cfg, output_dir, parts.state, parts.learner.num_parameters, wall_time)
 
-    # -- the parts ------------------------------------------------------------------
+
+def _build(setup: RunSetup) -> _Parts:
+    """The parts, as TorchRL's sota scripts build them: the envs and the learner, the
+    memory and disk checks, exploration, collector, buffer, logger, then the counters and
+    the checkpoint that names every part."""
+    cfg = setup.cfg
+    device = builders.resolve_device(cfg.device)
+    env, eval_env, learner = _build_envs_and_learner(setup, device)
+    per_transition = check_memory(cfg, env, device=device)  # the buffer and a batch fit
+    disk = estimate_disk(cfg, per_transition, learner.loss)
+    if cfg.collector.backend != "single":
+        # the env only gave the model its specs: the workers build their own
+        env.close(raise_if_closed=False)
+        env = None
+    policy, explore = builders.make_exploration(cfg, learner.model)
+    actor = builders.make_actor(cfg, learner.model)  # greedy: the model, or GPI (multi-task)
+    collector = None
+    # Doom spawn curriculum (env.goal_distance_start): the limit at the run's frame count
+    builders.apply_spawn_curriculum(cfg.env, env, setup.start_frames)
+    if setup.frames_left > 0:  # a resumed run collects only what is left (whole batches)
+        collector = builders.make_collector(
+            cfg,
+            env,  # None: the workers build their own
+            policy,
+            total_frames=setup.frames_left,
+            device=device,
+            seed=cfg.seed,
+            # loss.n_steps > 1: the n-step returns that loss_q bootstraps from
+            postproc=builders.make_n_step_returns(cfg, learner.model),
+        )
+    buffer = builders.make_replay_buffer(cfg, device=device)
+    run_name = f"{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}_seed{cfg.seed}"
+    logger = builders.make_logger(cfg, setup.output_dir, run_name)
+    state = RunState(
+        metric_window=cfg.metric_window,
+        num_envs=cfg.env.num_envs,
+        eval_interval=cfg.eval.interval_frames,
+        checkpoint_interval=cfg.checkpoint_interval_frames,
+        max_steps=cfg.env.max_steps,
+    )
+    checkpoint = RunCheckpoint(
+        setup.output_dir,
+        buffer,
+        save_buffer=cfg.checkpoint_buffer,  # false: a small folder, a resume refills it
+        model=learner.model,
+        loss=learner.loss,
+        optimizers=learner.optimizers,
+        exploration=explore,
+        target_updater=learner.target_updater,
+        frames=lambda: state.frames,
+        updates=lambda: state.updates,
+        config=as_dict(cfg),
+        resume=state,
+        collector=CollectorState(collector, env),
+        rng=RNGState(env=env, eval_env=eval_env),  # last: restoring it must be the last draw
+    )
+    return _Parts(
+        device=device,
+        env=env,
+        eval_env=eval_env,
+        learner=learner,
+        explore=explore,
+        actor=actor,
+        # what the buffer leaves out: the policy's outputs, which the loss recomputes
+        # (the packed Lambda alone is 4 z(z+1)/2 floats per frame)
+        recomputed=[k for k in actor.out_keys if k != "action"],
+        collector=collector,
+        buffer=buffer,
+        logger=logger,
+        state=state,
+        checkpoint=checkpoint,
+        disk=disk,
+    )
+
+
+def _build_envs_and_learner(setup: RunSetup, device: torch.device) -> tuple[Any, Any, _Learner]:
+    """The training and evaluation envs, and the learner on their specs: the model, its
+    loss, optimisers and target updater (a transfer run's model starts from the trained
+    weights, at ``transfer.lr_factor`` times the learning rate)."""
+    cfg, trained = setup.cfg, setup.trained
     env = builders.make_env(cfg.env, seed=cfg.seed, device=device)
     eval_env = builders.make_env(
         cfg.env, num_envs=cfg.eval.num_envs, seed=cfg.seed + 10_000, device=device
     )
-    per_transition = check_memory(cfg, env, device=device)  # the buffer and a batch fit
     model = builders.make_model(cfg, env).to(device)
     if trained is not None:  # the trained weights first: the transfer loss then resets o and A
         model.load_state_dict(trained["model"])
@@ -321,119 +402,89 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
         param_names=param_names,
         compile=cfg.optim.compile,
     )
-    policy, explore = builders.make_exploration(cfg, model)
-    actor = builders.make_actor(cfg, model)  # greedy: the model, or GPI (multi-task transfer)
-    # what the buffer leaves out: the policy's outputs, which the loss recomputes
-    # (the packed Lambda alone is 4 z(z+1)/2 floats per frame)
-    recomputed = [k for k in actor.out_keys if k != "action"]
-    if cfg.collector.backend != "single":
-        # the env only gave the model its specs: the workers build their own
-        env.close(raise_if_closed=False)
-        env = None
-    # a resumed run collects only what is left (rounded up to whole batches)
-    remaining = cfg.collector.total_frames - (saved["frames"] if saved is not None else 0)
-    collector = None
-    # Doom spawn curriculum (env.goal_distance_start): the limit at the run's frame count
-    builders.apply_spawn_curriculum(cfg.env, env, saved["frames"] if saved is not None else 0)
-    if remaining > 0:
-        collector = builders.make_collector(
-            cfg,
-            env,
-            policy,
-            total_frames=remaining,
-            device=device,
-            seed=cfg.seed,
-            # loss.n_steps > 1: the n-step returns that loss_q bootstraps from
-            postproc=builders.make_n_step_returns(cfg, model),
-        )
-    buffer = builders.make_replay_buffer(cfg, device=device)
-    run_name = f"{cfg.mode}_{cfg.env.name}-{cfg.env.variant}_{cfg.model.name}_seed{cfg.seed}"
-    logger = builders.make_logger(cfg, output_dir, run_name)
-    state = RunState(
-        metric_window=cfg.metric_window,
-        num_envs=cfg.env.num_envs,
-        eval_interval=cfg.eval.interval_frames,
-        checkpoint_interval=cfg.checkpoint_interval_frames,
-        max_steps=cfg.env.max_steps,
-    )
-    checkpoint = RunCheckpoint(
-        output_dir,
-        buffer,
-        save_buffer=cfg.checkpoint_buffer,  # false: a small folder, a resume refills it
-        model=model,
-        loss=loss,
-        optimizers=optimizers,
-        exploration=explore,
-        target_updater=target_updater,
-        frames=lambda: state.frames,
-        updates=lambda: state.updates,
-        config=as_dict(cfg),
-        resume=state,
-        collector=CollectorState(collector, env),
-        rng=RNGState(env=env, eval_env=eval_env),  # last: restoring it must be the last draw
-    )
-    say(
-        f"[torchrl-sosf] {cfg.mode} {cfg.model.name} (beta={cfg.model.beta}, "
-        f"z={cfg.model.feature_dim}) on {cfg.env.name}-{cfg.env.variant}/{cfg.env.goals}: "
-        f"{num_parameters:,} parameters; output in {output_dir}"
-    )
-    say(estimate_disk(cfg, per_transition, loss).describe())
-    learn_from = cfg.collector.init_random_frames  # the first frame count that updates
-    if saved is not None:
-        checkpoint.load(saved)
-        if collector is not None and cfg.collector.backend != "single":
-            collector.update_policy_weights_()  # the workers got the weights before the load
-        say(f"[torchrl-sosf] resumed from {output_dir / 'checkpoint.pt'} at frame {state.frames:,}")
-        if saved.get("replay_buffer_dir") is None and collector is not None:
-            # written with checkpoint_buffer=false: collect a warm-up's worth first
-            learn_from = saved["frames"] + min(cfg.collector.init_random_frames, cfg.buffer.size)
-            say(
-                f"[torchrl-sosf] resume: the checkpoint holds no replay buffer (written with "
-                f"checkpoint_buffer=false): the buffer refills from scratch with the restored "
-                f"policy; updates resume at frame {learn_from:,} (collector.init_random_frames="
-                f"{cfg.collector.init_random_frames:,} new transitions); checkpoint_buffer=true "
-                "keeps the buffer in the next checkpoints"
-            )
-        if collector is None:
-            say(
-                f"[torchrl-sosf] resume: this run is already finished ({state.frames:,} frames, "
-                f"collector.total_frames={cfg.collector.total_frames:,}): nothing to train; "
-                "its results again (raise collector.total_frames to train it longer)"
-            )
+    return env, eval_env, _Learner(model, loss, optimizers, target_updater, update, num_parameters)
 
-    # -- the loop: collect -> extend -> update -> log ---------------------------------
-    saved_frames = state.frames if saved is not None else -1  # the checkpoint on disk
+
+def _restore(setup: RunSetup, parts: _Parts) -> int:
+    """Loads a resumed run's checkpoint into the parts, saying what it restored; returns
+    the first frame count that updates."""
+    cfg, saved, state, collector = setup.cfg, setup.saved, parts.state, parts.collector
+    learn_from = cfg.collector.init_random_frames
+    if saved is None:
+        return learn_from
+    parts.checkpoint.load(saved)
+    if collector is not None and cfg.collector.backend != "single":
+        collector.update_policy_weights_()  # the workers got the weights before the load
+    say(
+        f"[torchrl-sosf] resumed from {setup.output_dir / 'checkpoint.pt'} at frame {state.frames:,}"
+    )
+    if saved.get("replay_buffer_dir") is None and collector is not None:
+        # written with checkpoint_buffer=false: collect a warm-up's worth first
+        learn_from = saved["frames"] + min(cfg.collector.init_random_frames, cfg.buffer.size)
+        say(
+            f"[torchrl-sosf] resume: the checkpoint holds no replay buffer (written with "
+            f"checkpoint_buffer=false): the buffer refills from scratch with the restored "
+            f"policy; updates resume at frame {learn_from:,} (collector.init_random_frames="
+            f"{cfg.collector.init_random_frames:,} new transitions); checkpoint_buffer=true "
+            "keeps the buffer in the next checkpoints"
+        )
+    if collector is None:
+        say(
+            f"[torchrl-sosf] resume: this run is already finished ({state.frames:,} frames, "
+            f"collector.total_frames={cfg.collector.total_frames:,}): nothing to train; "
+            "its results again (raise collector.total_frames to train it longer)"
+        )
+    return learn_from
+
+
+def _loop(setup: RunSetup, parts: _Parts, learn_from: int, stop: StopSignals) -> float:
+    """collect -> extend -> update -> log, with the evaluations and checkpoints on their
+    intervals, until the collector ends or a signal stops it (a final checkpoint either
+    way); returns the loop's wall time."""
+    cfg, output_dir, state, collector = setup.cfg, setup.output_dir, parts.state, parts.collector
+    explore, checkpoint = parts.explore, parts.checkpoint
+    saved_frames = state.frames if setup.saved is not None else -1  # the checkpoint on disk
     start_frames, start = state.frames, time.perf_counter()
     # the collector delivers whole batches: the bar ends at the frames it will reach
     per_batch = cfg.collector.frames_per_batch
     progress = dict(
-        total=state.frames + -(-max(remaining, 0) // per_batch) * per_batch,
+        total=state.frames + -(-max(setup.frames_left, 0) // per_batch) * per_batch,
         initial=state.frames,
         disable=not cfg.progress,
         desc=f"{cfg.mode} {cfg.env.variant} {cfg.model.name} s{cfg.seed}",
         position=cfg.progress_position,
         leave=cfg.progress_position == 0,
     )
-    rows = state.metrics_rows if saved is not None else None
-    with MetricsWriter(output_dir / "metrics.csv", logger, rows=rows, progress=progress) as metrics:
+    rows = state.metrics_rows if setup.saved is not None else None
+    with MetricsWriter(
+        output_dir / "metrics.csv", parts.logger, rows=rows, progress=progress
+    ) as metrics:
         try:
             for data in collector if collector is not None else ():
                 if data.batch_dims > 2:  # ray: [workers, envs, time]
                     data = data.reshape(-1, data.shape[-1])
                 n = data.numel()
                 state.frames += n
-                builders.apply_spawn_curriculum(cfg.env, env, state.frames)
+                builders.apply_spawn_curriculum(cfg.env, parts.env, state.frames)
                 anneal(explore, n)
-                _extend(buffer, data.exclude(*recomputed), state)
+                _extend(parts.buffer, data.exclude(*parts.recomputed), state)
                 logged: dict[str, float] = {}
                 if state.frames >= learn_from:
-                    logged = _learn(update, buffer, state, cfg, device, saved_frames, output_dir)
+                    logged = _learn(
+                        parts.learner.update,
+                        parts.buffer,
+                        state,
+                        cfg,
+                        parts.device,
+                        saved_frames,
+                        output_dir,
+                    )
                 collector.update_policy_weights_()
 
                 fps = (state.frames - start_frames) / (time.perf_counter() - start)
                 if state.frames >= state.next_eval or state.frames >= cfg.collector.total_frames:
                     state.eval_score, state.eval_return, state.eval_goal = evaluate_policy(
-                        actor, eval_env, cfg.eval.steps
+                        parts.actor, parts.eval_env, cfg.eval.steps
                     )
                     state.eval_frames = state.frames
                     state.next_eval += cfg.eval.interval_frames
@@ -456,11 +507,7 @@ def _run(cfg: TrainConfig, output_dir: Path, trained, saved, stop: StopSignals) 
         finally:
             if collector is not None:
                 collector.shutdown()
-    if stop.signum is not None:
-        stopped = RunInterrupted(stop.signum, state.frames, output_dir)
-        say(f"[torchrl-sosf] {stopped}: checkpoint written to {stopped.checkpoint}")
-        raise stopped
-    return _finish(cfg, output_dir, state, num_parameters, wall_time=time.perf_counter() - start)
+    return time.perf_counter() - start
 
 
 def _row(state: RunState, data, annealed: dict, logged: dict, fps: float) -> tuple[dict, dict]:
@@ -490,55 +537,6 @@ def _row(state: RunState, data, annealed: dict, logged: dict, fps: float) -> tup
         "eval_goal": f"{state.eval_goal:.2f}",
     }
     return row, postfix
-
-
-def _transfer_source(cfg: TrainConfig) -> dict[str, Any] | None:
-    """The trained checkpoint of a transfer run (``None`` for training); its architecture
-    and observation replace the config's, whatever the CLI says."""
-    if cfg.mode != "transfer":
-        return None
-    trained = load_checkpoint(cfg.transfer.checkpoint)
-    config = trained.get("config")
-    if not (isinstance(config, dict) and "model" in trained and "model" in config):
-        raise CheckpointError(
-            f"transfer.checkpoint: {cfg.transfer.checkpoint!r} is not a torchrl-sosf training "
-            f"checkpoint (it holds {sorted(map(str, trained))}, not 'config' and 'model')"
-        )
-    if config["env"]["name"] != cfg.env.name:
-        raise ConfigError(
-            f"transfer.checkpoint: {cfg.transfer.checkpoint!r} was trained on env "
-            f"{config['env']['name']!r}, this run's env.name is {cfg.env.name!r}: pass "
-            f"env={config['env']['name']} (transfer keeps the training env)"
-        )
-    cfg.model = ModelConfig(**config["model"])
-    cfg.env.variant = config["env"]["variant"]
-    # the model's input layout (Axes); checkpoints from before the option: contextual
-    cfg.env.observation = config["env"].get("observation", "contextual")
-    return trained
-
-
-def _saved_run(cfg: TrainConfig, output_dir: Path) -> dict[str, Any] | None:
-    """The checkpoint a ``resume`` run continues from (``None``: start a new run), checked
-    against the config and upgraded to the current layout."""
-    if not cfg.resume:
-        return None
-    saved = load_run_checkpoint(output_dir)  # state only; the buffer is restored later
-    if saved is None:  # output_folder checked it exists: removed since
-        raise ConfigError(f"resume: no checkpoint in {output_dir}: nothing to resume")
-    if "resume" not in saved:
-        raise ConfigError(
-            f"resume: {output_dir / 'checkpoint.pt'} holds no resume state (written by an "
-            "older version?); use another output_dir"
-        )
-    check_resumable(saved["config"], cfg, output_dir)
-    # checkpoints written before RunCheckpoint kept the counters at the top level and the
-    # RNG and collector states inside "resume"
-    r = saved["resume"]
-    r.setdefault("frames", saved["frames"])
-    r.setdefault("updates", saved["updates"])
-    saved.setdefault("rng", {k: r.get(k) for k in ("torch_rng", "env_rng", "eval_env_rng")})
-    saved.setdefault("collector", {"carrier": r.get("carrier"), "traj_pool": r.get("traj_pool")})
-    return saved
 
 
 def _time_major(x: torch.Tensor, batch_dims: int) -> torch.Tensor:

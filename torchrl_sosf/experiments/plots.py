@@ -161,7 +161,6 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
     out = Path(out_dir) if out_dir is not None else csv_path.parent / "plots"
     out.mkdir(parents=True, exist_ok=True)
     m = read_metrics(csv_path)
-    frames = m["frames"]
     title = csv_path.parent.name
     written: list[Path] = []
 
@@ -173,6 +172,28 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
         plt.close(fig)
         written.append(path)
 
+    for name, figure in (
+        ("learning_curve.png", _learning_curve_figure),
+        # success beside the per-step score (which hovering next to a goal can game)
+        ("success.png", _success_figure),
+        ("losses.png", _losses_figure),
+    ):
+        fig = figure(m)  # None: nothing of it logged
+        if fig is not None:
+            save(fig, name)
+    diags = [k for k in DIAGNOSTIC_KEYS if _has_data(m.get(f"train/{k}", []))]
+    if diags:
+        save(_diagnostics_figure(m, diags), "diagnostics.png")
+    if not written:
+        raise ValueError(f"metrics: {str(csv_path)!r} has no reward or loss values to plot")
+    return written
+
+
+def _learning_curve_figure(m: dict[str, list[float]]):
+    """``learning_curve.png``: the training window's and the greedy evaluation's reward
+    per step (``None``: the run logged neither)."""
+    import matplotlib.pyplot as plt
+
     curves = [
         (k, lbl)
         for k, lbl in (
@@ -181,17 +202,23 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
         )
         if k in m and _has_data(m[k])
     ]
-    if curves:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for key, label in curves:
-            _plot_series(ax, frames, m, key, label)
-        _frames_axis(ax)
-        ax.set_ylabel("mean reward per step")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        save(fig, "learning_curve.png")
+    if not curves:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for key, label in curves:
+        _plot_series(ax, m["frames"], m, key, label)
+    _frames_axis(ax)
+    ax.set_ylabel("mean reward per step")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return fig
 
-    # success beside the per-step score (which hovering next to a goal can game)
+
+def _success_figure(m: dict[str, list[float]]):
+    """``success.png``: goal-reached rate and return per episode, one panel each, training
+    window and greedy evaluation (``None``: the run logged none of them)."""
+    import matplotlib.pyplot as plt
+
     panels = [
         (name, [(k, lbl) for k, lbl in pairs if k in m and _has_data(m[k])])
         for name, pairs in (
@@ -212,35 +239,35 @@ def plot_run(run: str | Path, out_dir: str | Path | None = None, dpi: int = 120)
         )
     ]
     panels = [(name, series) for name, series in panels if series]
-    if panels:
-        fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
-        for ax, (name, series) in zip(axes.flat, panels):
-            for key, label in series:
-                _plot_series(ax, frames, m, key, label)
-            _frames_axis(ax)
-            ax.set_ylabel(name)
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-        save(fig, "success.png")
+    if not panels:
+        return None
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), squeeze=False)
+    for ax, (name, series) in zip(axes.flat, panels):
+        for key, label in series:
+            _plot_series(ax, m["frames"], m, key, label)
+        _frames_axis(ax)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return fig
+
+
+def _losses_figure(m: dict[str, list[float]]):
+    """``losses.png``: the loss terms on a log scale (``None``: none logged)."""
+    import matplotlib.pyplot as plt
 
     losses = [k for k in LOSS_KEYS if _has_data(m.get(f"train/{k}", []))]
-    if losses:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        for key in losses:
-            ax.plot(frames, m[f"train/{key}"], label=key)
-        ax.set_yscale("log")
-        _frames_axis(ax)
-        ax.set_ylabel("loss (mean over the batch's updates)")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        save(fig, "losses.png")
-
-    diags = [k for k in DIAGNOSTIC_KEYS if _has_data(m.get(f"train/{k}", []))]
-    if diags:
-        save(_diagnostics_figure(m, diags), "diagnostics.png")
-    if not written:
-        raise ValueError(f"metrics: {str(csv_path)!r} has no reward or loss values to plot")
-    return written
+    if not losses:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for key in losses:
+        ax.plot(m["frames"], m[f"train/{key}"], label=key)
+    ax.set_yscale("log")
+    _frames_axis(ax)
+    ax.set_ylabel("loss (mean over the batch's updates)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return fig
 
 
 def _diagnostics_figure(m: dict[str, list[float]], diags: Sequence[str]):

@@ -25,7 +25,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from torchrl_sosf._validation import check_number
+from torchrl_sosf._validation import check_int, check_number
 from torchrl_sosf.modules.gpi import GPIPolicy
 from torchrl_sosf.modules.packed import unpack_symmetric
 from torchrl_sosf.modules.value_operator import SFValueOperator
@@ -125,14 +125,7 @@ class _AnnealedSFExploration(TensorDictModuleBase):
                 f"{name}_end must be <= {name}_init (the strength only decays), got "
                 f"{name}_init={init}, {name}_end={end}"
             )
-        if (
-            isinstance(annealing_num_steps, bool)
-            or not isinstance(annealing_num_steps, int)
-            or annealing_num_steps <= 0
-        ):
-            raise ValueError(
-                f"annealing_num_steps must be a positive int, got {annealing_num_steps!r}"
-            )
+        annealing_num_steps = check_int("annealing_num_steps", annealing_num_steps, 1)
         # A plain attribute, not a submodule: the reward and heads belong to the
         # operator (registering them twice would duplicate them in state_dict and
         # in the collector's weight sync). Pickling/deep-copying the policy keeps

@@ -8,16 +8,15 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
-from torchrl.data import Composite, Unbounded
 
 from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.reward import SecondOrderReward, task_index
-from torchrl_sosf.modules.value_operator import GreedyQValueModule, SFValueOperator
+from torchrl_sosf.modules.value_operator import GreedyQValueModule, SFValueOperator, _OutputSpec
 
 __all__ = ["GPIPolicy"]
 
 
-class GPIPolicy(TensorDictModuleBase):
+class GPIPolicy(_OutputSpec, TensorDictModuleBase):
     """Generalised policy improvement (Barreto et al., 2017) with second-order SFs.
 
     For an :class:`~torchrl_sosf.modules.SFValueOperator` with ``num_policies=P``
@@ -159,25 +158,12 @@ class GPIPolicy(TensorDictModuleBase):
             self.in_keys.append(k.action_mask)
         out = [k.phi, k.psi] + ([k.lambda_] if self.beta != 0 else [])
         self.out_keys = out + [k.action_value, self.gpi_index_key, k.action, k.chosen_action_value]
-        spec = Composite()
-        spec[k.action] = self.operator.action_spec_leaf()
-        spec[k.action_value] = Unbounded(self.operator.num_actions)
-        spec[k.chosen_action_value] = Unbounded(1)
-        self._spec = spec
+        self._set_output_spec(self.operator.action_spec_leaf(), self.operator.num_actions)
         self.qvalue = self.make_action_selector(k)
 
     def make_action_selector(self, keys: SFKeys | None = None) -> GreedyQValueModule:
         """The operator's action selection on ``keys`` (default: this module's)."""
         return self.operator.make_action_selector(self.keys if keys is None else keys)
-
-    @property
-    def spec(self) -> Composite:
-        return self._spec
-
-    @property
-    def action_spec(self):
-        """Spec of the ``action`` entry, e.g. for ``EGreedyModule(spec=...)``."""
-        return self._spec[self.keys.action]
 
     # -- the maths -----------------------------------------------------------------
     def read_task(self, tensordict: TensorDictBase) -> torch.Tensor:

@@ -20,6 +20,8 @@ import math
 
 import torch
 
+from torchrl_sosf._validation import check_int
+
 __all__ = [
     "packed_size",
     "feature_dim_from_packed",
@@ -45,8 +47,7 @@ def packed_size(feature_dim: int) -> int:
         >>> packed_size(256)
         32896
     """
-    if not isinstance(feature_dim, int) or feature_dim <= 0:
-        raise ValueError(f"feature_dim must be a positive int, got {feature_dim!r}")
+    feature_dim = check_int("feature_dim", feature_dim, 1)
     return feature_dim * (feature_dim + 1) // 2
 
 

@@ -6,7 +6,7 @@ import torch
 from tensordict.utils import NestedKey
 from torch import nn
 
-from torchrl_sosf._validation import check_int, check_number
+from torchrl_sosf._validation import check_int, check_number, is_int
 from torchrl_sosf.modules.packed import packed_trace, packed_trace_weights
 
 __all__ = ["SecondOrderReward", "task_index"]
@@ -41,7 +41,7 @@ def task_index(
         in [0, 3]
     """
     if not isinstance(task, torch.Tensor):
-        if isinstance(task, bool) or not isinstance(task, int):
+        if not is_int(task):
             raise ValueError(
                 f"{key} must be an int64 tensor (or an int) of task ids in [0, {num}), "
                 f"got {type(task).__name__}"

@@ -13,7 +13,7 @@ from torch import nn
 from torchrl.data import Categorical, Composite, OneHot, TensorSpec, Unbounded
 
 from torchrl_sosf._compat import ArgmaxQValueModule
-from torchrl_sosf._validation import is_int
+from torchrl_sosf._validation import check_int, is_int
 from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.packed import packed_size
 from torchrl_sosf.modules.reward import SecondOrderReward, task_index
@@ -49,7 +49,36 @@ class GreedyQValueModule(ArgmaxQValueModule):
     # the overrides of QValueModule's private methods live in _compat.ArgmaxQValueModule
 
 
-class SFValueOperator(TensorDictModuleBase):
+class _OutputSpec:
+    """``spec`` and ``action_spec`` of a Q-value module writing at ``self.keys``.
+
+    Shared by :class:`SFValueOperator` and :class:`~torchrl_sosf.modules.GPIPolicy`;
+    ``set_keys`` calls :meth:`_set_output_spec` after renaming.
+    """
+
+    keys: SFKeys
+    _spec: Composite
+
+    def _set_output_spec(self, action: TensorSpec, num_actions: int) -> None:
+        k = self.keys
+        spec = Composite()
+        spec[k.action] = action
+        spec[k.action_value] = Unbounded(num_actions)
+        spec[k.chosen_action_value] = Unbounded(1)
+        self._spec = spec
+
+    @property
+    def spec(self) -> Composite:
+        """Output spec (``action``, ``action_value``, ``chosen_action_value``)."""
+        return self._spec
+
+    @property
+    def action_spec(self) -> TensorSpec:
+        """Spec of the ``action`` entry, e.g. for ``EGreedyModule(spec=...)``."""
+        return self._spec[self.keys.action]
+
+
+class SFValueOperator(_OutputSpec, TensorDictModuleBase):
     """Successor-feature Q-value operator, a drop-in for TorchRL's ``QValueActor``.
 
     Composed like ``QValueActor``: the SF heads compute, for observations read at
@@ -180,8 +209,7 @@ class SFValueOperator(TensorDictModuleBase):
         task_key: NestedKey = "task_id",
     ) -> None:
         super().__init__()
-        if not isinstance(num_actions, int) or isinstance(num_actions, bool) or num_actions <= 0:
-            raise ValueError(f"num_actions must be a positive int, got {num_actions!r}")
+        num_actions = check_int("num_actions", num_actions, 1)
         if not isinstance(reward, SecondOrderReward):
             raise TypeError(f"reward must be a SecondOrderReward, got {type(reward).__name__}")
         if num_policies is not None:
@@ -248,11 +276,7 @@ class SFValueOperator(TensorDictModuleBase):
         if self.beta != 0:
             out_keys.append(k.lambda_)
         self.out_keys = out_keys + [k.action_value, k.action, k.chosen_action_value]
-        spec = Composite()
-        spec[k.action] = self.action_spec_leaf()
-        spec[k.action_value] = Unbounded(self.num_actions)
-        spec[k.chosen_action_value] = Unbounded(1)
-        self._spec = spec
+        self._set_output_spec(self.action_spec_leaf(), self.num_actions)
         self.qvalue = self.make_action_selector(k)
 
     def action_spec_leaf(self) -> TensorSpec:
@@ -271,16 +295,6 @@ class SFValueOperator(TensorDictModuleBase):
             out_keys=[keys.action, keys.action_value, keys.chosen_action_value],
             spec=self.action_spec_leaf(),
         )
-
-    @property
-    def spec(self) -> Composite:
-        """Output spec (``action``, ``action_value``, ``chosen_action_value``)."""
-        return self._spec
-
-    @property
-    def action_spec(self):
-        """Spec of the ``action`` entry, e.g. for ``EGreedyModule(spec=...)``."""
-        return self._spec[self.keys.action]
 
     @property
     def packed_lambda_size(self) -> int:

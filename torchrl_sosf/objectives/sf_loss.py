@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple, cast
@@ -18,14 +17,13 @@ from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss
 
 from torchrl_sosf._compat import priority_weight, reduce_loss
-from torchrl_sosf._validation import check_number
+from torchrl_sosf._validation import check_number, is_int
 from torchrl_sosf.modules.packed import packed_diagonal, packed_outer
 from torchrl_sosf.modules.reward import SecondOrderReward, task_index
 from torchrl_sosf.modules.value_operator import SFValueOperator
 from torchrl_sosf.objectives._checks import check_batch
 from torchrl_sosf.objectives.reward_loss import (
     LOSS_FUNCTIONS,
-    SFRewardLoss,
     _check_loss_options,
     _next_key,
     _read_task,
@@ -406,7 +404,7 @@ class SecondOrderSFLoss(LossModule):
         )
         self.reward_weight = check_number("reward_weight", reward_weight, minimum=0)
         if reconstruction_batch is not None:
-            if isinstance(reconstruction_batch, bool) or not isinstance(reconstruction_batch, int):
+            if not is_int(reconstruction_batch):
                 raise TypeError(
                     f"reconstruction_batch must be None or an int >= 1, got {reconstruction_batch!r}"
                 )
@@ -422,7 +420,6 @@ class SecondOrderSFLoss(LossModule):
                     f"got reduction={reduction!r}; hint: reconstruction_batch=None"
                 )
         self.reconstruction_batch = reconstruction_batch
-        self.__dict__["_transfer_loss"] = None  # set by the deprecated transfer_mode()
 
         # Kept outside the module tree: its parameters live in the functional
         # TensorDictParams below (and in the plain reward / decoder children).
@@ -505,8 +502,6 @@ class SecondOrderSFLoss(LossModule):
         trained by ``loss_psi + loss_lambda`` (:attr:`GROUP_LOSSES`). With
         ``freeze_encoder``, ``"features"`` holds only ``o``, ``L``, ``R``.
         """
-        if self._transfer_loss is not None:  # the deprecated transfer_mode()
-            return self._transfer_loss.parameter_groups()
         features = []
         if not self.freeze_encoder:
             features += list(self.encoder_network_params.values(True, True))
@@ -524,37 +519,7 @@ class SecondOrderSFLoss(LossModule):
     GROUP_LOSSES = {
         "features": ("loss_reconstruction", "loss_reward"),
         "successor": ("loss_psi", "loss_lambda"),
-        **SFRewardLoss.GROUP_LOSSES,  # what the deprecated transfer_mode() returns
     }
-
-    @property
-    def transfer(self) -> bool:
-        """``True`` after the deprecated :meth:`transfer_mode`."""
-        return self._transfer_loss is not None
-
-    def transfer_mode(self, init_value: float = 0.1, init_noise: float = 0.0) -> SecondOrderSFLoss:
-        """Deprecated: use :class:`~torchrl_sosf.objectives.SFRewardLoss` instead.
-
-        Builds that loss on the same operator (same ``beta``, ``loss_function`` and
-        ``reduction``; it re-initialises ``o``, ``L``, ``R`` and freezes the rest),
-        and from then on :meth:`forward` and :meth:`parameter_groups` are its.
-        Returns ``self``.
-        """
-        warnings.warn(
-            "SecondOrderSFLoss.transfer_mode() is deprecated: build "
-            "SFRewardLoss(value_operator, init_value=..., init_noise=...) instead",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        self.__dict__["_transfer_loss"] = SFRewardLoss(
-            self.value_operator,
-            beta=self.beta,
-            loss_function=self.loss_function,
-            reduction=self.reduction,
-            init_value=init_value,
-            init_noise=init_noise,
-        )
-        return self
 
     # -- forward --------------------------------------------------------------
     def _online(self, name: str):
@@ -624,8 +589,6 @@ class SecondOrderSFLoss(LossModule):
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """Computes the losses on a batch of transitions; see the class docstring."""
-        if self._transfer_loss is not None:  # the deprecated transfer_mode()
-            return self._transfer_loss(tensordict)
         check_batch(self, tensordict)  # a missing key / wrong action layout, named
         batch = self._read(tensordict)
         phi, phi_next = self._online_features(batch)

@@ -15,6 +15,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 from torchrl_sosf._compat import bilinear_aa_resize_into, native_frame_skip, new_tensordict
+from torchrl_sosf._validation import check_int
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
 from torchrl_sosf.envs.doom.stacked import DoomStackEnv
 
@@ -80,8 +81,7 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
         device: torch.device | str = "cpu",
         **kwargs,
     ):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an int >= 1; got {num_envs!r}")
+        num_envs = check_int("num_envs", num_envs, 1)
         if "device" in kwargs:  # pragma: no cover - caught by the signature
             raise ValueError("device is the batch's, not the games'")
         if seed is None:

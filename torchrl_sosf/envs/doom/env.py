@@ -18,6 +18,7 @@ from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
 from torchrl_sosf._compat import native_frame_skip, new_tensordict
+from torchrl_sosf._validation import check_int
 from torchrl_sosf.envs.doom.engine import EngineLeash
 from torchrl_sosf.envs.doom.scenario import (
     GOAL_CLASS,
@@ -266,9 +267,7 @@ class DoomEnv(EnvBase):
         # validation, in the order of the arguments; each part sets its attributes
         builtin = self._init_scenario(scenario, map_name)
         self.goal, self._goal_var = self._parse_goal(goal)
-        if isinstance(frame_skip, bool) or not isinstance(frame_skip, int) or frame_skip < 1:
-            raise ValueError(f"frame_skip must be an int >= 1; got {frame_skip!r}")
-        self.frame_skip = frame_skip
+        self.frame_skip = check_int("frame_skip", frame_skip, 1)
         self._resolution_name, self.width, self.height = self._parse_resolution(screen_resolution)
         self._init_rewards(step_reward, goal_reward, goal)
         if isinstance(doom_skill, bool) or doom_skill not in (1, 2, 3, 4, 5):

@@ -6,6 +6,7 @@ import torch
 from torchrl.envs import Compose, TransformedEnv
 from torchrl.envs.transforms import CatFrames, RewardSum, StepCounter, ToTensorImage
 
+from torchrl_sosf._validation import check_int
 from torchrl_sosf.envs.doom.env import DoomEnv
 from torchrl_sosf.envs.doom.stacked import DoomStackEnv
 from torchrl_sosf.envs.doom.transforms import TorchResize
@@ -75,10 +76,8 @@ def make_doom_env(
         3
         >>> env.close()
     """
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-        raise ValueError(f"max_steps must be an int >= 1; got {max_steps!r}")
-    if isinstance(frame_stack, bool) or not isinstance(frame_stack, int) or frame_stack < 1:
-        raise ValueError(f"frame_stack must be an int >= 1; got {frame_stack!r}")
+    max_steps = check_int("max_steps", max_steps, 1)
+    frame_stack = check_int("frame_stack", frame_stack, 1)
     if pixels_dtype not in (torch.float32, torch.uint8):
         raise ValueError(
             f"pixels_dtype must be one of (torch.float32, torch.uint8); got {pixels_dtype!r}"
@@ -99,7 +98,7 @@ def make_doom_env(
             reward_sum=reward_sum,
             **env_kwargs,
         )
-    w, h = (size, size) if isinstance(size, int) else tuple(size)
+    w, h = tuple(size) if isinstance(size, (list, tuple)) else (size, size)
     if pixels_dtype == torch.uint8:  # permute only
         to_tensor = ToTensorImage(from_int=False, in_keys=["pixels"], dtype=torch.uint8)
     else:

@@ -16,6 +16,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
 
 from torchrl_sosf._compat import bilinear_aa_resize_into
+from torchrl_sosf._validation import check_int
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
 from torchrl_sosf.envs.doom.env import DoomEnv, _make_td
 from torchrl_sosf.envs.doom.transforms import TorchResize
@@ -89,15 +90,13 @@ class DoomStackEnv(CompleteOutputMixin, DoomEnv):
         reward_sum: bool = True,
         **kwargs,
     ):
-        if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
-            raise ValueError(f"max_steps must be an int >= 1; got {max_steps!r}")
-        if isinstance(frame_stack, bool) or not isinstance(frame_stack, int) or frame_stack < 1:
-            raise ValueError(f"frame_stack must be an int >= 1; got {frame_stack!r}")
+        max_steps = check_int("max_steps", max_steps, 1)
+        frame_stack = check_int("frame_stack", frame_stack, 1)
         if pixels_dtype not in (torch.float32, torch.uint8):
             raise ValueError(
                 f"pixels_dtype must be one of (torch.float32, torch.uint8); got {pixels_dtype!r}"
             )
-        w, h = (size, size) if isinstance(size, int) else tuple(size)
+        w, h = tuple(size) if isinstance(size, (list, tuple)) else (size, size)
         # The reference transform (validates w, h, resize_mode), reused for its kernel.
         # Kept out of the module tree (not a submodule of the env): __dict__ directly.
         self.__dict__["_resize"] = TorchResize(

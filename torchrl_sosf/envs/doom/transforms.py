@@ -13,6 +13,7 @@ from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import ObservationTransform
 
 from torchrl_sosf._compat import missing_tolerance
+from torchrl_sosf._validation import check_int
 
 __all__ = ["TorchResize"]
 
@@ -65,9 +66,7 @@ class TorchResize(ObservationTransform):
         if isinstance(w, (list, tuple)):
             w, h = w
         h = w if h is None else h
-        for name, value in (("w", w), ("h", h)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int; got {value!r}")
+        w, h = check_int("w", w, 1), check_int("h", h, 1)
         if mode not in _MODES:
             raise ValueError(f"mode must be one of {_MODES}; got {mode!r}")
         if layout not in ("CHW", "HWC"):

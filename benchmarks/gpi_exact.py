@@ -1,6 +1,6 @@
 """Exact GPI on the Axes lattice: when can GPI over the 4 train-goal policies reach a test goal?
 
-python docs/results/gpi/exact_gpi.py docs/results/gpi
+python benchmarks/gpi_exact.py docs/results/gpi
 
 Tabular and exact (no learning): the lattice, goals, walls, rewards and episode length
 of ``AxesEnv()`` (bounded arena). For each discount ``gamma``:
@@ -83,7 +83,7 @@ def rollout(action, t, starts):
 block = [index[c] for c in itertools.product((-1, 0, 1), repeat=2)]
 every = [c for c in range(N) if c not in goal_cell]
 lines = [
-    "Exact GPI on the Axes lattice (`python docs/results/gpi/exact_gpi.py`): the 4 test goals, "
+    "Exact GPI on the Axes lattice (`python benchmarks/gpi_exact.py`): the 4 test goals, "
     "optimal train policies, exact SFs and reward rows.",
     "",
     "| gamma | loss.terminal | GPI reward/step | GPI goal reached | GPI reached (every start) "

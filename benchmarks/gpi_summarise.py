@@ -1,6 +1,6 @@
-"""Collects the summary.json files of run_gpi.sh into table.md / runs.csv / goal_reached.png.
+"""Collects the summary.json files of gpi_run.sh into table.md / runs.csv / goal_reached.png.
 
-python docs/results/gpi/summarise.py RUNS_DIR docs/results/gpi
+python benchmarks/gpi_summarise.py RUNS_DIR docs/results/gpi
 
 Mean +- std over the seeds that ran (the number of seeds is given per row).
 """

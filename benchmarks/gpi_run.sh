@@ -9,7 +9,7 @@
 #   single     today's single-policy model and transfer                        -> single
 #   singleshort  the same with gamma $GPI_GAMMA (the horizon alone, a control)   -> singleshort
 #   [MODELS="second_order linear"] [KINDS="multistop multiabs single"] [GPI_GAMMA=0.5] \
-#   bash docs/results/gpi/run_gpi.sh SEED OUT_DIR [TRAIN_FRAMES] [TRANSFER_FRAMES]
+#   bash benchmarks/gpi_run.sh SEED OUT_DIR [TRAIN_FRAMES] [TRANSFER_FRAMES]
 set -euo pipefail
 SEED=${1:-0}; OUT=${2:-runs/gpi}; TRAIN=${3:-120000}; TRANSFER=${4:-50000}
 export OMP_NUM_THREADS=1

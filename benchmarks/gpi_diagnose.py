@@ -1,6 +1,6 @@
-"""Where the greedy transfer policies end on the test goals (one seed's runs of run_gpi.sh).
+"""Where the greedy transfer policies end on the test goals (one seed's runs of gpi_run.sh).
 
-python docs/results/gpi/diagnose.py RUNS/seed0 transfer_second_order_gpistop ...
+python benchmarks/gpi_diagnose.py RUNS/seed0 transfer_second_order_gpistop ...
 """
 
 import sys

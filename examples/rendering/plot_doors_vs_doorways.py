@@ -1,8 +1,8 @@
 """doors_vs_doorways.png: goal-reached rates of the DQN control and the SF agent on the
 paper's doors against open doorways (session 12). Reads the DQN logs and the SF runs'
-metrics.csv under docs/results/doom/.
+metrics.csv under docs/results/doom/ and writes docs/results/doom/session12/doors_vs_doorways.png.
 
-    python docs/results/doom/session12/plot_doors_vs_doorways.py
+    python examples/rendering/plot_doors_vs_doorways.py
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-RESULTS = Path(__file__).resolve().parents[1]
+RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results" / "doom"
 Curve = tuple[list[int], list[float], list[float]]  # frames, greedy, training rates
 
 
