@@ -350,46 +350,27 @@ class SecondOrderSFLoss(LossModule):
         self.loss_function = loss_function
         self.reduction = reduction
         self.diagnostics = diagnostics
-        if not isinstance(td_trains_encoder, bool):
-            raise TypeError(f"td_trains_encoder must be a bool, got {td_trains_encoder!r}")
-        self.td_trains_encoder = td_trains_encoder
+        _check_flags(
+            td_trains_encoder=td_trains_encoder,
+            double_q=double_q,
+            q_n_step=q_n_step,
+            sf_n_step=sf_n_step,
+            lagged_reward=lagged_reward,
+            freeze_encoder=freeze_encoder,
+        )
         if isinstance(q_td_weight, bool) or not isinstance(q_td_weight, (int, float)):
             raise TypeError(f"q_td_weight must be a number >= 0, got {q_td_weight!r}")
         if not q_td_weight >= 0:  # also rejects nan
             raise ValueError(f"q_td_weight must be a number >= 0, got {q_td_weight}")
+        _check_combinations(
+            q_n_step, sf_n_step, float(q_td_weight), terminal, freeze_encoder, td_trains_encoder
+        )
+        self.td_trains_encoder = td_trains_encoder
         self.q_td_weight = float(q_td_weight)
-        if not isinstance(double_q, bool):
-            raise TypeError(f"double_q must be a bool, got {double_q!r}")
         self.double_q = double_q
-        if not isinstance(q_n_step, bool):
-            raise TypeError(f"q_n_step must be a bool, got {q_n_step!r}")
-        if q_n_step and self.q_td_weight == 0:
-            raise ValueError(
-                "q_n_step=True needs q_td_weight > 0: only loss_q uses the n-step returns"
-            )
-        if q_n_step and terminal == "absorbing":
-            raise ValueError(
-                "q_n_step=True needs terminal='stop': an absorbing terminal inside the n-step "
-                "window would repeat its reward forever, which NStepReturns does not sum"
-            )
         self.q_n_step = q_n_step
-        for name, flag in (("sf_n_step", sf_n_step), ("lagged_reward", lagged_reward)):
-            if not isinstance(flag, bool):
-                raise TypeError(f"{name} must be a bool, got {flag!r}")
-        if sf_n_step and terminal == "absorbing":
-            raise ValueError(
-                "sf_n_step=True needs terminal='stop': an absorbing terminal inside the n-step "
-                "window would repeat its cumulant forever, which NStepReturns does not sum"
-            )
         self.sf_n_step = sf_n_step
         self.lagged_reward = lagged_reward
-        if not isinstance(freeze_encoder, bool):
-            raise TypeError(f"freeze_encoder must be a bool, got {freeze_encoder!r}")
-        if freeze_encoder and td_trains_encoder:
-            raise ValueError(
-                "freeze_encoder=True and td_trains_encoder=True contradict each other: a frozen "
-                "encoder is trained by no loss"
-            )
         self.freeze_encoder = freeze_encoder
         if freeze_encoder:  # before convert_to_functional, which keeps these Parameters
             frozen = [value_operator.encoder, value_operator.decoder]
@@ -403,22 +384,7 @@ class SecondOrderSFLoss(LossModule):
             "reconstruction_weight", reconstruction_weight, minimum=0
         )
         self.reward_weight = check_number("reward_weight", reward_weight, minimum=0)
-        if reconstruction_batch is not None:
-            if not is_int(reconstruction_batch):
-                raise TypeError(
-                    f"reconstruction_batch must be None or an int >= 1, got {reconstruction_batch!r}"
-                )
-            if reconstruction_batch < 1:
-                raise ValueError(
-                    f"reconstruction_batch must be None (the whole batch) or an int >= 1, got "
-                    f"{reconstruction_batch}"
-                )
-            if reduction not in ("mean", "sum"):
-                raise ValueError(
-                    f"reconstruction_batch={reconstruction_batch} needs reduction 'mean' or "
-                    f"'sum' (a subsample has no per-sample reconstruction loss for the rest), "
-                    f"got reduction={reduction!r}; hint: reconstruction_batch=None"
-                )
+        _check_reconstruction_batch(reconstruction_batch, reduction)
         self.reconstruction_batch = reconstruction_batch
 
         # Kept outside the module tree: its parameters live in the functional
@@ -445,18 +411,8 @@ class SecondOrderSFLoss(LossModule):
         self.num_policies = value_operator.num_policies
         if self.num_policies is not None and value_operator.keys.task_id != "task_id":
             self.set_keys(task_id=value_operator.keys.task_id)
-        table = None
-        if policy_of_task is not None:
-            rows = self.reward_model.num_tasks
-            if self.num_policies is None or len(policy_of_task) != rows:
-                raise ValueError(
-                    f"policy_of_task needs a multi-task operator (num_policies) with one entry "
-                    f"per reward row ({rows}), got {len(policy_of_task)} entries for "
-                    f"num_policies={self.num_policies}"
-                )
-            table = torch.as_tensor(list(policy_of_task))
-            table = task_index(table, self.num_policies, key="policy_of_task", what="policies")
         self.policy_of_task: torch.Tensor | None
+        table = _policy_table(policy_of_task, value_operator)
         self.register_buffer("policy_of_task", table, persistent=False)  # not checkpointed
 
     # -- keys -----------------------------------------------------------------
@@ -843,6 +799,75 @@ class SecondOrderSFLoss(LossModule):
             out["lambda_trace"] = packed_diagonal(lam).sum(-1).mean()
         out["reward_error"] = (reward_pred - batch.reward).abs().mean()
         out["psi_norm"] = psi.norm(dim=-1).mean()
+
+
+def _check_flags(**flags) -> None:
+    for name, flag in flags.items():
+        if not isinstance(flag, bool):
+            raise TypeError(f"{name} must be a bool, got {flag!r}")
+
+
+def _check_combinations(
+    q_n_step: bool,
+    sf_n_step: bool,
+    q_td_weight: float,
+    terminal: str,
+    freeze_encoder: bool,
+    td_trains_encoder: bool,
+) -> None:
+    """The options of :class:`SecondOrderSFLoss` that do not go together."""
+    if q_n_step and q_td_weight == 0:
+        raise ValueError("q_n_step=True needs q_td_weight > 0: only loss_q uses the n-step returns")
+    for name, flag, what in (
+        ("q_n_step", q_n_step, "reward"),
+        ("sf_n_step", sf_n_step, "cumulant"),
+    ):
+        if flag and terminal == "absorbing":
+            raise ValueError(
+                f"{name}=True needs terminal='stop': an absorbing terminal inside the n-step "
+                f"window would repeat its {what} forever, which NStepReturns does not sum"
+            )
+    if freeze_encoder and td_trains_encoder:
+        raise ValueError(
+            "freeze_encoder=True and td_trains_encoder=True contradict each other: a frozen "
+            "encoder is trained by no loss"
+        )
+
+
+def _check_reconstruction_batch(reconstruction_batch: int | None, reduction: str) -> None:
+    if reconstruction_batch is None:
+        return
+    if not is_int(reconstruction_batch):
+        raise TypeError(
+            f"reconstruction_batch must be None or an int >= 1, got {reconstruction_batch!r}"
+        )
+    if reconstruction_batch < 1:
+        raise ValueError(
+            f"reconstruction_batch must be None (the whole batch) or an int >= 1, got "
+            f"{reconstruction_batch}"
+        )
+    if reduction not in ("mean", "sum"):
+        raise ValueError(
+            f"reconstruction_batch={reconstruction_batch} needs reduction 'mean' or "
+            f"'sum' (a subsample has no per-sample reconstruction loss for the rest), "
+            f"got reduction={reduction!r}; hint: reconstruction_batch=None"
+        )
+
+
+def _policy_table(policy_of_task: Sequence[int] | None, op: SFValueOperator) -> torch.Tensor | None:
+    """``policy_of_task`` as an int64 tensor, checked against the operator's policies and
+    reward rows."""
+    if policy_of_task is None:
+        return None
+    rows = op.reward.num_tasks
+    if op.num_policies is None or len(policy_of_task) != rows:
+        raise ValueError(
+            f"policy_of_task needs a multi-task operator (num_policies) with one entry "
+            f"per reward row ({rows}), got {len(policy_of_task)} entries for "
+            f"num_policies={op.num_policies}"
+        )
+    table = torch.as_tensor(list(policy_of_task))
+    return task_index(table, op.num_policies, key="policy_of_task", what="policies")
 
 
 # what NStepReturns writes beside the observations (q_n_step)
