@@ -56,7 +56,10 @@ def test_train_script_writes_results(trained):
     assert any((out / "logs").rglob("*.csv"))
 
 
-def test_transfer_script_relearns_only_reward(trained, tmp_path, run_script):
+@pytest.mark.parametrize("mode", ["reward", None])
+def test_transfer_script_relearns_what_its_mode_says(trained, tmp_path, run_script, mode):
+    """transfer.mode=reward re-learns only o, L, R; the script's default, finetune, every
+    parameter (the encoder, heads and decoder too)."""
     out, _ = trained
     proc = _script(
         run_script,
@@ -64,6 +67,7 @@ def test_transfer_script_relearns_only_reward(trained, tmp_path, run_script):
         *SMALL,
         f"transfer.checkpoint={out / 'checkpoint.pt'}",
         f"output_dir={tmp_path}",
+        *([f"transfer.mode={mode}"] if mode else []),
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "transfer score:" in proc.stdout
@@ -72,7 +76,11 @@ def test_transfer_script_relearns_only_reward(trained, tmp_path, run_script):
     assert after["config"]["env"]["goals"] == "test"
     assert after["config"]["exploration"]["annealing_frames"] == 200_000
     changed = {k for k in before if not torch.equal(before[k], after["model"][k])}
-    assert changed == {"reward.o", "reward.L", "reward.R"}
+    if mode == "reward":
+        assert changed == {"reward.o", "reward.L", "reward.R"}
+    else:
+        assert after["config"]["transfer"]["mode"] == "finetune"
+        assert changed == set(before)
 
 
 @pytest.mark.parametrize(
