@@ -29,7 +29,7 @@ steps/s (``N`` x steps / wall time) of
 
 * ``raw N games, same task``: a plain loop over the ``N`` games of the batched env,
   ``make_action`` + ``get_state().screen_buffer`` each, and at an episode end the
-  task's own new episode (random agent and goal spawns, ``DoomEnv._new_episode``, no
+  task's own new episode (random agent and goal spawns, ``DoomEnv.start_episode``, no
   TorchRL); each round starts from freshly spawned episodes. The baseline: the
   engines render the same kind of scenes as in the env (an agent in a room, the goal
   item somewhere) and do the same resets;
@@ -149,7 +149,7 @@ def batch(args) -> None:
     def raw(task: bool):
         def prepare():
             for g in games:
-                g._new_episode() if task else g.game.new_episode()
+                g.start_episode() if task else g.game.new_episode()
 
         def run():
             for k in range(steps):
@@ -157,7 +157,7 @@ def batch(args) -> None:
                     game = g.game
                     game.make_action(buttons[idx[k, i]], 5)
                     if game.is_episode_finished():
-                        g._new_episode() if task else game.new_episode()
+                        g.start_episode() if task else game.new_episode()
                     game.get_state().screen_buffer  # noqa: B018
 
         return prepare, run

@@ -96,6 +96,67 @@ def test_batch_equals_separate_games(dtype, mode):
             s.close()
 
 
+@pytest.mark.parametrize("dtype", [torch.uint8, torch.float32])
+def test_every_path_makes_the_observation_from_the_raw_screens(dtype):
+    """The three envs of the stacked observation (the transform stack, DoomStackEnv,
+    DoomBatchEnv, the last two through one FramePipeline) give, bit for bit, what the
+    definition makes of DoomEnv's raw screens: each screen resized by F.interpolate
+    (uint8, bilinear, antialias), channels first, the last 4 stacked oldest first, the
+    first one 4 times at reset (float32: / 255)."""
+    import torch.nn.functional as F
+
+    from torchrl_sosf.envs.doom import DoomEnv, make_doom_env
+
+    seed, T = 9, 16
+    g = torch.Generator().manual_seed(1)
+    idx = torch.multinomial(torch.tensor([3.0, 1, 1, 1]), T, True, generator=g)
+    actions = torch.nn.functional.one_hot(idx, 4).bool()
+    raw = DoomEnv(seed=seed)
+    try:  # the raw screens of a seeded episode: reset, then T steps
+        td = raw.reset()
+        screens = [td["pixels"]]
+        for t in range(T):
+            td["action"] = actions[t]
+            td = raw.step(td)["next"]
+            assert not td["done"].item()
+            screens.append(td["pixels"])
+    finally:
+        raw.close()
+    small = F.interpolate(  # uint8 (T + 1, 3, 84, 84)
+        torch.stack(screens).permute(0, 3, 1, 2), size=(84, 84), mode="bilinear", antialias=True
+    )
+    history = torch.cat([small[:1].expand(3, -1, -1, -1), small])  # reset: the first, 4 times
+    expected = torch.stack([history[t : t + 4].reshape(12, 84, 84) for t in range(T + 1)])
+    if dtype == torch.float32:
+        expected = expected.div(255)
+    assert torch.unique(expected).numel() > 20 and not torch.equal(expected[0], expected[-1])
+
+    def observations(env, batch: bool):
+        td = env.reset()
+        out = [td["pixels"]]
+        for t in range(T):
+            td["action"] = actions[t].expand(2, 4) if batch else actions[t]
+            td = env.step(td)["next"]
+            out.append(td["pixels"])
+        return torch.stack(out)
+
+    kw = dict(seed=seed, max_steps=T + 1, pixels_dtype=dtype)
+    envs = {
+        "make_doom_env": (make_doom_env(**kw), False),
+        "DoomStackEnv": (DoomStackEnv(**kw), False),
+        "DoomBatchEnv": (DoomBatchEnv(2, **kw), True),
+    }
+    try:
+        for name, (env, batch) in envs.items():
+            got = observations(env, batch)
+            got = got[:, 0] if batch else got  # game 0 is seeded `seed`, as the raw env
+            assert got.dtype == dtype, name
+            assert torch.equal(got, expected), name
+    finally:
+        for env, _ in envs.values():
+            env.close()
+
+
 def test_batch_specs_seed_collector_and_reset_mask():
     from torchrl.collectors import Collector
 

@@ -492,3 +492,65 @@ def test_builder_passes_the_scenario(tmp_path):
         assert env.reset()["pixels"].shape == (12, 84, 84)
     finally:
         env.close()
+
+
+# ---------------------------------------------------------------------------
+# The scenario registry: a built-in scenario is one entry of SCENARIOS
+# ---------------------------------------------------------------------------
+@pytest.fixture
+def small_rooms(monkeypatch):
+    """A built-in scenario of four 256-unit rooms, registered for one test only."""
+    from torchrl_sosf.envs.doom import SCENARIOS, BuiltinScenario
+
+    entry = BuiltinScenario(
+        four_rooms_layout,
+        defaults={"room_size": 256, "door_width": 96, "spawn_margin": 56},
+        options=("door_mode",),
+    )
+    monkeypatch.setitem(SCENARIOS, "small_rooms", entry)  # removed after the test
+    return entry
+
+
+def test_a_new_builtin_scenario_is_one_registry_entry(small_rooms, tmp_path):
+    """One SCENARIOS entry, nothing else: the config accepts the name (and its door_mode),
+    names it among the allowed values, and builders.make_env plays its generated map."""
+    import dataclasses
+
+    from torchrl_sosf.envs.doom import generate_four_rooms_wad
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig, validate
+
+    cfg = EnvConfig(name="doom", num_envs=1, max_steps=7, scenario="small_rooms", door_mode="open")
+    validate(TrainConfig(env=cfg))
+    wad = str(tmp_path / "none.wad")
+    for bad, message in (
+        (
+            {"scenario": wad},
+            "door_mode must be 'raise' unless env.scenario is 'four_rooms' or 'small_rooms'",
+        ),
+        (
+            {"scenario": wad, "door_mode": "raise"},
+            "env.scenario must be 'four_rooms', 'small_rooms' or the path of an existing .wad file",
+        ),
+        ({"map_name": "E1M1"}, "env.map_name must be like 'MAP01', got"),
+    ):
+        with pytest.raises(ConfigError, match=message):
+            validate(TrainConfig(env=dataclasses.replace(cfg, **bad)))
+    with pytest.raises(
+        ValueError, match=r"scenario must be one of \('four_rooms', 'small_rooms'\)"
+    ):
+        DoomEnv("tiny_rooms")
+    env = builders.make_env(cfg, seed=0)
+    try:
+        game = env.base_env
+        layout = small_rooms.layout(door_mode="open")
+        assert game.layout == layout and layout.room_size == 256
+        assert game.wad_path == str(generate_four_rooms_wad(layout=layout))  # its own map
+        assert game.agent_spawn == game.goal_spawn == "random"
+        bounds = layout.bounds  # 544 x 544: the paper's map is 1056 x 1056
+        for _ in range(3):
+            assert env.reset()["pixels"].shape == (12, 84, 84)
+            assert bounds.contains(*game.agent_start[:2]) and bounds.contains(*game.goal_position)
+            assert layout.room_of(*game.agent_start[:2]) is not None
+    finally:
+        env.close()

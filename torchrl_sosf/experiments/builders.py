@@ -143,7 +143,7 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
 
     from torchrl.envs import ParallelEnv
 
-    from torchrl_sosf.envs.doom import DoomBatchEnv, four_rooms_layout, make_doom_env
+    from torchrl_sosf.envs.doom import SCENARIOS, DoomBatchEnv, make_doom_env
 
     regions = cfg.spawn_regions
     scenario = dict(  # the scenario options (docs/envs/doom.md, "Bring your own map")
@@ -160,8 +160,9 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
         remove_map_pickups=cfg.remove_map_pickups,
         terminal_frame=cfg.terminal_frame,
     )
-    if cfg.door_mode != "raise":  # the default layout has the paper's closing doors
-        scenario["layout"] = four_rooms_layout(door_mode=cfg.door_mode)
+    builtin = SCENARIOS.get(cfg.scenario)
+    if builtin is not None:  # a generated map: its layout, with the config's options
+        scenario["layout"] = builtin.layout(**{k: getattr(cfg, k) for k in builtin.options})
 
     def factory(i: int, env_device):
         kwargs = {} if env_device is None else {"device": env_device}

@@ -1075,8 +1075,16 @@ def validate(cfg: Any) -> None:
             "collector.frames_per_batch",
             f"a multiple of env.num_envs ({_get(cfg, 'env.num_envs')})",
         )
-    if _get(cfg, "env.door_mode") != "raise" and _get(cfg, "env.scenario") != "four_rooms":
-        fail("env.door_mode", "'raise' unless env.scenario is 'four_rooms' (the generated map)")
+    if _get(cfg, "env.door_mode") != "raise":
+        from torchrl_sosf.envs.doom.scenario import SCENARIOS  # the built-in maps, no engine
+
+        takes = [name for name, s in SCENARIOS.items() if "door_mode" in s.options]
+        if _get(cfg, "env.scenario") not in takes:
+            fail(
+                "env.door_mode",
+                f"'raise' unless env.scenario is {' or '.join(map(repr, takes))} (the "
+                "generated map)",
+            )
     backend = _get(cfg, "collector.backend")
     workers = _get(cfg, "collector.num_workers")
     if _get(cfg, "env.goal_distance_start") is None:
@@ -1120,8 +1128,11 @@ def _check_doom_env(cfg: Any, fail: Callable[[str, str], None]) -> None:
     """What ``DoomEnv`` would refuse once the run has started, checked here: the scenario
     file (a WAD, with ``env.map_name`` in it), the goal's game variable, the spawn modes
     a ``.wad`` allows. Reads the WAD's header and lump directory; starts no engine."""
+    from torchrl_sosf.envs.doom.scenario import SCENARIOS  # the built-in maps, no engine
+
     scenario, map_name = _get(cfg, "env.scenario"), _get(cfg, "env.map_name")
-    generated = scenario == "four_rooms"
+    generated = scenario in SCENARIOS
+    builtin = ", ".join(map(repr, SCENARIOS))  # 'four_rooms'
     pattern = r"MAP\d\d" if generated else r"MAP\d\d|E\dM\d"  # as DoomEnv reads it
     if not isinstance(map_name, str) or not re.fullmatch(pattern, map_name.upper()):
         fail("env.map_name", "like 'MAP01'" + ("" if generated else " or 'E1M1'"))
@@ -1161,21 +1172,22 @@ def _check_doom_env(cfg: Any, fail: Callable[[str, str], None]) -> None:
     if _get(cfg, "env.goal_distance_metric") == "path" and not generated:
         fail(
             "env.goal_distance_metric",
-            "'euclidean' unless env.scenario is 'four_rooms' (path walks through its doors)",
+            f"'euclidean' unless env.scenario is {' or '.join(map(repr, SCENARIOS))} (path "
+            "walks through its doors)",
         )
     if generated:
         return
     path = Path(str(scenario)).expanduser()
     if path.suffix.lower() != ".wad" or not path.is_file():
         why = "not a .wad file name" if path.suffix.lower() != ".wad" else "no such file"
-        fail("env.scenario", f"'four_rooms' or the path of an existing .wad file ({why})")
+        fail("env.scenario", f"{builtin} or the path of an existing .wad file ({why})")
     from torchrl_sosf.envs.doom.wad import read_wad  # the header and directory, no engine
 
     try:
         info = read_wad(path)
     except ValueError as err:  # "<path>: scenario is not a WAD file (...)"
         raise ConfigError(
-            f"env.scenario must be 'four_rooms' or the path of a WAD file, got {scenario!r}: "
+            f"env.scenario must be {builtin} or the path of a WAD file, got {scenario!r}: "
             f"{str(err).removeprefix(f'{path}: ')}"
         ) from None
     if map_name.upper() not in info.maps:

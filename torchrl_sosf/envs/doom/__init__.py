@@ -8,7 +8,13 @@
   transforms, 1.6-2x the steps/s; ``make_doom_env(fast=True)``).
 * :class:`DoomBatchEnv`: several ``DoomStackEnv`` games stepped in one ``_step``
   (batch size ``[num_envs]``; TorchRL's per-step cost paid once for all games).
-* :func:`generate_four_rooms_wad`, :func:`four_rooms_layout`: the scenario generator.
+* :func:`generate_four_rooms_wad`, :func:`four_rooms_layout`: the scenario generator;
+  :data:`SCENARIOS`: the built-in scenarios by name (a :class:`BuiltinScenario` each:
+  layout builder, its defaults, the WAD), read by ``DoomEnv``, the config checks and the
+  training builder.
+* :class:`PixelStack`, :class:`FramePipeline`: the stacked observation, defined once
+  (:mod:`~torchrl_sosf.envs.doom.frames`) for the transform stack, ``DoomStackEnv``
+  and ``DoomBatchEnv``.
 * :class:`TorchResize`: a torchvision-free resize transform.
 * :mod:`~torchrl_sosf.envs.doom.wad`: WAD checks before ViZDoom sees a file (header,
   lump directory, maps, exits, actor classes, pickup removal).
@@ -19,9 +25,12 @@
 from torchrl_sosf.envs.doom.batched import DoomBatchEnv
 from torchrl_sosf.envs.doom.env import ACTIONS, DoomEnv
 from torchrl_sosf.envs.doom.factory import make_doom_env
+from torchrl_sosf.envs.doom.frames import FramePipeline, PixelStack
 from torchrl_sosf.envs.doom.scenario import (
     DOOR_MODES,
     GOAL_CLASS,
+    SCENARIOS,
+    BuiltinScenario,
     Door,
     FourRoomsLayout,
     Rect,
@@ -42,6 +51,10 @@ __all__ = [
     "DoomBatchEnv",
     "make_doom_env",
     "TorchResize",
+    "PixelStack",
+    "FramePipeline",
+    "SCENARIOS",
+    "BuiltinScenario",
     "GOAL_CLASS",
     "DOOR_MODES",
     "Door",

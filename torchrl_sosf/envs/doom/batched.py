@@ -14,9 +14,10 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
-from torchrl_sosf._compat import bilinear_aa_resize_into, native_frame_skip, new_tensordict
+from torchrl_sosf._compat import native_frame_skip, new_tensordict
 from torchrl_sosf._validation import check_int
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
+from torchrl_sosf.envs.doom.frames import FramePipeline
 from torchrl_sosf.envs.doom.stacked import DoomStackEnv
 
 __all__ = ["DoomBatchEnv"]
@@ -32,12 +33,11 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
     (tested: a seeded rollout equals ``num_envs`` separate ``DoomStackEnv`` rollouts
     bit for bit, resets included). The specs are game 0's, expanded to the batch.
 
-    A step plays every game's action (``make_action``), then resizes the ``num_envs``
-    new frames in one call of the kernel ``DoomStackEnv`` uses (bilinear +
-    antialias; other ``resize_mode`` values resize each game with its own env) and
-    writes one TensorDict. The frame stacks live in one buffer of
-    ``num_envs x 2 * frame_stack`` slots (the scheme of ``DoomStackEnv``, with one
-    slot pointer for all games), so the observation is one copy per step.
+    A step plays every game's action (:meth:`DoomEnv.play`), then pushes the ``num_envs``
+    new screens through one :class:`~torchrl_sosf.envs.doom.frames.FramePipeline` of
+    ``num_envs`` games (``DoomStackEnv``'s, batched: one call of the resize kernel for
+    all games with bilinear + antialias, one buffer of ``num_envs x 2 * frame_stack``
+    slots, one slot pointer) and writes one TensorDict.
 
     Resets follow TorchRL's batched contract: ``reset()`` starts a new episode in
     every game; ``reset(td)`` with a ``"_reset"`` mask of shape ``[num_envs, 1]``
@@ -108,43 +108,11 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
         self.full_reward_spec = g.full_reward_spec.expand(shape).clone().to(device)
         self.full_done_spec = g.full_done_spec.expand(shape).clone().to(device)
         self.full_state_spec = g.full_state_spec.expand(shape).clone().to(device)
-        r = g._resize
-        n = g.frame_stack
-        self._hw = (r.h, r.w)
-        # the raw frames of the batch (channels last, as ViZDoom gives them) ...
-        self._raw = torch.zeros(num_envs, g.height, g.width, 3, dtype=torch.uint8)
-        self._raw_np = self._raw.numpy()
-        # ... their resized copies, and the stacks: 2 * frame_stack slots per game
-        self._small = torch.zeros(num_envs, 3, r.h, r.w, dtype=torch.uint8)
-        self._frames = torch.zeros(num_envs, 2 * n, 3, r.h, r.w, dtype=torch.uint8)
-        self._slot = [0]  # newest frame's slot, the same for every game
+        # the screens of the batch (channels last, as ViZDoom gives them), and their stacks
+        self._raw_np = np.zeros((num_envs, g.height, g.width, 3), dtype=np.uint8)
+        self._pipeline = FramePipeline(g.pixel_stack, (g.height, g.width), num_envs)
         self._position = np.zeros((num_envs, 3), dtype=np.float32)
         self.set_seed(seed)
-
-    # ---- frames ----------------------------------------------------------------
-    def _resize_into(self, index: list[int]) -> torch.Tensor:
-        """Resizes the raw frames of the games ``index``: ``uint8 (len(index), 3, h, w)``."""
-        g = self.games[0]
-        if g._direct:  # DoomStackEnv's kernel, on the same channels-last views, batched
-            src = self._raw if len(index) == self.num_envs else self._raw[index]
-            out = self._small if len(index) == self.num_envs else self._small[: len(index)]
-            bilinear_aa_resize_into(src.permute(0, 3, 1, 2), list(self._hw), out=out)
-            return out
-        # other modes: each game's own resize (its DoomStackEnv path), frame by frame
-        out = self._small[: len(index)]
-        for j, i in enumerate(index):
-            game = self.games[i]
-            game._push(self._raw_np[i], fill=True)
-            out[j].copy_(game._frames[0])
-        return out
-
-    def _window(self) -> torch.Tensor:
-        """Every game's stack, oldest frame first: ``(num_envs, 3 * frame_stack, h, w)``."""
-        n, k = self.frame_stack, self._slot[0]
-        window = self._frames[:, k + 1 : k + 1 + n].reshape(self.num_envs, -1, *self._hw)
-        if self.pixels_dtype == torch.uint8:
-            return window.clone(memory_format=torch.contiguous_format)
-        return window.div(255)
 
     def _finish(self, out: dict) -> TensorDictBase:
         td = new_tensordict(out, batch_size=self.batch_size, device=torch.device("cpu"))
@@ -160,18 +128,15 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
         else:
             index = mask.reshape(self.num_envs, -1).any(-1).nonzero().squeeze(-1).tolist()
         for i in index:
-            frame, variables = self.games[i]._new_episode()
+            frame, variables = self.games[i].start_episode()
             self._raw_np[i] = frame
             self._position[i] = variables[:3]
-        if index:
-            small = self._resize_into(index)
-            sel = torch.as_tensor(index)
-            self._frames[sel] = small.unsqueeze(1).expand(-1, 2 * self.frame_stack, -1, -1, -1)
+        self._pipeline.reset(self._raw_np, None if mask is None else index)
         b = self.num_envs
         count = None if tensordict is None else tensordict.get("step_count", None)
         count = torch.zeros(b, 1, dtype=torch.int64) if count is None else count.cpu().clone()
         count[index] = 0
-        out = {"pixels": self._window()}
+        out = {"pixels": self._pipeline.observation()}
         if self.return_position:
             out["position"] = torch.from_numpy(self._position.copy())
         false = torch.zeros(b, 1, dtype=torch.bool)
@@ -197,18 +162,13 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
         rewards = np.empty((b, 1), dtype=np.float32)
         terminated = np.empty((b, 1), dtype=np.bool_)
         for i, game in enumerate(self.games):
-            frame, variables, reward, term = game._play(int(indices[i]))
+            frame, variables, reward, term = game.play(int(indices[i]))
             self._raw_np[i] = frame
             self._position[i] = variables[:3]
             rewards[i, 0] = reward
             terminated[i, 0] = term
-        small = self._resize_into(list(range(b)))
-        n = self.frame_stack
-        k = (self._slot[0] + 1) % n
-        self._slot[0] = k
-        self._frames[:, k].copy_(small)
-        self._frames[:, k + n].copy_(small)
-        out = {"pixels": self._window()}
+        self._pipeline.push(self._raw_np)
+        out = {"pixels": self._pipeline.observation()}
         if self.return_position:
             out["position"] = torch.from_numpy(self._position.copy())
         count = count.cpu() + 1
@@ -239,7 +199,7 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item()) % (2**62)
         for i, game in enumerate(self.games):
-            game._set_seed(seed + i)
+            game.set_seed(seed + i, static_seed=True)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         errors = []

@@ -22,11 +22,11 @@ from torchrl_sosf._validation import check_int
 from torchrl_sosf.envs.doom.engine import EngineLeash
 from torchrl_sosf.envs.doom.scenario import (
     GOAL_CLASS,
+    SCENARIOS,
+    BuiltinScenario,
     FourRoomsLayout,
     Rect,
     default_cache_dir,
-    four_rooms_layout,
-    generate_four_rooms_wad,
 )
 from torchrl_sosf.envs.doom.wad import engine_classes, pickup_types, read_wad, strip_pickups
 from torchrl_sosf.envs.options import GOAL_DISTANCE_METRICS
@@ -46,9 +46,6 @@ _IMPORT_MSG = "DoomEnv needs the `doom` extra: pip install 'torchrl-sosf[doom]'"
 
 ACTIONS = ("forward", "turn_left", "turn_right", "use")
 """The four discrete actions, in the order of the one-hot action vector."""
-
-SCENARIOS = ("four_rooms",)
-"""Built-in scenarios; any path to a ``.wad`` file is accepted too."""
 
 GOALS = ("exit", "item", "variable:NAME", "item_count", "('game_variable', NAME)")
 """Allowed goal rules (see :class:`DoomEnv`); ``"item"`` = ``"item_count"``,
@@ -147,7 +144,8 @@ class DoomEnv(EnvBase):
     :class:`~torchrl_sosf.envs.doom.engine.EngineLeash`).
 
     Args:
-        scenario: ``"four_rooms"`` or a path to a ``.wad`` file (e.g.
+        scenario: a built-in scenario, a name of :data:`SCENARIOS` (``"four_rooms"``), or
+            a path to a ``.wad`` file (e.g.
             ``vizdoom.scenarios_path + "/my_way_home.wad"``).
         map_name: map to play; default ``"MAP01"``.
         goal: when the goal is reached. ``"exit"``: the map is exited (the episode
@@ -171,10 +169,10 @@ class DoomEnv(EnvBase):
             Default ``"random"`` when spawn regions are known, else ``"map"``.
         goal_spawn (str): ``"random"`` (``summon goal_item`` at a random point of a
             random spawn region) or ``"map"`` (the goal is whatever the map holds).
-            Default ``"random"`` for ``"four_rooms"``, else ``"map"``.
+            Default ``"random"`` for a built-in scenario, else ``"map"``.
         spawn_regions: rectangles ``(x0, y0, x1, y1)`` in map units where spawns are
             drawn (one is chosen uniformly, then a point in it). Default: the rooms'
-            spawn regions for ``"four_rooms"``; required for random spawns in a
+            spawn regions of a built-in scenario; required for random spawns in a
             custom WAD.
         goal_item (str): class summoned as the goal. Default ``"SOSFGoal"`` (the
             item of the generated WAD).
@@ -202,7 +200,8 @@ class DoomEnv(EnvBase):
             two apart by the older frames alone; ``"black"`` marks the end unmistakably
             (a black screen does not occur in play). Only the ``next`` observation of
             the terminal step differs; nothing acts on it. Default ``"last"``.
-        layout (FourRoomsLayout): geometry of the generated map (``"four_rooms"`` only).
+        layout (FourRoomsLayout): geometry of the generated map (built-in scenarios only;
+            default: the scenario's :meth:`BuiltinScenario.layout`).
         cache_dir: where the generated WAD goes (see
             :func:`~torchrl_sosf.envs.doom.default_cache_dir`).
         iwad: the IWAD; default ViZDoom's ``freedoom2.wad``.
@@ -283,8 +282,9 @@ class DoomEnv(EnvBase):
             )
         if goal_distance_metric == "path" and self.layout is None:
             raise ValueError(
-                "goal_distance_metric='path' needs the generated 'four_rooms' layout (its "
-                "doors); use 'euclidean' for a custom WAD"
+                f"goal_distance_metric='path' needs the generated "
+                f"{' or '.join(map(repr, SCENARIOS))} layout (its doors); use 'euclidean' "
+                "for a custom WAD"
             )
         self.goal_distance_metric = goal_distance_metric
         if terminal_frame not in TERMINAL_FRAMES:
@@ -306,31 +306,35 @@ class DoomEnv(EnvBase):
         self.set_seed(seed)
 
     # ---- the parts of __init__, in its order ------------------------------------
-    def _init_scenario(self, scenario, map_name) -> bool:
-        """Sets ``scenario`` and ``map_name``; returns whether it is the built-in one."""
+    def _init_scenario(self, scenario, map_name) -> BuiltinScenario | None:
+        """Sets ``scenario`` and ``map_name``; returns its :data:`SCENARIOS` entry (``None``:
+        a ``.wad`` file)."""
         if isinstance(scenario, os.PathLike) or (
             isinstance(scenario, str) and scenario not in SCENARIOS
         ):
             path = Path(scenario).expanduser()
             if path.suffix.lower() != ".wad" or not path.is_file():
                 raise ValueError(
-                    f"scenario must be one of {SCENARIOS} or a path to an existing .wad "
+                    f"scenario must be one of {tuple(SCENARIOS)} or a path to an existing .wad "
                     f"file; got {scenario!r}"
                 )
             self.scenario = str(path)
-            builtin = False
+            builtin = None
         elif isinstance(scenario, str):
             self.scenario = scenario
-            builtin = True
+            builtin = SCENARIOS[scenario]
         else:
             raise ValueError(
-                f"scenario must be one of {SCENARIOS} or a path to a .wad file; got {scenario!r}"
+                f"scenario must be one of {tuple(SCENARIOS)} or a path to a .wad file; "
+                f"got {scenario!r}"
             )
         if not isinstance(map_name, str) or not re.fullmatch(r"MAP\d\d|E\dM\d", map_name.upper()):
             raise ValueError(f"map_name must look like 'MAP01' or 'E1M1'; got {map_name!r}")
         self.map_name = map_name.upper()
-        if builtin and not self.map_name.startswith("MAP"):
-            raise ValueError(f"map_name of 'four_rooms' must look like 'MAP01'; got {map_name!r}")
+        if builtin and not self.map_name.startswith("MAP"):  # a generated UDMF map
+            raise ValueError(
+                f"map_name of {self.scenario!r} must look like 'MAP01'; got {map_name!r}"
+            )
         return builtin
 
     def _init_rewards(self, step_reward, goal_reward, goal) -> None:
@@ -360,10 +364,13 @@ class DoomEnv(EnvBase):
     def _init_spawns(self, builtin, layout, spawn_regions, agent_spawn, goal_spawn) -> None:
         """Sets ``layout``, ``spawn_regions``, ``agent_spawn`` and ``goal_spawn``."""
         if layout is not None and not builtin:
-            raise ValueError("layout is only for scenario='four_rooms'")
+            raise ValueError(
+                f"layout is only for a generated scenario (one of {tuple(SCENARIOS)}), "
+                "not a .wad file"
+            )
         if layout is not None and not isinstance(layout, FourRoomsLayout):
             raise ValueError(f"layout must be a FourRoomsLayout; got {type(layout).__name__}")
-        self.layout = (layout or four_rooms_layout()) if builtin else None
+        self.layout = (layout or builtin.layout()) if builtin else None
 
         if spawn_regions is None:
             regions = self.layout.spawn_regions if builtin else ()
@@ -464,11 +471,7 @@ class DoomEnv(EnvBase):
             )
         self.iwad = iwad_info.path
         if builtin:
-            self.wad_path = str(
-                generate_four_rooms_wad(
-                    cache_dir=cache_dir, layout=self.layout, map_name=self.map_name
-                )
-            )
+            self.wad_path = str(builtin.wad(self.layout, self.map_name, cache_dir))
         else:
             self.wad_path = str(Path(self.scenario).resolve())
         info = read_wad(self.wad_path)
@@ -803,14 +806,27 @@ class DoomEnv(EnvBase):
         return obs
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        frame, variables = self._new_episode()
+        frame, variables = self.start_episode()
         out = self._observation(frame, variables)
         false = torch.zeros(1, dtype=torch.bool, device=self.device)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
         return _make_td(out, self.device)
 
-    def _new_episode(self):
-        """Starts an episode with fresh spawns: ``(frame, variables)`` of its first state."""
+    def start_episode(self) -> tuple[np.ndarray, np.ndarray]:
+        """Starts an episode with fresh spawns: ``(frame, variables)`` of its first state.
+
+        The game's own reset, without TorchRL: ``frame`` is the screen ``uint8 (H, W, 3)``
+        (ViZDoom's buffer), ``variables`` the game variables (map ``x``, ``y``, the angle,
+        then the goal's variable if any). :meth:`reset` is this plus the TensorDict;
+        :class:`~torchrl_sosf.envs.doom.DoomBatchEnv` calls it per game.
+
+        Examples:
+            >>> env = DoomEnv(seed=0)
+            >>> frame, variables = env.start_episode()
+            >>> frame.shape, env.layout.room_of(*variables[:2]) is not None
+            ((120, 160, 3), True)
+            >>> env.close()
+        """
         game = self.game
         game.set_seed(int(self._rng.integers(2**31 - 1)))
         agent, goal = self._draw_spawns()
@@ -827,6 +843,7 @@ class DoomEnv(EnvBase):
         if self._goal_var is not None:
             self._ep["goal_start"] = self._ep["goal_prev"] = float(variables[3])
         return frame, variables
+
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         frame, variables, reward, terminated = self._advance(tensordict)
@@ -852,10 +869,26 @@ class DoomEnv(EnvBase):
                 index = action.tolist().index(1)  # bool, int or float one-hot
             except ValueError:
                 index = int(action.float().argmax())
-        return self._play(index)
+        return self.play(index)
 
-    def _play(self, index: int):
-        """Plays action number ``index``: ``(frame, variables, reward, terminated)``."""
+    def play(self, index: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
+        """Plays action number ``index`` (of :data:`ACTIONS`) for ``frame_skip`` tics:
+        ``(frame, variables, reward, terminated)``.
+
+        The game's own step, without TorchRL: the screen and game variables after it (as
+        :meth:`start_episode`), the step's reward and whether it reached the goal (or the
+        episode ended otherwise). :meth:`step` is this plus the TensorDict;
+        :class:`~torchrl_sosf.envs.doom.DoomBatchEnv` calls it per game. Raises
+        ``RuntimeError`` once the episode is over.
+
+        Examples:
+            >>> env = DoomEnv(seed=0)
+            >>> _ = env.start_episode()
+            >>> frame, variables, reward, terminated = env.play(ACTIONS.index("turn_left"))
+            >>> frame.shape, reward, terminated
+            ((120, 160, 3), -0.01, False)
+            >>> env.close()
+        """
         game = self.game
         if self._ep["over"]:
             raise RuntimeError("step() after the episode ended: call reset() first")

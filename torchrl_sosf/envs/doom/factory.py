@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import torch
 from torchrl.envs import Compose, TransformedEnv
-from torchrl.envs.transforms import CatFrames, RewardSum, StepCounter, ToTensorImage
+from torchrl.envs.transforms import RewardSum, StepCounter
 
 from torchrl_sosf._validation import check_int
 from torchrl_sosf.envs.doom.env import DoomEnv
+from torchrl_sosf.envs.doom.frames import PixelStack
 from torchrl_sosf.envs.doom.stacked import DoomStackEnv
-from torchrl_sosf.envs.doom.transforms import TorchResize
 
 __all__ = ["make_doom_env"]
 
@@ -30,7 +30,9 @@ def make_doom_env(
 ) -> TransformedEnv | DoomStackEnv:
     """A :class:`~torchrl_sosf.envs.doom.DoomEnv` with the paper's pixel pipeline.
 
-    Transforms, in order:
+    Transforms, in order (1-3 are :meth:`PixelStack.transforms
+    <torchrl_sosf.envs.doom.frames.PixelStack.transforms>`, the observation's definition
+    that ``DoomStackEnv`` and ``DoomBatchEnv`` build too):
 
     1. ``TorchResize(size, layout="HWC")``: the raw ``uint8 (120, 160, 3)`` screen
        -> ``uint8 (84, 84, 3)`` (``F.interpolate``, bilinear with antialiasing, no
@@ -77,11 +79,7 @@ def make_doom_env(
         >>> env.close()
     """
     max_steps = check_int("max_steps", max_steps, 1)
-    frame_stack = check_int("frame_stack", frame_stack, 1)
-    if pixels_dtype not in (torch.float32, torch.uint8):
-        raise ValueError(
-            f"pixels_dtype must be one of (torch.float32, torch.uint8); got {pixels_dtype!r}"
-        )
+    stack = PixelStack(frame_stack, size, resize_mode, antialias, pixels_dtype)
     if pixels_dtype == torch.uint8 and not resize_uint8:
         raise ValueError("pixels_dtype=torch.uint8 needs resize_uint8=True")
     if fast:
@@ -98,21 +96,8 @@ def make_doom_env(
             reward_sum=reward_sum,
             **env_kwargs,
         )
-    w, h = tuple(size) if isinstance(size, (list, tuple)) else (size, size)
-    if pixels_dtype == torch.uint8:  # permute only
-        to_tensor = ToTensorImage(from_int=False, in_keys=["pixels"], dtype=torch.uint8)
-    else:
-        to_tensor = ToTensorImage(in_keys=["pixels"], dtype=torch.float32)
-    layout = "HWC" if resize_uint8 else "CHW"
-    resize = TorchResize(
-        w, h, mode=resize_mode, antialias=antialias, layout=layout, in_keys=["pixels"]
-    )
     base = DoomEnv(scenario, **env_kwargs)
-    transforms = [
-        *((resize, to_tensor) if resize_uint8 else (to_tensor, resize)),
-        CatFrames(N=frame_stack, dim=-3, in_keys=["pixels"]),
-        StepCounter(max_steps=max_steps),
-    ]
+    transforms = [*stack.transforms(resize_uint8), StepCounter(max_steps=max_steps)]
     if reward_sum:
         transforms.append(RewardSum())
     return TransformedEnv(base, Compose(*transforms))

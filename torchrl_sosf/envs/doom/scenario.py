@@ -23,7 +23,8 @@ import math
 import os
 import struct
 import tempfile
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,8 @@ __all__ = [
     "build_wad_bytes",
     "default_cache_dir",
     "generate_four_rooms_wad",
+    "BuiltinScenario",
+    "SCENARIOS",
 ]
 
 GOAL_CLASS = "SOSFGoal"
@@ -642,3 +645,62 @@ def generate_four_rooms_wad(
             os.unlink(tmp)
         raise
     return path
+
+
+@dataclass(frozen=True)
+class BuiltinScenario:
+    """A scenario generated at run time: its layout builder, the builder's defaults, its WAD.
+
+    ``DoomEnv(name)`` for a ``name`` of :data:`SCENARIOS` builds the layout
+    (:meth:`layout`, or takes its ``layout`` argument), draws the spawns in the layout's
+    ``spawn_regions`` (agent and goal, random by default) and plays the WAD :meth:`wad`
+    writes. The config checks (``experiments.config.validate``) and the training builder
+    (``experiments.builders.make_env``) read the same entry, so a new built-in scenario
+    is one entry of :data:`SCENARIOS`.
+
+    Args:
+        make_layout: keyword options -> the map's :class:`FourRoomsLayout` (its rooms,
+            doors and spawn regions). Default :func:`four_rooms_layout`.
+        defaults: the options ``make_layout`` gets unless a caller overrides them.
+            Default none.
+        options: the config fields (``env.<field>``) the training builder passes on to
+            ``make_layout``, e.g. ``("door_mode",)``; the config refuses a non-default
+            value of such a field for a scenario that does not list it. Default none.
+        write_wad: ``(cache_dir=, layout=, map_name=) -> Path`` of the WAD file.
+            Default :func:`generate_four_rooms_wad`.
+
+    Examples:
+        >>> small = BuiltinScenario(defaults={"room_size": 256, "door_width": 96})
+        >>> small.layout().bounds  # 2 x 2 rooms of 256 with 32-unit walls
+        Rect(x0=0, y0=0, x1=544, y1=544)
+        >>> small.layout(door_mode="open").door_mode  # a caller's option over the defaults
+        'open'
+        >>> SCENARIOS["four_rooms"].layout() == four_rooms_layout()
+        True
+    """
+
+    make_layout: Callable[..., FourRoomsLayout] = four_rooms_layout
+    defaults: Mapping[str, Any] = field(default_factory=dict)
+    options: tuple[str, ...] = ()
+    write_wad: Callable[..., Path] = generate_four_rooms_wad
+
+    def layout(self, **options: Any) -> FourRoomsLayout:
+        """The layout: ``make_layout(**defaults, **options)``."""
+        return self.make_layout(**{**self.defaults, **options})
+
+    def wad(
+        self,
+        layout: FourRoomsLayout,
+        map_name: str = "MAP01",
+        cache_dir: str | os.PathLike | None = None,
+    ) -> Path:
+        """The WAD of ``layout`` (written, or found in the cache)."""
+        return self.write_wad(cache_dir=cache_dir, layout=layout, map_name=map_name)
+
+
+SCENARIOS: dict[str, BuiltinScenario] = {
+    # the paper's map (App. C.3); env.door_mode picks its doors
+    "four_rooms": BuiltinScenario(four_rooms_layout, options=("door_mode",)),
+}
+"""The built-in scenarios by name (any path to a ``.wad`` file is accepted too): adding
+one is one entry here (and its test)."""

@@ -15,11 +15,10 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
 
-from torchrl_sosf._compat import bilinear_aa_resize_into
 from torchrl_sosf._validation import check_int
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
 from torchrl_sosf.envs.doom.env import DoomEnv, _make_td
-from torchrl_sosf.envs.doom.transforms import TorchResize
+from torchrl_sosf.envs.doom.frames import FramePipeline, PixelStack
 
 __all__ = ["DoomStackEnv"]
 
@@ -46,9 +45,12 @@ class DoomStackEnv(CompleteOutputMixin, DoomEnv):
 
     As the transforms do, a step reads ``"step_count"`` (required) and
     ``"episode_reward"`` (0 if missing) from its input; both are in the state spec,
-    so rollouts, collectors and batched envs carry them. The frames live in a preallocated
-    buffer of ``2 * frame_stack`` slots where every frame is written twice, so the
-    current stack is always one contiguous window: one copy per step. EnvBase's
+    so rollouts, collectors and batched envs carry them. The frames go through a
+    :class:`~torchrl_sosf.envs.doom.frames.FramePipeline` of one game (a preallocated
+    buffer where the current stack is one contiguous window: one copy per step); the
+    observation's definition is :attr:`pixel_stack`, a
+    :class:`~torchrl_sosf.envs.doom.frames.PixelStack`, the one ``make_doom_env``'s
+    transforms and :class:`~torchrl_sosf.envs.doom.DoomBatchEnv` use too. EnvBase's
     output post-processing (reward reshape, done completion) is skipped: this env
     writes every entry with its final shape (``test_stack_proc_data_is_noop``).
 
@@ -91,60 +93,22 @@ class DoomStackEnv(CompleteOutputMixin, DoomEnv):
         **kwargs,
     ):
         max_steps = check_int("max_steps", max_steps, 1)
-        frame_stack = check_int("frame_stack", frame_stack, 1)
-        if pixels_dtype not in (torch.float32, torch.uint8):
-            raise ValueError(
-                f"pixels_dtype must be one of (torch.float32, torch.uint8); got {pixels_dtype!r}"
-            )
-        w, h = tuple(size) if isinstance(size, (list, tuple)) else (size, size)
-        # The reference transform (validates w, h, resize_mode), reused for its kernel.
-        # Kept out of the module tree (not a submodule of the env): __dict__ directly.
-        self.__dict__["_resize"] = TorchResize(
-            w, h, mode=resize_mode, antialias=antialias, layout="HWC"
-        )
+        # checked before the engine starts
+        self.pixel_stack = PixelStack(frame_stack, size, resize_mode, antialias, pixels_dtype)
         self.max_steps = max_steps
-        self.frame_stack = frame_stack
+        self.frame_stack = self.pixel_stack.frame_stack
         self.pixels_dtype = pixels_dtype
         self.reward_sum = bool(reward_sum)
         super().__init__(scenario, **kwargs)
-        n = frame_stack
-        self._frames = torch.zeros(2 * n, 3, h, w, dtype=torch.uint8)
-        # The default (bilinear + antialias on uint8) calls F.interpolate's kernel
-        # directly and writes into the buffer; other modes go through TorchResize.
-        self._direct = (
-            self._resize.mode == "bilinear"
-            and self._resize.antialias
-            and (self.height, self.width) != (h, w)
-        )
-        self._take = None
-        if self._resize.mode in ("nearest", "nearest-exact"):
-            # Nearest picks one source pixel per output pixel: find which by resizing an
-            # image of its own flat indices with the reference transform, then gather
-            # with np.take (same result, no interpolation call per step).
-            src = torch.arange(self.height * self.width * 3, dtype=torch.float64)
-            picked = self._resize._apply_transform(src.view(self.height, self.width, 3))
-            self._take = picked.permute(2, 0, 1).reshape(-1).to(torch.int64).numpy()
-        self._frames_np = self._frames.numpy()  # the same memory
-        self._slot = [0]  # slot of the newest frame; a list: EnvBase.__setattr__ is slow
+        self._pipeline = FramePipeline(self.pixel_stack, (self.height, self.width))
         self._zero_count = torch.zeros(1, dtype=torch.int64)
         self._zero_return = torch.zeros(1, dtype=torch.float32)
 
     # ---- specs ---------------------------------------------------------------
     def _make_specs(self) -> None:
         super()._make_specs()
-        r = self._resize
-        shape = (3 * self.frame_stack, r.h, r.w)
-        high = 255 if self.pixels_dtype == torch.uint8 else 1.0
         obs = self.observation_spec
-        # domain "discrete" also for float pixels: the spec ToTensorImage makes from uint8
-        obs["pixels"] = Bounded(
-            low=0,
-            high=high,
-            shape=shape,
-            dtype=self.pixels_dtype,
-            device=self.device,
-            domain="discrete",
-        )
+        obs["pixels"] = self.pixel_stack.observation_spec(self.device)
         state = {
             "step_count": Bounded(
                 low=0, high=_INT64_MAX, shape=(1,), dtype=torch.int64, device=self.device
@@ -156,38 +120,12 @@ class DoomStackEnv(CompleteOutputMixin, DoomEnv):
             obs[key] = spec
         self.state_spec = Composite({k: v.clone() for k, v in state.items()}, shape=())
 
-    # ---- the frame stack -----------------------------------------------------------
-    def _push(self, frame: np.ndarray, fill: bool = False) -> torch.Tensor:
-        """Resizes ``frame`` into the buffer; the stack, oldest first, as a new tensor."""
-        n = self.frame_stack
-        frames = self._frames
-        k = 0 if fill else (self._slot[0] + 1) % n
-        self._slot[0] = k
-        if self._take is not None:
-            np.take(frame.reshape(-1), self._take, out=self._frames_np[k].reshape(-1))
-        elif self._direct:  # F.interpolate's kernel, on the same channels-last view
-            bilinear_aa_resize_into(
-                torch.from_numpy(frame).permute(2, 0, 1).unsqueeze(0),
-                [self._resize.h, self._resize.w],
-                out=frames[k : k + 1],
-            )
-        else:
-            resized = self._resize._apply_transform(torch.from_numpy(frame))
-            frames[k].copy_(resized.permute(2, 0, 1))
-        if fill:
-            frames[1:].copy_(frames[:1].expand_as(frames[1:]))
-        else:
-            frames[k + n].copy_(frames[k])
-        window = frames[k + 1 : k + 1 + n].view(-1, *frames.shape[-2:])
-        if self.pixels_dtype == torch.uint8:
-            return window.clone()
-        return window.div(255)  # as ToTensorImage: a new float32 tensor
-
     # ---- reset / step ----------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        frame, variables = self._new_episode()
+        frame, variables = self.start_episode()
         out = self._observation(frame, variables)
-        out["pixels"] = self._push(frame, fill=True)
+        self._pipeline.reset(frame[None])
+        out["pixels"] = self._pipeline.observation()[0]
         false = torch.zeros(1, dtype=torch.bool)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
         out["step_count"] = self._zero_count.clone()
@@ -198,7 +136,8 @@ class DoomStackEnv(CompleteOutputMixin, DoomEnv):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         frame, variables, reward, terminated = self._advance(tensordict)
         out = self._observation(frame, variables)
-        out["pixels"] = self._push(frame)
+        self._pipeline.push(frame[None])
+        out["pixels"] = self._pipeline.observation()[0]
         # Scalars in numpy, then torch.from_numpy of fresh arrays: far cheaper than
         # torch ops on 1-element tensors, and each entry owns its memory.
         count = tensordict.get("step_count", None)
@@ -226,8 +165,4 @@ class DoomStackEnv(CompleteOutputMixin, DoomEnv):
         return td
 
     def __repr__(self) -> str:
-        r = self._resize
-        return (
-            f"{super().__repr__()[:-1]}, stack={self.frame_stack}x{r.w}x{r.h} "
-            f"{str(self.pixels_dtype).replace('torch.', '')}, max_steps={self.max_steps})"
-        )
+        return f"{super().__repr__()[:-1]}, stack={self.pixel_stack}, max_steps={self.max_steps})"
