@@ -256,6 +256,10 @@ def _cell(tc, variant, model, seed, arm, curve, wall_s, run_dir) -> dict[str, An
         "seed": seed,
         "frames_to_threshold": frames_to(curve, tc.threshold),
         "final_goal_reached": last[1],
+        # the last evaluations are noisy (Reacher: one greedy round each): their mean too
+        "last3_goal_reached": statistics.fmean(g for _, g, _ in curve[-3:])
+        if curve
+        else float("nan"),
         "final_return": last[2],
         "frames": last[0],
         "wall_s": wall_s,
@@ -419,8 +423,9 @@ def _table(tc: TransferBenchmarkConfig, rows, elapsed: float) -> list[str]:
         f"loss={tc.loss}.",
         "",
         f"| variant | model | arm | frames to {thr} (mean, range) | seeds reaching {thr} | "
-        "ratio to scratch | final greedy goal-reached | final return | wall (summed) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "ratio to scratch | final greedy goal-reached | mean of the last 3 evaluations | "
+        "final return | wall (summed) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     by = {(r["variant"], r["model"], r["arm"]): [] for r in rows}
     for r in rows:
@@ -442,12 +447,14 @@ def _table(tc: TransferBenchmarkConfig, rows, elapsed: float) -> list[str]:
                     ratio = f"{statistics.fmean(frames) / statistics.fmean(scratch_frames):.2f}"
                 reached = sum(v is not None for v in frames)
                 final = " / ".join(f"{r['final_goal_reached']:.0%}" for r in cells)
+                last3 = " / ".join(f"{r['last3_goal_reached']:.0%}" for r in cells)
                 ret = statistics.fmean(r["final_return"] for r in cells)
                 wall = sum(r["wall_s"] for r in cells) / 60
                 to_threshold = "-" if arm == SOURCE else _fmt_frames(frames, total)
                 lines.append(
                     f"| {variant} | {label} | {ARM_LABELS[arm]} | {to_threshold} | "
-                    f"{reached} / {len(cells)} | {ratio} | {final} | {ret:.1f} | {wall:.1f} min |"
+                    f"{reached} / {len(cells)} | {ratio} | {final} | {last3} | {ret:.1f} | "
+                    f"{wall:.1f} min |"
                 )
     lines += ["", f"Wall time: {elapsed / 60:.1f} min ({tc.workers} workers)."]
     return lines
