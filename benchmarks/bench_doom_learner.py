@@ -51,17 +51,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def compose(preset: str, overrides: list[str]):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
+    """The resolved config of ``train_doom.py preset=<preset> <overrides>``."""
+    from torchrl_sosf.experiments.cli import compose_config
 
-    sys.path.insert(0, str(ROOT / "examples"))
-    import train_doom  # noqa: F401 - registers the presets with Hydra's ConfigStore
-
-    from torchrl_sosf.experiments.loop import to_config
-
-    with initialize_config_dir(str(ROOT / "examples" / "configs"), version_base="1.3"):
-        cfg = hydra_compose("train_doom", overrides=[f"preset={preset}", *overrides])
-    return to_config(cfg)
+    return compose_config(
+        ROOT / "examples" / "configs", "train_doom", [f"preset={preset}", *overrides]
+    )
 
 
 def setup(preset: str, variant: str, args) -> dict:
@@ -70,7 +65,6 @@ def setup(preset: str, variant: str, args) -> dict:
     import torch
 
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.update import Updater
     from torchrl_sosf.modules import count_parameters
 
     overrides = [f"device={args.device}", "env.num_envs=1", *args.override, *variant.split()]
@@ -84,13 +78,7 @@ def setup(preset: str, variant: str, args) -> dict:
     model = builders.make_model(cfg, env).to(device)
     loss = builders.make_loss(cfg, model)
     # the loop's own update (examples/train_doom.py -> experiments.loop.run)
-    update = Updater(
-        loss,
-        builders.make_optimizers(cfg, loss, cfg.optim.lr),
-        max_grad_norm=cfg.optim.max_grad_norm,
-        target_updater=builders.make_target_updater(cfg, loss),
-        compile=cfg.optim.compile,
-    )
+    update = builders.make_updater(cfg, loss, model=model)
     if "data" not in _ROLLOUT:  # one rollout for every row: the same frames replayed
         policy, _ = builders.make_exploration(cfg, model)
         with torch.no_grad():

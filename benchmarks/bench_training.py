@@ -43,7 +43,6 @@ from torchrl.objectives import DQNLoss
 from torchrl_sosf._compat import anneal, target_update
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import LOSS_SETUPS, TrainConfig
-from torchrl_sosf.experiments.update import Updater
 
 # benchmarks/ is no package: _common is found there, also when this file is loaded by path
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -90,15 +89,10 @@ def run_loop(cfg: TrainConfig, kind: str, frames: int) -> float:
     else:
         model = builders.make_model(cfg, env)
         loss = builders.make_loss(cfg, model)
-        target_updater = builders.make_target_updater(cfg, loss)
-        sf_update = Updater(
-            loss,
-            builders.make_optimizers(cfg, loss, cfg.optim.lr),
-            max_grad_norm=cfg.optim.max_grad_norm,
-            target_updater=None if stock else target_updater,
-            # only when asked: the benchmark also runs against checkouts without the option
-            **({"compile": True} if getattr(cfg.optim, "compile", False) else {}),
-        )
+        sf_update = builders.make_updater(cfg, loss, model=model)  # the loop's own update
+        target_updater = sf_update.target_updater
+        if stock:  # the stock plumbing steps the target itself (SoftUpdate.step)
+            sf_update.target_updater = None
         action_spec = model.action_spec
         n = cfg.optim.updates_per_batch
 

@@ -58,6 +58,7 @@ from torchrl.objectives import DQNLoss, HardUpdate
 
 from torchrl_sosf.data import FrameOnceReplayBuffer, RareEventSampler
 from torchrl_sosf.experiments import builders
+from torchrl_sosf.experiments.cli import compose_config
 from torchrl_sosf.experiments.episodes import EpisodeReturns
 from torchrl_sosf.experiments.loop import evaluate_policy, to_config
 from torchrl_sosf.modules import EzGreedyModule
@@ -65,22 +66,6 @@ from torchrl_sosf.modules import EzGreedyModule
 # benchmarks/ is no package: _common is found there, also when this file is loaded by path
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import add_seed, make_parser  # noqa: E402
-
-
-def cpu_preset_config(overrides: list[str] = ()):
-    """The resolved ``preset=cpu`` config of ``examples/train_doom.py`` (Hydra compose)."""
-    import pathlib
-    import sys
-
-    from hydra import compose, initialize_config_dir
-
-    examples = pathlib.Path(__file__).resolve().parents[1] / "examples"
-    sys.path.insert(0, str(examples))
-    import train_doom  # noqa: F401  (registers the presets)
-
-    with initialize_config_dir(str(examples / "configs"), version_base="1.3"):
-        return to_config(compose("train_doom", overrides=["preset=cpu", *overrides]))
-
 
 # conv channels, kernels, strides, hidden widths of the Q head, the head's activation
 NETS = {
@@ -203,7 +188,11 @@ def main(argv=None) -> list[dict]:
     )
     args = p.parse_args(argv)
     if args.run_config is None:
-        cfg = cpu_preset_config(args.overrides)
+        # the resolved preset=cpu config of examples/train_doom.py
+        configs = os.path.join(
+            os.path.dirname(os.path.abspath(__file__)), "..", "examples", "configs"
+        )
+        cfg = compose_config(configs, "train_doom", ["preset=cpu", *args.overrides])
     else:
         from omegaconf import OmegaConf
 

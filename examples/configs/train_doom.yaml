@@ -3,7 +3,7 @@
 #   python examples/train_doom.py preset=cpu model=doom_cpu_linear  # small linear baseline
 #   python examples/train_doom.py preset=paper                      # paper sizes, GPU
 #   python examples/train_doom.py preset=paper model=doom_linear
-# The presets (cpu, paper) are defined in examples/train_doom.py; each picks a
+# The presets (cpu, paper) are preset/cpu.yaml and preset/paper.yaml; each picks a
 # default model (doom_cpu_second_order / doom_second_order) that model=... overrides.
 defaults:
   - train_schema

@@ -91,10 +91,12 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
 def test_cpu_preset_is_the_documented_design():
     """preset=cpu: 4 games, the spawn curriculum, the newest-frame decoder; the `paper`
     preset keeps the paper's spawns (no curriculum) and its model as it was."""
-    sys.path.insert(0, str(ROOT / "examples"))
-    import train_doom
+    from omegaconf import OmegaConf
 
-    cpu, paper = train_doom.PRESETS["cpu"], train_doom.PRESETS["paper"]
+    presets = ROOT / "examples" / "configs" / "preset"
+    cpu, paper = (
+        OmegaConf.to_container(OmegaConf.load(presets / f"{p}.yaml")) for p in ("cpu", "paper")
+    )
     assert cpu["env"]["num_envs"] == 4 and cpu["model"]["reconstruct"] == "newest"
     assert cpu["env"]["goal_distance_start"] == 192.0
     assert cpu["env"]["goal_distance_frames"] < cpu["collector"]["total_frames"]
@@ -107,6 +109,22 @@ def test_cpu_preset_is_the_documented_design():
     assert "loss" not in paper
     # both store each frame once (FrameOnceReplayBuffer: the same samples, 1/7 the memory)
     assert cpu["buffer"]["frame_once"] and paper["buffer"]["frame_once"]
+
+
+def test_compose_config_gives_the_resolved_presets():
+    """compose_config composes as train_doom.py does: the preset over the defaults, its
+    model choice, a model= override and dotted overrides on top (what the benchmarks use)."""
+    from torchrl_sosf.experiments.cli import compose_config
+
+    configs = ROOT / "examples" / "configs"
+    cpu = compose_config(configs, "train_doom", [])  # preset=cpu is the default
+    assert (cpu.env.name, cpu.model.feature_dim, cpu.model.reconstruct) == ("doom", 32, "newest")
+    assert (cpu.loss.gamma, cpu.buffer.terminal_fraction, cpu.device) == (0.95, 0.125, "cpu")
+    linear = compose_config(configs, "train_doom", ["preset=cpu", "model=doom_cpu_linear"])
+    assert (linear.model.name, linear.model.feature_dim, linear.env.num_envs) == ("linear", 64, 4)
+    paper = compose_config(configs, "train_doom", ["preset=paper", "seed=2"])
+    assert (paper.model.feature_dim, paper.model.z_factor, paper.seed) == (256, 8, 2)
+    assert (paper.target.period_frames, paper.env.goal_distance_start) == (25_000, None)
 
 
 def test_train_doom_resumes_in_chunks(tmp_path, train_doom):

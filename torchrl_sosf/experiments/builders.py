@@ -16,6 +16,7 @@ from torchrl.record.loggers import Logger, get_logger
 
 from torchrl_sosf.data import FrameOnceReplayBuffer, NStepReturns, RareEventSampler
 from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig
+from torchrl_sosf.experiments.update import Updater
 from torchrl_sosf.modules import (
     GPIPolicy,
     PixelReplayTransform,
@@ -38,6 +39,7 @@ __all__ = [
     "make_collector",
     "make_replay_buffer",
     "make_optimizers",
+    "make_updater",
     "make_logger",
 ]
 
@@ -818,6 +820,53 @@ def make_optimizers(
         params = [p for group in groups.values() for p in group]
         return {"all": torch.optim.Adam(params, **kwargs)}
     return {name: torch.optim.Adam(params, **kwargs) for name, params in groups.items()}
+
+
+def make_updater(
+    cfg: TrainConfig,
+    loss: SecondOrderSFLoss | SFRewardLoss,
+    *,
+    lr: float | None = None,
+    model: torch.nn.Module | None = None,
+) -> Updater:
+    """The training loop's one gradient update for ``loss``: its optimisers
+    (:func:`make_optimizers` at ``lr``, ``optim.lr`` when ``None``), ``optim.max_grad_norm``
+    clipping, the target updater (:func:`make_target_updater`; none for an
+    :class:`SFRewardLoss`: reward-only transfer bootstraps nothing) and
+    ``optim.compile``. ``model``: its parameter names go first in the error messages.
+
+    The optimisers and the target updater are ``updater.optimizers`` and
+    ``updater.target_updater`` (what a checkpoint saves).
+
+    Examples:
+        >>> cfg = TrainConfig()
+        >>> env = make_env(cfg.env, num_envs=4, seed=0)
+        >>> model = make_model(cfg, env)
+        >>> update = make_updater(cfg, make_loss(cfg, model), model=model)
+        >>> list(update.optimizers), type(update.target_updater).__name__, update.max_grad_norm
+        (['all'], 'SoftUpdate', 10.0)
+        >>> batch = env.rollout(8, model, break_when_any_done=False).reshape(-1)
+        >>> sorted(k for k in update(batch, step=0).keys() if k.startswith("loss_"))
+        ['loss_lambda', 'loss_psi', 'loss_reconstruction', 'loss_reward']
+        >>> cfg.mode = "transfer"  # transfer.mode=reward: SFRewardLoss, no target network
+        >>> lr = cfg.optim.lr * cfg.transfer.lr_factor  # the loop's, for a transfer run
+        >>> update = make_updater(cfg, make_loss(cfg, model), lr=lr)
+        >>> update.target_updater is None, update.optimizers["all"].param_groups[0]["lr"]
+        (True, 0.002)
+    """
+    target_updater = None if isinstance(loss, SFRewardLoss) else make_target_updater(cfg, loss)
+    optimizers = make_optimizers(cfg, loss, cfg.optim.lr if lr is None else lr)
+    param_names = {id(p): n for n, p in loss.named_parameters()}
+    if model is not None:  # readable names first
+        param_names.update({id(p): n for n, p in model.named_parameters()})
+    return Updater(
+        loss,
+        optimizers,
+        max_grad_norm=cfg.optim.max_grad_norm,
+        target_updater=target_updater,
+        param_names=param_names,
+        compile=cfg.optim.compile,
+    )
 
 
 def make_logger(cfg: TrainConfig, output_dir: Path, name: str) -> Logger | None:

@@ -6,14 +6,14 @@ import difflib
 import shlex
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 from torchrl_sosf.experiments.checkpoint import CheckpointError, DiskSpaceError
-from torchrl_sosf.experiments.config import ConfigError, settings
+from torchrl_sosf.experiments.config import ConfigError, TrainConfig, settings
 from torchrl_sosf.experiments.guards import RunInterrupted, RunLog, display_path, say
-from torchrl_sosf.experiments.loop import NonFiniteError, run
+from torchrl_sosf.experiments.loop import NonFiniteError, run, to_config
 
 __all__ = [
     "run_from_cli",
@@ -22,6 +22,7 @@ __all__ = [
     "check_overrides",
     "check_cli_config",
     "resume_command",
+    "compose_config",
 ]
 
 # user errors: one `error: ...` line, exit status 2
@@ -82,12 +83,27 @@ def _group_options(config_dir: Path, group: str) -> list[str]:
     return sorted(n for n in names if not n.endswith("_schema"))
 
 
-def _config_groups(config_dir: Path) -> tuple[str, ...]:
-    """The config groups a script's overrides may choose (``env=doom``, ``preset=cpu``)."""
+def _config_groups(config_dir: Path, config_name: str | None = None) -> tuple[str, ...]:
+    """The config groups a script's overrides may choose (``env=doom``, ``preset=cpu``): the
+    ConfigStore's and the folders of ``config_dir``; of the folders only those the defaults
+    list of ``config_dir/<config_name>.yaml`` picks when there is that file (the ``preset``
+    folder is ``train_doom.yaml``'s, not ``train.yaml``'s)."""
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
 
     stored = {n for n in ConfigStore.instance().list("") if not n.endswith(".yaml")}
     folders = {p.name for p in config_dir.iterdir() if p.is_dir()} if config_dir.is_dir() else set()
+    primary = config_dir / f"{config_name}.yaml"
+    if config_name is not None and primary.is_file():
+        entries = OmegaConf.load(primary).get("defaults", [])
+        # {"env": "doom"}, {"override hydra/job_logging": "none"}, {"x@pkg": ...}
+        picked = {
+            str(key).split()[-1].split("@")[0]
+            for entry in entries
+            if not isinstance(entry, str)
+            for key in entry
+        }
+        folders &= picked
     return tuple(sorted((stored | folders) - {"hydra"}))
 
 
@@ -110,7 +126,10 @@ def check_overrides(schema: type, config_dir: str | Path, argv: list[str] | None
       which :func:`check_cli_config` then refuses);
     * a value of the wrong type (``collector.num_workers=two``): the line says what the
       field accepts;
-    * ``group=option`` where the group has no such option (``model=lineer``).
+    * ``group=option`` where the group has no such option (``model=lineer``), or a group
+      that is not this script's: the folder's groups are those the defaults list of
+      ``<script name>.yaml`` in ``config_dir`` picks, where there is that file
+      (``train.py preset=cpu``: ``preset`` is ``train_doom.yaml``'s).
 
     Keys added with ``+`` / ``++`` are left to :func:`check_cli_config`, Hydra's own keys
     (``hydra.*``, ``hydra/...``) and sweeps to Hydra; with a flag (``--help``, ``-m``,
@@ -133,8 +152,6 @@ def check_overrides(schema: type, config_dir: str | Path, argv: list[str] | None
     from omegaconf import OmegaConf
     from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationError
 
-    from torchrl_sosf.experiments.config import TrainConfig
-
     args = list(sys.argv if argv is None else argv)[1:]
     if any(a.startswith("-") for a in args):
         return  # --help, --cfg, -m ...: Hydra's own modes
@@ -143,7 +160,8 @@ def check_overrides(schema: type, config_dir: str | Path, argv: list[str] | None
     except HydraException as err:  # a syntax error: Hydra's message, on one line
         _error(" ".join(str(err).split()))
     config_dir = Path(config_dir)
-    groups = _config_groups(config_dir)
+    script = list(sys.argv if argv is None else argv)[:1]
+    groups = _config_groups(config_dir, Path(script[0]).stem if script else None)
     node = OmegaConf.structured(schema)
     known = _schema_keys(OmegaConf.to_container(node))
     specs = settings(TrainConfig) if schema is TrainConfig else {}
@@ -239,6 +257,35 @@ def resume_command(output_dir: str | Path, argv: list[str] | None = None) -> str
     return shlex.join(
         ["python", script, *kept, f"output_dir={display_path(output_dir)}", "resume=true"]
     )
+
+
+def compose_config(
+    config_dir: str | Path, config_name: str, overrides: Sequence[str] = ()
+) -> TrainConfig:
+    """The resolved config a script's ``@hydra.main(config_path=config_dir,
+    config_name=config_name)`` gets for the command-line ``overrides``, as a
+    :class:`~torchrl_sosf.experiments.config.TrainConfig`: what a benchmark or a test
+    builds from a script's preset (``examples/train_doom.py``'s ``preset=cpu``) without
+    restating it.
+
+    Composed with Hydra's compose API (the schema and the ``loss`` set-ups registered
+    first), so it must be called outside a ``@hydra.main``.
+
+    Examples:
+        >>> cfg = compose_config("examples/configs", "train_doom", ["preset=cpu", "seed=3"])
+        >>> cfg.env.name, cfg.model.feature_dim, cfg.env.num_envs, cfg.seed
+        ('doom', 32, 4, 3)
+        >>> compose_config("examples/configs", "train", ["model=linear"]).model.beta
+        0.0
+    """
+    from hydra import compose, initialize_config_dir
+
+    from torchrl_sosf.experiments.config import register_configs, register_loss_setups
+
+    register_configs()
+    register_loss_setups()
+    with initialize_config_dir(str(Path(config_dir).resolve()), version_base="1.3"):
+        return to_config(compose(config_name, overrides=list(overrides)))
 
 
 def _remove_if_empty(folder: Path | None) -> None:

@@ -52,7 +52,6 @@ from torchrl_sosf.experiments.run_setup import RunSetup, prepare_run, to_config
 from torchrl_sosf.experiments.run_state import CollectorState, RNGState, RunState
 from torchrl_sosf.experiments.update import NonFiniteUpdate, Updater
 from torchrl_sosf.modules import count_parameters
-from torchrl_sosf.objectives import SFRewardLoss
 
 __all__ = [
     "RunResult",
@@ -387,22 +386,13 @@ def _build_envs_and_learner(setup: RunSetup, device: torch.device) -> tuple[Any,
     lr = cfg.optim.lr
     if trained is not None:
         lr = lr * cfg.transfer.lr_factor
-    # reward-only transfer bootstraps nothing: no target network
-    target_updater = (
-        None if isinstance(loss, SFRewardLoss) else builders.make_target_updater(cfg, loss)
+    # its optimisers at lr; no target network for reward-only transfer (SFRewardLoss)
+    update = builders.make_updater(cfg, loss, lr=lr, model=model)
+    return (
+        env,
+        eval_env,
+        _Learner(model, loss, update.optimizers, update.target_updater, update, num_parameters),
     )
-    optimizers = builders.make_optimizers(cfg, loss, lr)
-    param_names = {id(p): n for n, p in loss.named_parameters()}
-    param_names.update({id(p): n for n, p in model.named_parameters()})  # readable names first
-    update = Updater(
-        loss,
-        optimizers,
-        max_grad_norm=cfg.optim.max_grad_norm,
-        target_updater=target_updater,
-        param_names=param_names,
-        compile=cfg.optim.compile,
-    )
-    return env, eval_env, _Learner(model, loss, optimizers, target_updater, update, num_parameters)
 
 
 def _restore(setup: RunSetup, parts: _Parts) -> int:
