@@ -456,7 +456,11 @@ def _table(tc: TransferBenchmarkConfig, rows, elapsed: float) -> list[str]:
                     f"{reached} / {len(cells)} | {ratio} | {final} | {last3} | {ret:.1f} | "
                     f"{wall:.1f} min |"
                 )
-    lines += ["", f"Wall time: {elapsed / 60:.1f} min ({tc.workers} workers)."]
+    lines += [
+        "",
+        f"Wall time of this call: {elapsed / 60:.1f} min ({tc.workers} workers; runs read back "
+        "with runs=reuse are counted in the summed column only).",
+    ]
     return lines
 
 
