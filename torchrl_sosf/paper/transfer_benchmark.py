@@ -427,7 +427,9 @@ def _table(tc: TransferBenchmarkConfig, rows, elapsed: float) -> list[str]:
         "final return | wall (summed) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    by = {(r["variant"], r["model"], r["arm"]): [] for r in rows}
+    by: dict[tuple[str, str, str], list[dict[str, Any]]] = {
+        (r["variant"], r["model"], r["arm"]): [] for r in rows
+    }
     for r in rows:
         by[(r["variant"], r["model"], r["arm"])].append(r)
     order = [SOURCE, *tc.modes, SCRATCH, DQN]

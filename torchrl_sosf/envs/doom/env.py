@@ -844,7 +844,6 @@ class DoomEnv(EnvBase):
             self._ep["goal_start"] = self._ep["goal_prev"] = float(variables[3])
         return frame, variables
 
-
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         frame, variables, reward, terminated = self._advance(tensordict)
         out = self._observation(frame, variables)
