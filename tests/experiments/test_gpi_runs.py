@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from tiny_runs import die_at_batch, set_fields
+from tiny_runs import die_at_batch, tiny_config
 
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
@@ -15,17 +15,9 @@ from torchrl_sosf.modules import GPIPolicy
 
 
 def _cfg(out: Path, **overrides) -> TrainConfig:
-    cfg = TrainConfig()
-    cfg.output_dir, cfg.progress, cfg.logger.backend, cfg.seed = str(out), False, "none", 1
-    cfg.model.num_policies, cfg.model.observation_key = 4, "position"  # task-free state
-    cfg.env.num_envs, cfg.collector.frames_per_batch = 16, 128
-    cfg.collector.total_frames, cfg.collector.init_random_frames = 1024, 256
-    cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
-    cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 512, 4, 5
-    cfg.exploration.annealing_frames = 512
-    cfg.checkpoint_interval_frames = 256
-    set_fields(cfg, overrides)
-    return cfg
+    # task-free state: the model reads the (x, y) position and a task id
+    task_free = {"model.num_policies": 4, "model.observation_key": "position"}
+    return tiny_config(out, **{**task_free, **overrides})
 
 
 def _same_checkpoints(a: Path, b: Path) -> None:

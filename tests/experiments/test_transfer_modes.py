@@ -7,24 +7,15 @@ from pathlib import Path
 
 import pytest
 import torch
-from tiny_runs import die_at_batch, set_fields
+from tiny_runs import die_at_batch, tiny_config
 
 from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
 from torchrl_sosf.experiments.loop import run
 
 
 def _cfg(out: Path, **overrides) -> TrainConfig:
-    cfg = TrainConfig()
-    cfg.output_dir, cfg.progress, cfg.logger.backend, cfg.seed = str(out), False, "none", 1
-    cfg.env.num_envs, cfg.collector.frames_per_batch = 16, 128
-    cfg.collector.total_frames, cfg.collector.init_random_frames = 1024, 256
-    cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
-    cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 512, 4, 5
-    cfg.exploration.annealing_frames = 512
-    cfg.checkpoint_interval_frames = 256
-    cfg.loss.q_td_weight, cfg.loss.double_q = 1.0, True  # loss=sf_dqn's TD loss on Q
-    set_fields(cfg, overrides)
-    return cfg
+    sf_dqn = {"loss.q_td_weight": 1.0, "loss.double_q": True}  # loss=sf_dqn's TD loss on Q
+    return tiny_config(out, **{**sf_dqn, **overrides})
 
 
 def _transfer_cfg(out: Path, source: Path, mode: str, **overrides) -> TrainConfig:

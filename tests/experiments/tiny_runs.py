@@ -7,6 +7,23 @@ import pytest
 from torchrl_sosf.experiments import builders
 
 
+def tiny_config(out, **overrides):
+    """A 1,024-frame Axes run into ``out`` (16 envs, 2 updates of 32 per 128-frame batch,
+    an evaluation every 512 frames, a checkpoint every 256), then ``overrides``."""
+    from torchrl_sosf.experiments.config import TrainConfig
+
+    cfg = TrainConfig()
+    cfg.output_dir, cfg.progress, cfg.logger.backend, cfg.seed = str(out), False, "none", 1
+    cfg.env.num_envs, cfg.collector.frames_per_batch = 16, 128
+    cfg.collector.total_frames, cfg.collector.init_random_frames = 1024, 256
+    cfg.optim.updates_per_batch, cfg.optim.batch_size = 2, 32
+    cfg.eval.interval_frames, cfg.eval.num_envs, cfg.eval.steps = 512, 4, 5
+    cfg.exploration.annealing_frames = 512
+    cfg.checkpoint_interval_frames = 256
+    set_fields(cfg, overrides)
+    return cfg
+
+
 def set_fields(cfg, overrides: dict) -> None:
     """Sets dotted config fields in place: ``{"collector.total_frames": 512, "resume": True}``."""
     for path, value in overrides.items():
