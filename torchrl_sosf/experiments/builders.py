@@ -32,6 +32,7 @@ __all__ = [
     "make_model",
     "make_loss",
     "make_actor",
+    "policy_of_task",
     "num_task_ids",
     "make_target_updater",
     "make_exploration",
