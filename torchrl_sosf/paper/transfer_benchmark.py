@@ -92,7 +92,8 @@ class TransferBenchmarkConfig:
     # the from-scratch SF control's own, per variant (easy: one head per goal id, 8)
     scratch_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     progress: bool = False
-    # "reuse": a run whose folder holds a finished run of the same set-up is read back
+    # "reuse": a run whose folder holds a finished run of the same config is read back;
+    # any other run folder under output_dir/runs is removed and run again ("train": all)
     runs: str = "reuse"
 
 
@@ -197,9 +198,13 @@ def _run_or_reuse(tc: TransferBenchmarkConfig, cfg: TrainConfig) -> Path:
     done = _finished(out, cfg.collector.total_frames)
     if tc.runs == "reuse" and done is not None and _same_config(out, cfg):
         return out
-    if out.exists():  # an unfinished or other run: start it again
+    if out.exists():  # an unfinished run, or one of another config: start it again
         import shutil
 
+        why = "unfinished" if done is None else "made with another config"
+        if tc.runs == "train":
+            why = "runs=train"
+        print(f"[transfer-benchmark] {out}: {why}; removed and run again", flush=True)
         shutil.rmtree(out)
     run(cfg)
     return out
