@@ -410,9 +410,7 @@ def make_loss(
         init = {"init_value": cfg.transfer.init_value, "init_noise": cfg.transfer.init_noise}
         table = None
         if model.num_policies is not None:  # new reward rows; task t retrains policy t mod P
-            if env is None:
-                raise ValueError("make_loss needs the env of a multi-task transfer (env=...)")
-            new_rows = max(0, num_task_ids(env) - model.reward.num_tasks)
+            new_rows = _new_task_rows(model, env)
             if new_rows:
                 model.reward.add_tasks(new_rows, **init)
             table = policy_of_task(model)
@@ -421,11 +419,8 @@ def make_loss(
         freeze = cfg.transfer.mode == "sf"
         return _sf_loss(cfg, model, freeze_encoder=freeze, policy_of_task=table)
     if cfg.mode == "transfer":
-        new_rows = 0
-        if model.num_policies is not None:  # one new reward row per new task id
-            if env is None:
-                raise ValueError("make_loss needs the env of a multi-task transfer (env=...)")
-            new_rows = max(0, num_task_ids(env) - model.reward.num_tasks)
+        # a multi-task model: one new reward row per new task id
+        new_rows = _new_task_rows(model, env) if model.num_policies is not None else 0
         return SFRewardLoss(
             model,
             loss_function=cfg.loss.loss_function,
@@ -434,6 +429,13 @@ def make_loss(
             num_new_tasks=new_rows,
         )
     return _sf_loss(cfg, model)
+
+
+def _new_task_rows(model: SFValueOperator, env: EnvBase | None) -> int:
+    """How many task ids of ``env`` a multi-task model's reward has no row for."""
+    if env is None:
+        raise ValueError("make_loss needs the env of a multi-task transfer (env=...)")
+    return max(0, num_task_ids(env) - model.reward.num_tasks)
 
 
 def policy_of_task(model: SFValueOperator) -> list[int]:
@@ -827,11 +829,11 @@ def make_updater(
     cfg: TrainConfig,
     loss: SecondOrderSFLoss | SFRewardLoss,
     *,
-    lr: float | None = None,
     model: torch.nn.Module | None = None,
 ) -> Updater:
     """The training loop's one gradient update for ``loss``: its optimisers
-    (:func:`make_optimizers` at ``lr``, ``optim.lr`` when ``None``), ``optim.max_grad_norm``
+    (:func:`make_optimizers` at ``optim.lr``, times ``transfer.lr_factor`` in a transfer
+    run), ``optim.max_grad_norm``
     clipping, the target updater (:func:`make_target_updater`; none for an
     :class:`SFRewardLoss`: reward-only transfer bootstraps nothing) and
     ``optim.compile``. ``model``: its parameter names go first in the error messages.
@@ -850,13 +852,13 @@ def make_updater(
         >>> sorted(k for k in update(batch, step=0).keys() if k.startswith("loss_"))
         ['loss_lambda', 'loss_psi', 'loss_reconstruction', 'loss_reward']
         >>> cfg.mode = "transfer"  # transfer.mode=reward: SFRewardLoss, no target network
-        >>> lr = cfg.optim.lr * cfg.transfer.lr_factor  # the loop's, for a transfer run
-        >>> update = make_updater(cfg, make_loss(cfg, model), lr=lr)
+        >>> update = make_updater(cfg, make_loss(cfg, model))  # lr 1e-3 x transfer.lr_factor 2
         >>> update.target_updater is None, update.optimizers["all"].param_groups[0]["lr"]
         (True, 0.002)
     """
     target_updater = None if isinstance(loss, SFRewardLoss) else make_target_updater(cfg, loss)
-    optimizers = make_optimizers(cfg, loss, cfg.optim.lr if lr is None else lr)
+    lr = cfg.optim.lr * (cfg.transfer.lr_factor if cfg.mode == "transfer" else 1.0)
+    optimizers = make_optimizers(cfg, loss, lr)
     param_names = {id(p): n for n, p in loss.named_parameters()}
     if model is not None:  # readable names first
         param_names.update({id(p): n for n, p in model.named_parameters()})

@@ -383,11 +383,8 @@ def _build_envs_and_learner(setup: RunSetup, device: torch.device) -> tuple[Any,
         model.load_state_dict(trained["model"])
     num_parameters = count_parameters(model)
     loss = builders.make_loss(cfg, model, env=env)  # transfer: by transfer.mode
-    lr = cfg.optim.lr
-    if trained is not None:
-        lr = lr * cfg.transfer.lr_factor
-    # its optimisers at lr; no target network for reward-only transfer (SFRewardLoss)
-    update = builders.make_updater(cfg, loss, lr=lr, model=model)
+    # a transfer's lr is x transfer.lr_factor; no target network for SFRewardLoss
+    update = builders.make_updater(cfg, loss, model=model)
     return (
         env,
         eval_env,

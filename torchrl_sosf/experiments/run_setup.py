@@ -50,6 +50,7 @@ __all__ = [
     "output_folder",
     "latest_run",
     "default_folder_name",
+    "apply_transfer_source",
 ]
 
 
@@ -128,7 +129,7 @@ def prepare_run(cfg: TrainConfig | Any) -> RunSetup:
         resume (is output_dir right?); drop resume=true to start a new run there
     """
     cfg = to_config(cfg)
-    trained = _apply_transfer_source(cfg)  # the checkpoint's model and env fields, first
+    trained = apply_transfer_source(cfg)  # the checkpoint's model and env fields, first
     validate(cfg)  # the finished config; nothing changes it from here on
     output_dir = output_folder(cfg, default=lambda: _default_output_dir(cfg))
     saved = _saved_run(cfg, output_dir)  # resume: the checkpoint to continue (None: new run)
@@ -261,10 +262,17 @@ def _default_output_dir(cfg: TrainConfig) -> Path:
         return out
 
 
-def _apply_transfer_source(cfg: TrainConfig) -> dict[str, Any] | None:
+def apply_transfer_source(cfg: TrainConfig) -> dict[str, Any] | None:
     """The trained checkpoint of a transfer run (``None`` for training); its architecture
     and observation replace the config's, whatever the CLI says. Without
-    ``transfer.checkpoint``, ``None``: :func:`validate` then names the missing field."""
+    ``transfer.checkpoint``, ``None``: :func:`validate` then names the missing field.
+
+    Examples:
+        >>> apply_transfer_source(TrainConfig()) is None  # a training run
+        True
+        >>> apply_transfer_source(TrainConfig(mode="transfer")) is None  # validate names it
+        True
+    """
     if cfg.mode != "transfer" or not cfg.transfer.checkpoint:
         return None
     trained = load_checkpoint(cfg.transfer.checkpoint)

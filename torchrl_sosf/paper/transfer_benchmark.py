@@ -284,12 +284,11 @@ def _zero_shot(cfg: TrainConfig) -> list[tuple[int, float, float]]:
     """The source model's greedy policy on the test goals, before any transfer frame
     (``[]`` for a multi-task source: it has no reward rows for the test tasks)."""
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.checkpoint import load_checkpoint
-    from torchrl_sosf.experiments.config import ModelConfig
     from torchrl_sosf.experiments.loop import evaluate_policy
+    from torchrl_sosf.experiments.run_setup import apply_transfer_source
 
-    trained = load_checkpoint(cfg.transfer.checkpoint)
-    cfg.model = ModelConfig(**trained["config"]["model"])
+    trained = apply_transfer_source(cfg)  # the source's model, as the transfer runs take it
+    assert trained is not None
     if cfg.model.num_policies is not None:
         return []
     env = builders.make_env(cfg.env, num_envs=cfg.eval.num_envs, seed=cfg.seed + 10_000)
