@@ -36,8 +36,12 @@ steps/s (``N`` x steps / wall time) of
 * ``raw N games, map start``: the same loop started with ``new_episode()`` only (the
   map's own player start, no goal item, as the one-game ``raw`` above); it renders
   cheaper scenes, so it is faster than the task itself;
-* ``DoomBatchEnv(N, pixels_dtype=torch.uint8)``: ``step_and_maybe_reset`` in a loop,
-  observations ``(N, 12, 84, 84)``;
+* ``raw N games, same task, T threads``: the same loop with the ``N`` games of each
+  step played at once by a pool of ``T`` threads (``T``: ``DoomBatchEnv``'s default, one
+  per game up to the CPUs): the baseline of the threaded env;
+* ``DoomBatchEnv(N, pixels_dtype=torch.uint8)`` (its default ``threads``, the games of a
+  step played at once) and ``DoomBatchEnv(..., threads=1)`` (one after the other):
+  ``step_and_maybe_reset`` in a loop, observations ``(N, 12, 84, 84)``;
 * ``SerialEnv(N, DoomStackEnv)``: TorchRL's own batching of ``N`` one-game envs (what
   ``env.num_envs > 1`` built before ``DoomBatchEnv``).
 
@@ -122,6 +126,8 @@ def _table(rates: dict, cpu: dict, raw_name: str, unit: str = "steps/s") -> None
 
 def batch(args) -> None:
     """The batched part: N raw games in a loop against DoomBatchEnv(N) and SerialEnv(N)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     import numpy as np
     import torch
     import torch.nn.functional as F
@@ -134,7 +140,9 @@ def batch(args) -> None:
     w, h = (int(v) for v in args.resolution.lower().split("x"))
     kw = dict(screen_resolution=(w, h), pixels_dtype=torch.uint8)
     load = LoadAverage()
-    env = DoomBatchEnv(n, seed=args.seed, **kw)
+    env = DoomBatchEnv(n, seed=args.seed, **kw)  # the default: its games at once
+    threads = env.threads
+    env_serial = DoomBatchEnv(n, seed=args.seed + 50, threads=1, **kw)
     serial = SerialEnv(
         n,
         [functools.partial(DoomStackEnv, seed=args.seed + 100 + i, **kw) for i in range(n)],
@@ -145,20 +153,28 @@ def batch(args) -> None:
     rng = np.random.default_rng(args.seed)
     idx = rng.integers(0, 4, size=(steps, n))
     one_hot = F.one_hot(torch.as_tensor(idx), 4).bool()
+    pool = ThreadPoolExecutor(threads)
 
-    def raw(task: bool):
+    def raw(task: bool, at_once: bool = False):
         def prepare():
             for g in games:
                 g.start_episode() if task else g.game.new_episode()
 
+        def play(k, i):
+            g = games[i]
+            game = g.game
+            game.make_action(buttons[idx[k, i]], 5)
+            if game.is_episode_finished():
+                g.start_episode() if task else game.new_episode()
+            game.get_state().screen_buffer  # noqa: B018
+
         def run():
             for k in range(steps):
-                for i, g in enumerate(games):
-                    game = g.game
-                    game.make_action(buttons[idx[k, i]], 5)
-                    if game.is_episode_finished():
-                        g.start_episode() if task else game.new_episode()
-                    game.get_state().screen_buffer  # noqa: B018
+                if at_once:
+                    list(pool.map(play, [k] * n, range(n)))
+                else:
+                    for i in range(n):
+                        play(k, i)
 
         return prepare, run
 
@@ -176,10 +192,16 @@ def batch(args) -> None:
 
         return prepare, run
 
+    base = f"raw {n} games, same task (baseline)"
+    base_at_once = f"raw {n} games, same task, {threads} threads"
+    batched = f"DoomBatchEnv({n}, pixels_dtype=torch.uint8) (threads={threads})"
+    batched_serial = f"DoomBatchEnv({n}, pixels_dtype=torch.uint8, threads=1)"
     variants = {
-        f"raw {n} games, same task (baseline)": raw(True),
+        base: raw(True),
+        base_at_once: raw(True, at_once=True),
         f"raw {n} games, map start": raw(False),
-        f"DoomBatchEnv({n}, pixels_dtype=torch.uint8)": loop(env),
+        batched: loop(env),
+        batched_serial: loop(env_serial),
         f"SerialEnv({n}, DoomStackEnv(pixels_dtype=torch.uint8))": loop(serial),
     }
     for prepare, run in variants.values():  # warm-up
@@ -203,16 +225,17 @@ def batch(args) -> None:
         f"threads 1, cpu pin {args.cpu}, {load.header(rounds=True)}"
     )
     print()
-    _table(rates, cpu, next(iter(rates)), unit="agent steps/s")
+    _table(rates, cpu, base, unit="agent steps/s")
     print()
-    base = next(iter(rates))
-    name = list(rates)[2]
-    med = statistics.median(a / b for a, b in zip(rates[name], rates[base]))
-    print(
-        f"{name} / {base}: {med:.2f}x (median of the per-round ratios); "
-        f"target >= 0.7x: {'met' if med >= 0.7 else 'NOT met'}"
-    )
+    for name, ref in ((batched_serial, base), (batched, base), (batched, base_at_once)):
+        med = statistics.median(a / b for a, b in zip(rates[name], rates[ref]))
+        print(
+            f"{name} / {ref}: {med:.2f}x (median of the per-round ratios); "
+            f"target >= 0.85x: {'met' if med >= 0.85 else 'NOT met'}"
+        )
+    pool.shutdown()
     env.close()
+    env_serial.close()
     serial.close()
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 import torch
 
@@ -40,13 +42,19 @@ def _run(games, actions, goal_at: dict[int, int], step):
 
 
 @pytest.mark.parametrize(
-    "dtype, mode",
-    [(torch.uint8, "bilinear"), (torch.float32, "bilinear"), (torch.uint8, "nearest")],
+    "dtype, mode, threads",
+    [
+        (torch.uint8, "bilinear", 3),
+        (torch.uint8, "bilinear", 1),
+        (torch.float32, "bilinear", 2),
+        (torch.uint8, "nearest", None),
+    ],
 )
-def test_batch_equals_separate_games(dtype, mode):
+def test_batch_equals_separate_games(dtype, mode, threads):
     """A seeded rollout of DoomBatchEnv(3) equals 3 DoomStackEnv(seed + i) rollouts bit for
     bit: truncations (max_steps 9), a goal in game 1 at step 5 and in game 2 at step 14
-    (so the games reset at different steps: partial "_reset" masks), random actions."""
+    (so the games reset at different steps: partial "_reset" masks), random actions; with
+    the games played one after the other (threads=1) or at once (2, 3, the default)."""
     n, seed, T = 3, 11, 24
     kw = dict(max_steps=9, pixels_dtype=dtype, resize_mode=mode)
     g = torch.Generator().manual_seed(0)
@@ -55,9 +63,11 @@ def test_batch_equals_separate_games(dtype, mode):
     for t, i in goal_at.items():  # two steps forward into the goal (the second reaches it)
         idx[t : t + 2, i] = 0
     actions = torch.nn.functional.one_hot(idx, 4).bool()
-    batch = DoomBatchEnv(n, seed=seed, **kw)
+    batch = DoomBatchEnv(n, seed=seed, threads=threads, **kw)
     singles = [DoomStackEnv(seed=seed + i, **kw) for i in range(n)]
     try:
+        expected = min(n, len(os.sched_getaffinity(0))) if threads is None else threads
+        assert batch.threads == expected and f"threads={expected}" in repr(batch)
         for name in ("full_observation_spec", "full_state_spec", "full_action_spec"):
             assert getattr(batch, name) == getattr(singles[0], name).expand(n), name
         td_b = batch.reset()
@@ -206,6 +216,9 @@ def test_batch_proc_data_is_noop_and_errors():
             DoomBatchEnv(bad)
     with pytest.raises(ValueError, match="max_steps"):
         DoomBatchEnv(2, max_steps=0)
+    for bad in (0, 3, 2.0):
+        with pytest.raises(ValueError, match=r"threads must be an int in \[1, 2\], got"):
+            DoomBatchEnv(2, threads=bad)
 
 
 def test_max_goal_distance_limits_spawns_and_keeps_the_default_stream():

@@ -335,6 +335,25 @@ def test_bench_doom_env_runs(tmp_path):
     out = _run_bench("bench_doom_env.py", "--steps", "30", "--repeats", "1", tmp_path=tmp_path)
     assert "| make_doom_env(fast=True, pixels_dtype=torch.uint8) |" in out
     assert "make_doom_env (reference stack) / raw make_action:" in out
+    # the batched part: the env with its games at once and one after the other, the two baselines
+    for row in ("raw 8 games, same task, ", "DoomBatchEnv(8, pixels_dtype=torch.uint8, threads=1)"):
+        assert f"| {row}" in out
+    assert out.count("target >= 0.85x") == 3
+
+
+@pytest.mark.slow
+def test_bench_doom_training_runs(tmp_path):
+    """The end-to-end benchmark trains the SF agent and the DQN control and compares them."""
+    out = _run_bench(
+        "bench_doom_training.py",
+        *("--frames", "256", "--init-frames", "128", "--repeats", "1"),
+        *("--override", "env.num_envs=2", "eval.num_envs=2", "eval.steps=20", "buffer.size=512"),
+        tmp_path=tmp_path,
+    )
+    assert "Doom training benchmark: preset=cpu, 256 frames per run (128 random first)" in out
+    rows = [line for line in out.splitlines() if line.startswith(("| sf |", "| dqn |"))]
+    assert len(rows) == 2 and rows[1].endswith("| 1.00x (1.00-1.00) |")
+    assert "sf / dqn: " in out and "target >= 0.8x" in out
 
 
 @pytest.mark.slow

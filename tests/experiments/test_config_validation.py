@@ -201,3 +201,23 @@ def test_q_td_weight_must_be_non_negative():
     cfg.loss.q_td_weight = -1.0
     with pytest.raises(ConfigError, match=r"loss\.q_td_weight must be a number >= 0"):
         validate(cfg)
+
+
+@pytest.mark.parametrize(
+    "threads, message",
+    [
+        (-1, "env.threads must be an integer >= 0"),
+        (1.5, "env.threads must be an integer >= 0"),
+        (5, "env.threads must be <= env.num_envs (4; 0: one per game)"),
+    ],
+)
+def test_doom_threads_are_a_count_of_at_most_the_games(threads, message):
+    cfg = TrainConfig()
+    cfg.env.name, cfg.env.num_envs, cfg.env.max_steps = "doom", 4, 300
+    cfg.collector.frames_per_batch = 64
+    validate(cfg)  # the default, 0: one thread per game
+    cfg.env.threads = 4
+    validate(cfg)
+    cfg.env.threads = threads
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        validate(cfg)

@@ -135,8 +135,8 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
     """``make_doom_env`` (uint8 pixels ``(12, 84, 84)``, ``max_steps`` per episode).
 
     One env is returned as is; ``num_envs > 1`` games run in one
-    :class:`~torchrl_sosf.envs.doom.DoomBatchEnv` (stepped one after the other in one
-    ``_step``: the same observations, TorchRL's per-step cost paid once), or in a
+    :class:`~torchrl_sosf.envs.doom.DoomBatchEnv` (stepped in one ``_step``, ``cfg.threads``
+    games at once: the same observations, TorchRL's per-step cost paid once), or in a
     ``ParallelEnv`` (one process per game) with ``cfg.parallel``; game ``i`` is seeded
     ``seed + i``. A crashed game restarts the batch (``RestartingEnv``).
     The pixels stay ``uint8``: the pixel encoder divides by 255 and the replay
@@ -193,6 +193,7 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
             max_steps=cfg.max_steps,
             pixels_dtype=torch.uint8,
             seed=seed,
+            threads=min(cfg.threads, num_envs) or None,  # 0: DoomBatchEnv's default
             **({} if device is None else {"device": device}),
         )
         return _restarting(cfg, batch)

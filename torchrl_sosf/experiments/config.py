@@ -311,6 +311,14 @@ class EnvConfig:
     parallel: bool = setting(
         False, "doom with num_envs > 1: ParallelEnv (one process each) instead of DoomBatchEnv"
     )
+    threads: int = setting(
+        0,
+        "doom with num_envs > 1: games of DoomBatchEnv played at once, by this many threads "
+        "(0: one per game, at most the CPUs the process may use; 1: one after the other; "
+        "an evaluation env of fewer games uses one per game)",
+        low=0,
+        only_env="doom",
+    )
     random_region: Optional[str] = setting(
         None, "Axes only: the half-random region (Section 4.5)", choices=RANDOM_REGIONS
     )
@@ -1075,6 +1083,8 @@ def validate(cfg: Any) -> None:
             "collector.frames_per_batch",
             f"a multiple of env.num_envs ({_get(cfg, 'env.num_envs')})",
         )
+    if _get(cfg, "env.threads") > _get(cfg, "env.num_envs"):
+        fail("env.threads", f"<= env.num_envs ({_get(cfg, 'env.num_envs')}; 0: one per game)")
     if _get(cfg, "env.door_mode") != "raise":
         from torchrl_sosf.envs.doom.scenario import SCENARIOS  # the built-in maps, no engine
 

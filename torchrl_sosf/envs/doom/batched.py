@@ -3,11 +3,15 @@
 TorchRL's per-step machinery (``EnvBase.step``, ``step_mdp``, ``maybe_reset``, the
 TensorDict of the output) costs about as much as one engine step, whatever the batch
 size. A :class:`~torchrl.envs.SerialEnv` of ``N`` games pays it ``N + 1`` times per
-step; this env pays it once: its ``_step`` plays the ``N`` games one after the other,
+step; this env pays it once: its ``_step`` plays the ``N`` games (at once, in threads:
+each engine is its own process and ViZDoom releases the GIL while it waits on it),
 resizes their ``N`` frames in one kernel call and writes one batched TensorDict.
 """
 
 from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -33,7 +37,8 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
     (tested: a seeded rollout equals ``num_envs`` separate ``DoomStackEnv`` rollouts
     bit for bit, resets included). The specs are game 0's, expanded to the batch.
 
-    A step plays every game's action (:meth:`DoomEnv.play`), then pushes the ``num_envs``
+    A step plays every game's action (:meth:`DoomEnv.play`; ``threads`` games at once),
+    then pushes the ``num_envs``
     new screens through one :class:`~torchrl_sosf.envs.doom.frames.FramePipeline` of
     ``num_envs`` games (``DoomStackEnv``'s, batched: one call of the resize kernel for
     all games with bilinear + antialias, one buffer of ``num_envs x 2 * frame_stack``
@@ -55,6 +60,11 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
     Keyword Args:
         seed (int, optional): game ``i`` is seeded with ``seed + i``; ``set_seed(s)``
             re-seeds game ``i`` with ``s + i``. Default: drawn from torch's RNG.
+        threads (int, optional): games played at once, each step and reset, by a pool of
+            this many threads, ``1 <= threads <= num_envs`` (every game keeps its own engine
+            and random state, so the outputs do not depend on it; tested). ``1``: one
+            after the other, no pool.
+            Default: one per game, at most the CPUs this process may run on.
         device: device of the outputs (the games run on the CPU). Default ``"cpu"``.
         **kwargs: the other :class:`DoomStackEnv` arguments (``max_steps``,
             ``frame_stack``, ``size``, ``pixels_dtype``, ...), the same for every game.
@@ -78,10 +88,14 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
         scenario="four_rooms",
         *,
         seed: int | None = None,
+        threads: int | None = None,
         device: torch.device | str = "cpu",
         **kwargs,
     ):
         num_envs = check_int("num_envs", num_envs, 1)
+        if threads is None:
+            threads = min(num_envs, len(os.sched_getaffinity(0)))
+        threads = check_int("threads", threads, 1, num_envs)
         if "device" in kwargs:  # pragma: no cover - caught by the signature
             raise ValueError("device is the batch's, not the games'")
         if seed is None:
@@ -97,7 +111,9 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.__dict__["games"] = games  # a plain list: kept out of EnvBase's attributes
         g = games[0]
-        self.num_envs = num_envs
+        self.num_envs, self.threads = num_envs, threads
+        # made on first use (not in __init__: an env built before a fork keeps no threads)
+        self.__dict__["_pool"] = None
         self.max_steps, self.frame_stack = g.max_steps, g.frame_stack
         self.pixels_dtype, self.reward_sum = g.pixels_dtype, g.reward_sum
         self.return_position = g.return_position
@@ -120,6 +136,17 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
             td = td.to(self.device, non_blocking=True)
         return td
 
+    # ---- the games, at once -----------------------------------------------------------
+    def _map(self, fn, *args):
+        """``[fn(*a) for a in zip(*args)]``, ``self.threads`` calls at once."""
+        if self.threads == 1:
+            return list(map(fn, *args))
+        pool = self.__dict__["_pool"]
+        if pool is None:
+            pool = ThreadPoolExecutor(self.threads, thread_name_prefix="doom-batch")
+            self.__dict__["_pool"] = pool
+        return list(pool.map(fn, *args))  # re-raises a game's error here
+
     # ---- reset / step ------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
@@ -127,8 +154,8 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
             index = list(range(self.num_envs))
         else:
             index = mask.reshape(self.num_envs, -1).any(-1).nonzero().squeeze(-1).tolist()
-        for i in index:
-            frame, variables = self.games[i].start_episode()
+        starts = self._map(lambda i: self.games[i].start_episode(), index)
+        for i, (frame, variables) in zip(index, starts):
             self._raw_np[i] = frame
             self._position[i] = variables[:3]
         self._pipeline.reset(self._raw_np, None if mask is None else index)
@@ -161,8 +188,8 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
         b = self.num_envs
         rewards = np.empty((b, 1), dtype=np.float32)
         terminated = np.empty((b, 1), dtype=np.bool_)
-        for i, game in enumerate(self.games):
-            frame, variables, reward, term = game.play(int(indices[i]))
+        plays = self._map(lambda game, a: game.play(int(a)), self.games, indices)
+        for i, (frame, variables, reward, term) in enumerate(plays):
             self._raw_np[i] = frame
             self._position[i] = variables[:3]
             rewards[i, 0] = reward
@@ -202,6 +229,10 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
             game.set_seed(seed + i, static_seed=True)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
+        pool = self.__dict__.get("_pool")
+        if pool is not None:  # no wait: a hung game's thread must not block the restart
+            pool.shutdown(wait=False, cancel_futures=True)
+            self.__dict__["_pool"] = None
         errors = []
         for game in self.__dict__.get("games", ()):
             try:
@@ -213,7 +244,10 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
             raise errors[0]
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(num_envs={self.num_envs}, game={self.games[0]!r})"
+        return (
+            f"{type(self).__name__}(num_envs={self.num_envs}, threads={self.threads}, "
+            f"game={self.games[0]!r})"
+        )
 
 
 def _one_hot_index(row: list) -> int:
