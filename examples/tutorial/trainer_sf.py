@@ -14,6 +14,7 @@ the trainer sums its `loss_*` entries and logs the mean of every entry it return
 from __future__ import annotations
 
 import argparse
+import collections
 
 import torch
 from tensordict.nn import TensorDictSequential
@@ -86,7 +87,10 @@ def make_trainer(
     LogScalar(("next", "reward"), "r_training", log_pbar=True).register(trainer)
     # anneal epsilon by the frames of each collected batch
     trainer.register_op("post_steps", lambda: explore.step(frames_per_batch))
-    trainer.explore = explore  # kept for inspection (tests, notebooks)
+    # the Trainer keeps its own count of optimiser steps private: count them here
+    optim_steps = collections.Counter()
+    trainer.register_op("post_optim", lambda: optim_steps.update(("steps",)))
+    trainer.explore, trainer.optimiser_steps = explore, optim_steps  # for inspection (tests)
     return trainer
 
 
@@ -103,4 +107,5 @@ if __name__ == "__main__":
         logger = get_logger(args.logger, logger_name=args.log_dir, experiment_name="trainer_sf")
     trainer = make_trainer(args.total_frames, seed=args.seed, logger=logger)
     trainer.train()
-    print(f"trained {trainer.collected_frames} frames, {trainer._optim_count} optimiser steps")
+    steps = trainer.optimiser_steps["steps"]
+    print(f"trained {trainer.collected_frames} frames, {steps} optimiser steps")

@@ -38,7 +38,7 @@ def test_trainer_runs_updates_targets_and_logs(tmp_path):
     target0 = [p.detach().clone() for p in loss.target_psi_network_params.values(True, True)]
     trainer.train()
     assert trainer.collected_frames == 4096
-    assert trainer._optim_count == 16 * 2  # 16 batches x 2 updates
+    assert trainer.optimiser_steps["steps"] == 16 * 2  # 16 batches x 2 updates
     assert trainer.explore.eps.item() == pytest.approx(0.1)  # annealed over 5/6 of the frames
     online = list(loss.psi_network_params.values(True, True))
     target = list(loss.target_psi_network_params.values(True, True))
