@@ -221,3 +221,16 @@ def test_doom_threads_are_a_count_of_at_most_the_games(threads, message):
     cfg.env.threads = threads
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
         validate(cfg)
+
+
+def test_conv_hidden_is_a_pixel_model_field():
+    cfg = TrainConfig()
+    cfg.model.conv_hidden = 256
+    with pytest.raises(ConfigError, match="model.conv_hidden must be 0 unless env.name is 'doom'"):
+        validate(cfg)
+    cfg.env.name, cfg.env.num_envs, cfg.env.max_steps = "doom", 4, 300
+    cfg.collector.frames_per_batch = 64
+    validate(cfg)
+    cfg.model.conv_hidden_activation = "cube"
+    with pytest.raises(ConfigError, match="model.conv_hidden_activation must be one of"):
+        validate(cfg)

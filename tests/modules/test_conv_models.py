@@ -329,3 +329,27 @@ def test_reconstruct_newest_frame():
     assert "pixels_newest" not in PixelReplayTransform()(_pixel_batch()).keys()
     with pytest.raises(ValueError, match="reconstruct"):
         make_sf_conv(OBS, 4, reconstruct="last")
+
+
+def test_encoder_hidden_layer_is_a_wide_code_before_phi():
+    """encoder_hidden=k: conv -> flatten -> Linear(., k) -> tanh -> Linear(k, z) -> ReLU; the
+    default (0) keeps the paper's layers and state_dict keys."""
+    paper = make_sf_conv(OBS, 4, feature_dim=8)
+    op = make_sf_conv(OBS, 4, feature_dim=8, encoder_hidden=64)
+    assert not any(k.startswith("encoder.hidden") for k in paper.state_dict())
+    extra = set(op.state_dict()) - set(paper.state_dict())
+    assert extra == {"encoder.hidden.0.weight", "encoder.hidden.0.bias"}
+    flat = 32 * 9 * 9
+    assert count_parameters(op) - count_parameters(paper) == _linear(flat, 64) + _linear(
+        64, 8
+    ) - _linear(flat, 8)
+    x = torch.randint(0, 256, (3, *OBS), dtype=torch.uint8)
+    enc = op.encoder
+    by_hand = torch.relu(enc.fc(torch.tanh(enc.hidden[0](enc.conv(x.float() / 255).flatten(1)))))
+    torch.testing.assert_close(enc(x), by_hand)
+    relu = make_sf_conv(OBS, 4, feature_dim=8, encoder_hidden=64, encoder_hidden_activation="relu")
+    assert isinstance(relu.encoder.hidden[1], torch.nn.ReLU)
+    with pytest.raises(ValueError, match="hidden_features must be an int >= 0, got -1"):
+        make_sf_conv(OBS, 4, feature_dim=8, encoder_hidden=-1)
+    with pytest.raises(ValueError, match="hidden_activation must be one of"):
+        make_sf_conv(OBS, 4, feature_dim=8, encoder_hidden=64, encoder_hidden_activation="cube")

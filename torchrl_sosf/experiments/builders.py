@@ -331,6 +331,8 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
             in_keys=("pixels",),
             channels_last=m.channels_last,
             reconstruct=m.reconstruct,
+            encoder_hidden=m.conv_hidden,
+            encoder_hidden_activation=m.conv_hidden_activation,
             **shared,
             **strides,
         )

@@ -534,6 +534,19 @@ class ModelConfig:
         "pixel (Doom) model: convolutions in the channels-last memory format (faster on "
         "CPU; equal to float rounding, not bit for bit)",
     )
+    conv_hidden: int = setting(
+        0,
+        "pixel (Doom) model: width of a hidden layer between the convolutions and phi "
+        "(a DQN's 256-unit layer; 0: none, the paper's)",
+        low=0,
+        only_env="doom",
+    )
+    conv_hidden_activation: str = setting(
+        "tanh",
+        "pixel (Doom) model: the non-linearity of model.conv_hidden's layer",
+        choices=tuple(ACTIVATIONS),
+        only_env="doom",
+    )
 
 
 @dataclass

@@ -120,7 +120,8 @@ def _conv_out(size: int, kernel: int, stride: int, padding: int = 0) -> int:
 
 
 class PixelEncoder(nn.Module):
-    """``[..., C, H, W]`` pixels -> ``[..., z]`` features: convolutions, flatten, Linear.
+    """``[..., C, H, W]`` pixels -> ``[..., z]`` features: convolutions, flatten, Linear
+    (optionally a wide hidden layer before it).
 
     Args:
         observation_shape: ``(C, H, W)`` of one observation (``(12, 84, 84)``).
@@ -135,6 +136,12 @@ class PixelEncoder(nn.Module):
             rounding (~1e-6), not bit for bit. Default ``False``.
         phi_norm: a :class:`~torchrl_sosf.modules.FeatureNorm` after the activation
             (``"l2"``, ``"layer_norm"``; ``"none"``, the default, is the paper's).
+        hidden_features: width of a hidden layer between the flattened convolutions
+            and ``phi`` (``Linear -> hidden_activation``; a DQN's 256- or 512-unit
+            layer, so that ``phi`` is a projection of a wide code rather than the first
+            fully connected layer itself). ``0`` (default, the paper's): none.
+        hidden_activation: that layer's non-linearity. Default ``"tanh"`` (as
+            TorchRL's ``MLP``, the DQN control's head).
 
     Any number of leading batch dimensions is accepted; ``uint8`` input is divided by
     255. A wrong trailing shape raises a ``ValueError`` naming both shapes.
@@ -157,6 +164,8 @@ class PixelEncoder(nn.Module):
         activation: str | None = "relu",
         channels_last: bool = False,
         phi_norm: str = "none",
+        hidden_features: int = 0,
+        hidden_activation: str = "tanh",
     ) -> None:
         super().__init__()
         self.observation_shape = check_ints(
@@ -180,7 +189,15 @@ class PixelEncoder(nn.Module):
         if self.channels_last:
             self.conv.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.conv_output_shape = (channels, h, w)
-        self.fc = nn.Linear(channels * h * w, z)
+        flat = channels * h * w
+        hidden_features = check_int("hidden_features", hidden_features, 0)
+        self.hidden: nn.Module = nn.Identity()  # no parameters: the paper's state_dict keys
+        if hidden_features:
+            hidden_act = _activation(hidden_activation, "hidden_activation")
+            layers_ = [nn.Linear(flat, hidden_features)]
+            self.hidden = nn.Sequential(*layers_, *([hidden_act] if hidden_act else []))
+            flat = hidden_features
+        self.fc = nn.Linear(flat, z)
         act = _activation(activation, "encoder_activation")
         self.activation = act if act is not None else nn.Identity()
         # after the activation: bounds psi and Lambda (FeatureNorm); "none" is the paper's
@@ -196,7 +213,7 @@ class PixelEncoder(nn.Module):
         x = pixels.reshape(-1, *self.observation_shape)
         if self.channels_last:  # permuted while still uint8 (4x fewer bytes to move)
             x = x.contiguous(memory_format=torch.channels_last)
-        x = self.conv(to_float_pixels(x)).flatten(1)
+        x = self.hidden(self.conv(to_float_pixels(x)).flatten(1))
         return self.norm(self.activation(self.fc(x))).reshape(*lead, -1)
 
 
@@ -320,6 +337,8 @@ def make_sf_conv(
     decoder_padding: Sequence[int] | None = None,
     encoder_activation: str | None = "relu",
     phi_norm: str = "none",
+    encoder_hidden: int = 0,
+    encoder_hidden_activation: str = "tanh",
     head_activation: str = "relu",
     reconstruction: bool = True,
     in_keys: Sequence[NestedKey] = ("pixels",),
@@ -350,6 +369,9 @@ def make_sf_conv(
             :func:`~torchrl_sosf.modules.make_sf_mlp`.
         strides, decoder_strides, decoder_padding: override the preset's (DQN-like
             strides; ``1`` everywhere is the stride-free reading of the appendix).
+        encoder_hidden, encoder_hidden_activation: a hidden layer of this width between
+            the convolutions and ``phi`` (:class:`PixelEncoder`'s ``hidden_features``,
+            ``hidden_activation``); ``0`` (default, the paper's): none.
         reconstruction: build the decoder.
         in_keys: the pixel key (default ``("pixels",)``).
         channels_last: the encoder and decoder convolutions in the channels-last
@@ -385,6 +407,8 @@ def make_sf_conv(
         activation=encoder_activation,
         channels_last=channels_last,
         phi_norm=phi_norm,
+        hidden_features=encoder_hidden,
+        hidden_activation=encoder_hidden_activation,
     )
     check_choice("reconstruct", reconstruct, RECONSTRUCT)
     decoder = None
