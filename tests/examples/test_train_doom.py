@@ -332,11 +332,15 @@ def test_doom_random_exploration_runs(tmp_path):
 
 @pytest.mark.slow
 def test_bench_doom_env_runs(tmp_path):
-    out = _run_bench("bench_doom_env.py", "--steps", "30", "--repeats", "1", tmp_path=tmp_path)
+    out = _run_bench(
+        "bench_doom_env.py",
+        *("--steps", "30", "--repeats", "1", "--num-envs", "2", "--batch-steps", "30"),
+        tmp_path=tmp_path,
+    )
     assert "| make_doom_env(fast=True, pixels_dtype=torch.uint8) |" in out
     assert "make_doom_env (reference stack) / raw make_action:" in out
     # the batched part: the env with its games at once and one after the other, the two baselines
-    for row in ("raw 8 games, same task, ", "DoomBatchEnv(8, pixels_dtype=torch.uint8, threads=1)"):
+    for row in ("raw 2 games, same task, ", "DoomBatchEnv(2, pixels_dtype=torch.uint8, threads=1)"):
         assert f"| {row}" in out
     assert out.count("target >= 0.85x") == 3
 
