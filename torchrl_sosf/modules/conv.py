@@ -194,8 +194,9 @@ class PixelEncoder(nn.Module):
         self.hidden: nn.Module = nn.Identity()  # no parameters: the paper's state_dict keys
         if hidden_features:
             hidden_act = _activation(hidden_activation, "hidden_activation")
-            layers_ = [nn.Linear(flat, hidden_features)]
-            self.hidden = nn.Sequential(*layers_, *([hidden_act] if hidden_act else []))
+            self.hidden = nn.Sequential(
+                nn.Linear(flat, hidden_features), *([hidden_act] if hidden_act else [])
+            )
             flat = hidden_features
         self.fc = nn.Linear(flat, z)
         act = _activation(activation, "encoder_activation")

@@ -37,12 +37,12 @@ class DoomBatchEnv(CompleteOutputMixin, EnvBase):
     (tested: a seeded rollout equals ``num_envs`` separate ``DoomStackEnv`` rollouts
     bit for bit, resets included). The specs are game 0's, expanded to the batch.
 
-    A step plays every game's action (:meth:`DoomEnv.play`; ``threads`` games at once),
-    then pushes the ``num_envs``
-    new screens through one :class:`~torchrl_sosf.envs.doom.frames.FramePipeline` of
-    ``num_envs`` games (``DoomStackEnv``'s, batched: one call of the resize kernel for
-    all games with bilinear + antialias, one buffer of ``num_envs x 2 * frame_stack``
-    slots, one slot pointer) and writes one TensorDict.
+    A step plays every game's action (:meth:`DoomEnv.play`, ``threads`` games at once),
+    then pushes the ``num_envs`` new screens through one
+    :class:`~torchrl_sosf.envs.doom.frames.FramePipeline` of ``num_envs`` games
+    (``DoomStackEnv``'s, batched: one call of the resize kernel for all games with
+    bilinear + antialias, one buffer of ``num_envs x 2 * frame_stack`` slots, one slot
+    pointer) and writes one TensorDict.
 
     Resets follow TorchRL's batched contract: ``reset()`` starts a new episode in
     every game; ``reset(td)`` with a ``"_reset"`` mask of shape ``[num_envs, 1]``
