@@ -234,3 +234,16 @@ def test_conv_hidden_is_a_pixel_model_field():
     cfg.model.conv_hidden_activation = "cube"
     with pytest.raises(ConfigError, match="model.conv_hidden_activation must be one of"):
         validate(cfg)
+
+
+def test_head_input_is_a_pixel_model_field():
+    cfg = TrainConfig()
+    cfg.model.head_input = "hidden"
+    with pytest.raises(ConfigError, match="model.head_input must be 'phi' unless env.name is 'doom'"):
+        validate(cfg)
+    cfg.env.name, cfg.env.num_envs, cfg.env.max_steps = "doom", 4, 300
+    cfg.collector.frames_per_batch = 64
+    validate(cfg)
+    cfg.model.head_input = "trunk"
+    with pytest.raises(ConfigError, match=r"model.head_input must be one of \('phi', 'hidden'\)"):
+        validate(cfg)

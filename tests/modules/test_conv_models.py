@@ -11,10 +11,13 @@ from tensordict import TensorDict
 import torchrl_sosf.modules.conv as conv
 from torchrl_sosf.modules import (
     PixelReplayTransform,
+    SFValueOperator,
     count_parameters,
     make_sf_conv,
+    packed_outer,
     packed_size,
     parameter_breakdown,
+    sf_operator_from_encoder,
 )
 from torchrl_sosf.objectives import SecondOrderSFLoss
 
@@ -353,3 +356,82 @@ def test_encoder_hidden_layer_is_a_wide_code_before_phi():
         make_sf_conv(OBS, 4, feature_dim=8, encoder_hidden=-1)
     with pytest.raises(ValueError, match="hidden_activation must be one of"):
         make_sf_conv(OBS, 4, feature_dim=8, encoder_hidden=64, encoder_hidden_activation="cube")
+
+
+def _hidden_reader(seed=0):
+    torch.manual_seed(seed)
+    return make_sf_conv(
+        OBS, 4, feature_dim=6, encoder_hidden=24, head_input="hidden", num_hidden=0
+    )
+
+
+def test_heads_read_the_hidden_layer():
+    """head_input="hidden": psi and Lambda are linear in the 24-unit tanh layer (a DQN's
+    Q-layer input), phi stays the reward's feature."""
+    op = _hidden_reader()
+    assert op.psi_head[0].in_features == op.lambda_head[0].in_features == 24
+    x = torch.randint(0, 256, (3, *OBS), dtype=torch.uint8)
+    td = op(TensorDict({"pixels": x}, [3]))
+    enc = op.encoder
+    h = torch.tanh(enc.hidden[0](enc.conv(x.float() / 255).flatten(1)))
+    torch.testing.assert_close(td["phi"], torch.relu(enc.fc(h)))
+    torch.testing.assert_close(td["psi"], op.psi_head(h).view(3, 4, 6))
+    torch.testing.assert_close(td["lambda"], op.lambda_head(h).view(3, 4, packed_size(6)))
+    torch.testing.assert_close(td["action_value"], op.reward.value(td["psi"], td["lambda"]))
+    # the default reads phi: the heads' input width is z
+    assert make_sf_conv(OBS, 4, feature_dim=6, encoder_hidden=24).psi_head[0].in_features == 6
+
+
+def test_hidden_reader_targets_and_gradients():
+    """The lagged encoder's hidden layer feeds the lagged heads, phi^- the targets' phi term;
+    a* (double_q) comes from the online hidden layer; loss_q reaches the hidden layer and
+    the convolutions but not phi's projection (reward and reconstruction train that)."""
+    op = _hidden_reader()
+    loss = SecondOrderSFLoss(op, gamma=0.9, double_q=True, q_td_weight=1.0)
+    data = _pixel_batch(batch=8)
+    with torch.no_grad():  # the online networks move away from the lagged copies
+        for p in [*op.psi_head.parameters(), *op.encoder.hidden.parameters()]:
+            p.add_(0.3 * torch.randn_like(p))
+    out = loss(data)
+    with torch.no_grad():
+        phi_l, h_l = loss._target("encoder_network").encode(data["next", "pixels"])
+        psi_l = loss._target("psi_network")(h_l).view(8, 4, 6)
+        lam_l = loss._target("lambda_network")(h_l).view(8, 4, packed_size(6))
+        _, h_next = op.encoder.encode(data["next", "pixels"])
+        best = op.reward.value(op.psi_head(h_next).view(8, 4, 6), op.lambda_head(h_next).view(8, 4, -1))
+        best = best.argmax(-1)
+        idx, taken = torch.arange(8), data["action"].argmax(-1)
+        psi_t = phi_l + 0.9 * psi_l[idx, best]
+        lam_t = packed_outer(phi_l) + 0.9 * lam_l[idx, best]
+        _, h = op.encoder.encode(data["pixels"])
+        psi = op.psi_head(h).view(8, 4, 6)[idx, taken]
+        lam = op.lambda_head(h).view(8, 4, -1)[idx, taken]
+    assert not torch.allclose(h_l, h_next)  # the test tells lagged from online apart
+    torch.testing.assert_close(out["loss_psi"], (psi - psi_t).pow(2).mean())
+    torch.testing.assert_close(out["loss_lambda"], (lam - lam_t).pow(2).mean())
+
+    def reaches(name, module):
+        grads = torch.autograd.grad(
+            out[name], list(module.parameters()), allow_unused=True, retain_graph=True
+        )
+        return any(g is not None and g.abs().sum() > 0 for g in grads)
+
+    enc = op.encoder
+    assert reaches("loss_q", enc.hidden) and reaches("loss_q", enc.conv)
+    assert not reaches("loss_q", enc.fc)
+    assert not reaches("loss_psi", enc) and not reaches("loss_lambda", enc)
+    assert reaches("loss_reward", enc.fc) and reaches("loss_reconstruction", enc.fc)
+
+
+def test_head_input_errors_name_the_field():
+    with pytest.raises(ValueError, match=r"head_input must be one of \('phi', 'hidden'\), got 'wide'"):
+        make_sf_conv(OBS, 4, feature_dim=6, head_input="wide")
+    with pytest.raises(ValueError, match="head_input='hidden' needs an encoder with a hidden_width"):
+        sf_operator_from_encoder(
+            torch.nn.Linear(5, 3), None, feature_dim=3, num_actions=2, beta=1.0,
+            hidden_features=6, head_input="hidden",
+        )
+    op = make_sf_conv(OBS, 4, feature_dim=6)
+    with pytest.raises(ValueError, match=r"needs an encoder with an encode\(\*observations\)"):
+        SFValueOperator(torch.nn.Linear(5, 6), op.psi_head, op.lambda_head, op.reward, 4,
+                        head_input="hidden")

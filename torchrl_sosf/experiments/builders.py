@@ -333,6 +333,7 @@ def make_model(cfg: TrainConfig, env: EnvBase) -> SFValueOperator:
             reconstruct=m.reconstruct,
             encoder_hidden=m.conv_hidden,
             encoder_hidden_activation=m.conv_hidden_activation,
+            head_input=m.head_input,
             **shared,
             **strides,
         )

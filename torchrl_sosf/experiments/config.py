@@ -41,6 +41,7 @@ from torchrl_sosf.envs.options import DOOR_MODES, GOAL_DISTANCE_METRICS, OBSERVA
 from torchrl_sosf.modules.exploration import LAMBDA_NOISES
 from torchrl_sosf.modules.feature_norm import FEATURE_NORMS
 from torchrl_sosf.modules.models import ACTIVATIONS
+from torchrl_sosf.modules.value_operator import HEAD_INPUTS
 from torchrl_sosf.objectives.sf_loss import LOSS_FUNCTIONS, TERMINAL_MODES
 
 __all__ = [
@@ -547,6 +548,14 @@ class ModelConfig:
         choices=tuple(ACTIVATIONS),
         only_env="doom",
     )
+    head_input: str = setting(
+        "phi",
+        "pixel (Doom) model: what the psi and Lambda heads read: phi (the paper's) or "
+        "hidden, the encoder's layer before phi (model.conv_hidden's; a DQN's wide "
+        "Q-layer input)",
+        choices=HEAD_INPUTS,
+        only_env="doom",
+    )
 
 
 @dataclass
@@ -1044,18 +1053,40 @@ def validate(cfg: Any) -> None:
         if not spec.allows(_get(cfg, path)):
             fail(path, spec.describe())
 
-    # constraints between fields
+    # constraints between fields, section by section
+    env_name = _get(cfg, "env.name")
+    _check_schedules(cfg, fail)
+    _check_env_fields(cfg, fail, env_name)
+    _check_loss_fields(cfg, fail, env_name)
+    _check_budget(cfg, fail)
+    _check_doors(cfg, fail)
+    _check_collector(cfg, fail)
+    if _get(cfg, "mode") == "transfer" and not _get(cfg, "transfer.checkpoint"):
+        fail("transfer.checkpoint", "the path of a training checkpoint when mode=transfer")
+    if env_name == "doom":
+        _check_doom_env(cfg, fail)
+
+
+def _check_schedules(cfg: Any, fail: Callable[[str, str], None]) -> None:
+    """Exploration schedules only decay."""
     if _get(cfg, "exploration.eps_end") > _get(cfg, "exploration.eps_init"):
         fail("exploration.eps_end", "<= exploration.eps_init (epsilon only decays)")
     for name in ("alpha", "kappa"):
         if _get(cfg, f"exploration.{name}_end") > _get(cfg, f"exploration.{name}_init"):
             fail(f"exploration.{name}_end", f"<= exploration.{name}_init (it only decays)")
+
+
+def _check_env_fields(cfg: Any, fail: Callable[[str, str], None], env_name: str) -> None:
+    """Env fields that belong to another env."""
     if _get(cfg, "env.random_region") is not None and _get(cfg, "env.name") != "axes":
         fail("env.random_region", "null unless env.name is 'axes' (half-random Axes)")
-    env_name = _get(cfg, "env.name")
     for path, spec in _settings(TrainConfig).items():
         if spec.only_env not in (None, env_name) and _get(cfg, path) != spec.default:
             fail(path, f"{spec.default!r} unless env.name is {spec.only_env!r}")
+
+
+def _check_loss_fields(cfg: Any, fail: Callable[[str, str], None], env_name: str) -> None:
+    """The loss options that need each other (update scheme, n-step windows)."""
     if _get(cfg, "loss.td_trains_encoder") and _get(cfg, "optim.update_scheme") != "joint":
         fail(  # the alternating "successor" step holds no encoder parameter
             "loss.td_trains_encoder", "false unless optim.update_scheme is 'joint'"
@@ -1079,6 +1110,10 @@ def validate(cfg: Any) -> None:
             fail("loss.sf_n_step", "false unless loss.n_steps > 1 (the window's length)")
         if env_name == "doom":  # NStepReturns(path=True) keeps n_steps stacks per transition
             fail("loss.sf_n_step", "false on Doom (the pixel path would hold n_steps stacks)")
+
+
+def _check_budget(cfg: Any, fail: Callable[[str, str], None]) -> None:
+    """Batch, frames and env counts that must divide or bound each other."""
     if _get(cfg, "optim.batch_size") > _get(cfg, "buffer.size"):
         fail("optim.batch_size", f"<= buffer.size ({_get(cfg, 'buffer.size')})")
     per_batch, warmup = (
@@ -1098,6 +1133,10 @@ def validate(cfg: Any) -> None:
         )
     if _get(cfg, "env.threads") > _get(cfg, "env.num_envs"):
         fail("env.threads", f"<= env.num_envs ({_get(cfg, 'env.num_envs')}; 0: one per game)")
+
+
+def _check_doors(cfg: Any, fail: Callable[[str, str], None]) -> None:
+    """``env.door_mode`` only on a scenario that has doors to change."""
     if _get(cfg, "env.door_mode") != "raise":
         from torchrl_sosf.envs.doom.scenario import SCENARIOS  # the built-in maps, no engine
 
@@ -1108,6 +1147,10 @@ def validate(cfg: Any) -> None:
                 f"'raise' unless env.scenario is {' or '.join(map(repr, takes))} (the "
                 "generated map)",
             )
+
+
+def _check_collector(cfg: Any, fail: Callable[[str, str], None]) -> None:
+    """The spawn curriculum and the collector backend."""
     backend = _get(cfg, "collector.backend")
     workers = _get(cfg, "collector.num_workers")
     if _get(cfg, "env.goal_distance_start") is None:
@@ -1141,10 +1184,6 @@ def validate(cfg: Any) -> None:
                 "'single', 'multi_sync' or 'multi_async' where ray is not installed "
                 "(pip install 'torchrl-sosf[ray]')",
             )
-    if _get(cfg, "mode") == "transfer" and not _get(cfg, "transfer.checkpoint"):
-        fail("transfer.checkpoint", "the path of a training checkpoint when mode=transfer")
-    if env_name == "doom":
-        _check_doom_env(cfg, fail)
 
 
 def _check_doom_env(cfg: Any, fail: Callable[[str, str], None]) -> None:

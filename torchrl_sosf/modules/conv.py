@@ -198,6 +198,7 @@ class PixelEncoder(nn.Module):
                 nn.Linear(flat, hidden_features), *([hidden_act] if hidden_act else [])
             )
             flat = hidden_features
+        self.hidden_width = flat  # the width encode() returns beside phi
         self.fc = nn.Linear(flat, z)
         act = _activation(activation, "encoder_activation")
         self.activation = act if act is not None else nn.Identity()
@@ -205,6 +206,12 @@ class PixelEncoder(nn.Module):
         self.norm = FeatureNorm(phi_norm, z) if phi_norm != "none" else nn.Identity()
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self.encode(pixels)[0]
+
+    def encode(self, pixels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``phi`` [..., z] and the layer before it, [..., hidden_features] (the
+        flattened convolutions without a hidden layer): what
+        ``SFValueOperator(head_input="hidden")``'s heads read."""
         if tuple(pixels.shape[-3:]) != self.observation_shape:
             raise ValueError(
                 f"PixelEncoder expects pixels of shape [..., {', '.join(map(str, self.observation_shape))}], "
@@ -214,8 +221,9 @@ class PixelEncoder(nn.Module):
         x = pixels.reshape(-1, *self.observation_shape)
         if self.channels_last:  # permuted while still uint8 (4x fewer bytes to move)
             x = x.contiguous(memory_format=torch.channels_last)
-        x = self.hidden(self.conv(to_float_pixels(x)).flatten(1))
-        return self.norm(self.activation(self.fc(x))).reshape(*lead, -1)
+        hidden = self.hidden(self.conv(to_float_pixels(x)).flatten(1))
+        phi = self.norm(self.activation(self.fc(hidden)))
+        return phi.reshape(*lead, -1), hidden.reshape(*lead, -1)
 
 
 class PixelDecoder(nn.Module):
@@ -346,6 +354,7 @@ def make_sf_conv(
     action_space: str = "one-hot",
     channels_last: bool = False,
     reconstruct: str = "stack",
+    head_input: str = "phi",
 ) -> SFValueOperator:
     """The paper's pixel SF model for Doom (Appendix D.3).
 
@@ -383,6 +392,10 @@ def make_sf_conv(
             channels, as the paper's decoder with 3 outputs; its target is
             ``PixelReplayTransform(newest_key=...)``'s entry, set as the loss's
             ``reconstruction_target``).
+        head_input: what the psi and Lambda heads read: ``"phi"`` (default, the
+            paper's) or ``"hidden"``, the encoder's layer before ``phi`` (the
+            ``encoder_hidden`` layer, the flattened convolutions without one); see
+            :class:`~torchrl_sosf.modules.SFValueOperator`.
 
     Examples:
         >>> op = make_sf_conv(feature_dim=16, z_factor=1)
@@ -436,6 +449,7 @@ def make_sf_conv(
         head_activation=head_activation,
         in_keys=in_keys,
         action_space=action_space,
+        head_input=head_input,
     )
 
 

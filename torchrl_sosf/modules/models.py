@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from tensordict.utils import NestedKey
 from torch import nn
 
-from torchrl_sosf._validation import check_choice, check_int
+from torchrl_sosf._validation import check_choice, check_int, is_int
 from torchrl_sosf.modules.feature_norm import FeatureNorm
 from torchrl_sosf.modules.packed import packed_size
 from torchrl_sosf.modules.reward import SecondOrderReward
@@ -179,13 +179,17 @@ def sf_operator_from_encoder(
     in_keys: Sequence[NestedKey] = ("observation",),
     action_space: str = "one-hot",
     num_policies: int | None = None,
+    head_input: str = "phi",
 ) -> SFValueOperator:
     """The paper's psi / Lambda pathways and reward model around any encoder.
 
     Both pathways have ``num_hidden`` shared hidden layers of width
     ``hidden_features`` and one output block per action (per policy and action
     with ``num_policies=P``, whose reward then has ``P`` rows); the Lambda pathway
-    outputs the packed upper triangle and is not built when ``beta == 0``.
+    outputs the packed upper triangle and is not built when ``beta == 0``. They
+    read ``phi`` (``head_input="phi"``) or the encoder's layer before it
+    (``"hidden"``: its width is the encoder's ``hidden_width``; see
+    :class:`SFValueOperator`).
 
     Examples:
         >>> op = sf_operator_from_encoder(
@@ -198,9 +202,17 @@ def sf_operator_from_encoder(
     blocks = num_actions * (
         1 if num_policies is None else check_int("num_policies", num_policies, 1)
     )
-    psi_head = mlp_head(z, blocks * z, hidden_features, num_hidden, head_activation)
+    width = z
+    if head_input == "hidden":
+        width = getattr(encoder, "hidden_width", None)
+        if not is_int(width):
+            raise ValueError(
+                "head_input='hidden' needs an encoder with a hidden_width (the width of "
+                f"the layer before phi, as PixelEncoder's); {type(encoder).__name__} has none"
+            )
+    psi_head = mlp_head(width, blocks * z, hidden_features, num_hidden, head_activation)
     lambda_head = (
-        mlp_head(z, blocks * packed_size(z), hidden_features, num_hidden, head_activation)
+        mlp_head(width, blocks * packed_size(z), hidden_features, num_hidden, head_activation)
         if beta != 0
         else None
     )
@@ -215,6 +227,7 @@ def sf_operator_from_encoder(
         in_keys=in_keys,
         action_space=action_space,
         num_policies=num_policies,
+        head_input=head_input,
     )
 
 

@@ -22,6 +22,8 @@ __all__ = ["SFValueOperator", "GreedyQValueModule"]
 
 _ACTION_SPACES = ("one-hot", "categorical")
 _HEADS = ("psi_head", "lambda_head")
+# what the psi / Lambda heads read: phi (the paper's) or the encoder's layer before it
+HEAD_INPUTS = ("phi", "hidden")
 
 
 class GreedyQValueModule(ArgmaxQValueModule):
@@ -89,6 +91,8 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
         lambda = lambda_head(phi.detach())                 [..., A, z(z+1)/2]  (packed)
         action_value = psi^T o + beta * tr(A Lambda)       [..., A]
 
+    (with ``head_input="hidden"`` the heads read the encoder's layer before ``phi``)
+
     and a :class:`GreedyQValueModule` (TorchRL's ``QValueModule``, one action on
     ties) turns ``action_value`` into::
 
@@ -148,6 +152,13 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
             single-policy operator (no policy dim, no task read).
         task_key (NestedKey): where the task id of each sample is read when
             ``num_policies`` is set. Defaults to ``"task_id"``.
+        head_input (str): what ``psi_head`` and ``lambda_head`` read: ``"phi"``
+            (default, the paper's) or ``"hidden"``, the encoder's layer before ``phi``
+            (an encoder with ``encode(*obs) -> (phi, hidden)``, as
+            :class:`~torchrl_sosf.modules.PixelEncoder`): the heads then read a wide
+            code, as a DQN's Q layer does, rather than the narrow ``phi`` whose outer
+            product ``Lambda`` predicts. ``phi`` stays the reward's and the targets'
+            feature.
 
     Examples:
         >>> import torch
@@ -207,6 +218,7 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
         action_mask_key: NestedKey | None = None,
         num_policies: int | None = None,
         task_key: NestedKey = "task_id",
+        head_input: str = "phi",
     ) -> None:
         super().__init__()
         num_actions = check_int("num_actions", num_actions, 1)
@@ -242,6 +254,14 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
         if not in_keys:
             raise ValueError("in_keys must name at least one observation key")
 
+        if head_input not in HEAD_INPUTS:
+            raise ValueError(f"head_input must be one of {HEAD_INPUTS}, got {head_input!r}")
+        if head_input == "hidden" and not callable(getattr(encoder, "encode", None)):
+            raise ValueError(
+                f"head_input='hidden' needs an encoder with an encode(*observations) -> "
+                f"(phi, hidden) method (e.g. PixelEncoder); {type(encoder).__name__} has none"
+            )
+        self.head_input = head_input
         self.encoder = encoder
         self.psi_head = psi_head
         self.lambda_head = lambda_head
@@ -303,8 +323,23 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
     # -- pieces, reused by the loss with functional (target) parameters ---------
     def features(self, *observations: torch.Tensor) -> torch.Tensor:
         """``phi`` [..., z] for the observation tensors (in ``in_keys`` order)."""
+        return self.encode(*observations)[0]
+
+    def encode(
+        self, *observations: torch.Tensor, encoder: nn.Module | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``phi`` [..., z] and the heads' input: ``phi`` itself (``head_input="phi"``,
+        the same tensor) or the encoder's layer before ``phi`` (``"hidden"``).
+
+        ``encoder`` (default: :attr:`encoder`) is another module of the same kind,
+        e.g. the loss's lagged copy.
+        """
+        encoder = self.encoder if encoder is None else encoder
         try:
-            phi = self.encoder(*observations)
+            if self.head_input == "hidden":
+                phi, head_in = encoder.encode(*observations)
+            else:
+                phi = head_in = encoder(*observations)
         except RuntimeError as err:
             shapes = [tuple(o.shape) for o in observations]
             raise ValueError(
@@ -318,7 +353,7 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
                 f"the encoder returned features of size {phi.shape[-1]}, but the reward "
                 f"model has feature_dim (z) = {self.feature_dim}"
             )
-        return phi
+        return phi, head_in
 
     def reshape_head(self, out: torch.Tensor, head: str, batch_shape: torch.Size) -> torch.Tensor:
         """A head's raw output as ``[*batch_shape, A, width]`` (``width`` = z or z(z+1)/2).
@@ -353,19 +388,20 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
             f"got {tuple(out.shape)}"
         )
 
-    def successor_features(self, phi: torch.Tensor, detach: bool = True) -> torch.Tensor:
-        """``psi`` [..., A, z] (or [..., P, A, z]), from ``phi.detach()`` (``detach=False``:
-        from ``phi``, so that gradients reach the encoder)."""
-        x = phi.detach() if detach else phi
-        return self.reshape_head(self.psi_head(x), "psi_head", phi.shape[:-1])
+    def successor_features(self, head_in: torch.Tensor, detach: bool = True) -> torch.Tensor:
+        """``psi`` [..., A, z] (or [..., P, A, z]) from the heads' input (``phi``, or the
+        hidden layer: the second output of :meth:`encode`), detached (``detach=False``:
+        not, so that gradients reach the encoder)."""
+        x = head_in.detach() if detach else head_in
+        return self.reshape_head(self.psi_head(x), "psi_head", head_in.shape[:-1])
 
-    def second_moments(self, phi: torch.Tensor, detach: bool = True) -> torch.Tensor:
-        """Packed ``Lambda`` [..., A, z(z+1)/2] (or [..., P, A, ...]), from ``phi.detach()``
-        (``detach=False``: from ``phi``)."""
+    def second_moments(self, head_in: torch.Tensor, detach: bool = True) -> torch.Tensor:
+        """Packed ``Lambda`` [..., A, z(z+1)/2] (or [..., P, A, ...]) from the heads'
+        input, detached (``detach=False``: not)."""
         if self.lambda_head is None:
             raise RuntimeError("this operator has no lambda_head (beta=0)")
-        x = phi.detach() if detach else phi
-        return self.reshape_head(self.lambda_head(x), "lambda_head", phi.shape[:-1])
+        x = head_in.detach() if detach else head_in
+        return self.reshape_head(self.lambda_head(x), "lambda_head", head_in.shape[:-1])
 
     def action_values(
         self,
@@ -487,13 +523,13 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
             True
         """
         k = self.keys if keys is None else keys
-        phi = self.features(*(tensordict.get(key) for key in self.observation_keys))
-        psi = self.successor_features(phi)
+        phi, head_in = self.encode(*(tensordict.get(key) for key in self.observation_keys))
+        psi = self.successor_features(head_in)
         tensordict.set(k.phi, phi)
         tensordict.set(k.psi, psi)
         packed_lambda = None
         if self.beta != 0:
-            packed_lambda = self.second_moments(phi)
+            packed_lambda = self.second_moments(head_in)
             tensordict.set(k.lambda_, packed_lambda)
         tensordict.set(k.action_value, values(psi, packed_lambda))
         return (self.qvalue if selector is None else selector)(tensordict)

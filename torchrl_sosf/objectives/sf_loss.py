@@ -358,23 +358,18 @@ class SecondOrderSFLoss(LossModule):
             lagged_reward=lagged_reward,
             freeze_encoder=freeze_encoder,
         )
-        if isinstance(q_td_weight, bool) or not isinstance(q_td_weight, (int, float)):
-            raise TypeError(f"q_td_weight must be a number >= 0, got {q_td_weight!r}")
-        if not q_td_weight >= 0:  # also rejects nan
-            raise ValueError(f"q_td_weight must be a number >= 0, got {q_td_weight}")
+        self.q_td_weight = _check_q_td_weight(q_td_weight)
         _check_combinations(
-            q_n_step, sf_n_step, float(q_td_weight), terminal, freeze_encoder, td_trains_encoder
+            q_n_step, sf_n_step, self.q_td_weight, terminal, freeze_encoder, td_trains_encoder
         )
         self.td_trains_encoder = td_trains_encoder
-        self.q_td_weight = float(q_td_weight)
         self.double_q = double_q
         self.q_n_step = q_n_step
         self.sf_n_step = sf_n_step
         self.lagged_reward = lagged_reward
         self.freeze_encoder = freeze_encoder
         if freeze_encoder:  # before convert_to_functional, which keeps these Parameters
-            frozen = [value_operator.encoder, value_operator.decoder]
-            for module in frozen:
+            for module in (value_operator.encoder, value_operator.decoder):
                 for p in module.parameters() if module is not None else ():
                     p.requires_grad_(False)
         self.reward_scale = check_number("reward_scale", reward_scale, minimum=0)
@@ -390,21 +385,8 @@ class SecondOrderSFLoss(LossModule):
         # Kept outside the module tree: its parameters live in the functional
         # TensorDictParams below (and in the plain reward / decoder children).
         self.__dict__["value_operator"] = value_operator
-        self.convert_to_functional(
-            value_operator.encoder, "encoder_network", create_target_params=delay_value
-        )
-        self.convert_to_functional(
-            value_operator.psi_head, "psi_network", create_target_params=delay_value
-        )
         self.has_lambda = beta != 0
-        if self.has_lambda:
-            self.convert_to_functional(
-                value_operator.lambda_head, "lambda_network", create_target_params=delay_value
-            )
-        if lagged_reward:  # before the plain child below, which then shares its parameters
-            self.convert_to_functional(
-                value_operator.reward, "reward_network", create_target_params=True
-            )
+        self._convert_networks(value_operator, delay_value, lagged_reward)
         self.reward_model = value_operator.reward
         self.decoder = value_operator.decoder
         self.terminal = terminal
@@ -414,6 +396,19 @@ class SecondOrderSFLoss(LossModule):
         self.policy_of_task: torch.Tensor | None
         table = _policy_table(policy_of_task, value_operator)
         self.register_buffer("policy_of_task", table, persistent=False)  # not checkpointed
+
+    def _convert_networks(self, op: SFValueOperator, delay_value: bool, lagged_reward: bool):
+        """The functional online (and lagged) parameters: encoder, psi and Lambda heads,
+        and, with ``lagged_reward``, the reward model (before the plain child that then
+        shares its parameters)."""
+        self.convert_to_functional(op.encoder, "encoder_network", create_target_params=delay_value)
+        self.convert_to_functional(op.psi_head, "psi_network", create_target_params=delay_value)
+        if self.has_lambda:
+            self.convert_to_functional(
+                op.lambda_head, "lambda_network", create_target_params=delay_value
+            )
+        if lagged_reward:
+            self.convert_to_functional(op.reward, "reward_network", create_target_params=True)
 
     # -- keys -----------------------------------------------------------------
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -547,19 +542,20 @@ class SecondOrderSFLoss(LossModule):
         """Computes the losses on a batch of transitions; see the class docstring."""
         check_batch(self, tensordict)  # a missing key / wrong action layout, named
         batch = self._read(tensordict)
-        phi, phi_next = self._online_features(batch)
-        targets = self._targets(batch, phi_next)
+        # phi and the heads' input (phi itself, or the encoder's hidden layer)
+        (phi, phi_next), (head_in, head_in_next) = self._online_features(batch)
+        targets = self._targets(batch, head_in_next)
         # the psi / Lambda TD losses reach the encoder only with td_trains_encoder
-        psi, loss_psi = self._psi_loss(phi, batch, targets, tensordict)
+        psi, loss_psi = self._psi_loss(head_in, batch, targets, tensordict)
         out = {"loss_psi": loss_psi}
         lam = None
         if self.has_lambda:
-            lam, out["loss_lambda"] = self._lambda_loss(phi, batch, targets, tensordict)
+            lam, out["loss_lambda"] = self._lambda_loss(head_in, batch, targets, tensordict)
         reward_pred, out["loss_reward"] = self._reward_loss(phi_next, batch, tensordict)
         if self.reward_weight != 1.0:
             out["loss_reward"] = self.reward_weight * out["loss_reward"]
         if self.q_td_weight > 0:
-            out["loss_q"] = self._q_loss(phi, psi, lam, batch, targets, tensordict)
+            out["loss_q"] = self._q_loss(head_in, psi, lam, batch, targets, tensordict)
         if self.decoder is not None and not self.freeze_encoder:
             out["loss_reconstruction"] = self._reconstruction_loss(phi, tensordict, batch)
             if self.reconstruction_weight != 1.0:
@@ -626,23 +622,25 @@ class SecondOrderSFLoss(LossModule):
             path_weights=weights,
         )
 
-    def _online_features(self, batch: _Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """Online ``phi(s)`` and ``phi(s')``, in one encoder call."""
+    def _online_features(self, batch: _Batch):
+        """Online ``(phi(s), phi(s'))`` and the heads' inputs at ``s`` and ``s'``, in one
+        encoder call."""
         shape = batch.reward.shape
         grad = torch.no_grad() if self.freeze_encoder else contextlib.nullcontext()
         with self._online("encoder_network"), grad:
-            both = self.value_operator.features(
+            phi, head_in = self.value_operator.encode(
                 *(_cat_batch(o, no, len(shape)) for o, no in zip(batch.obs, batch.next_obs))
             )
-        return _split_batch(both, shape)
+        both = _split_batch(phi, shape)
+        return both, both if head_in is phi else _split_batch(head_in, shape)
 
     @torch.no_grad()
-    def _targets(self, batch: _Batch, online_phi_next: torch.Tensor | None = None) -> _Targets:
+    def _targets(self, batch: _Batch, online_head_in_next: torch.Tensor | None = None) -> _Targets:
         """Bellman targets from the lagged networks; ``o`` and ``A`` are the online ones
         (with ``double_q``, ``a*`` is the online networks' choice at ``s'``, from
-        ``online_phi_next`` when the caller has it)."""
+        the heads' input ``online_head_in_next`` when the caller has it)."""
         phi_next, psi_next, lambda_next, q_best, best = self._bootstrap(
-            batch.next_obs, batch, online_phi_next
+            batch.next_obs, batch, online_head_in_next
         )
         discount = self.gamma * batch.continuing
         psi_target = phi_next + discount * self._pick(psi_next, best)
@@ -671,17 +669,18 @@ class SecondOrderSFLoss(LossModule):
             q_target = torch.where(ended.squeeze(-1), batch.reward * forever, q_target)
         return _Targets(psi=psi_target, lambda_=lambda_target, q=q_target)
 
-    def _bootstrap(self, obs: list[torch.Tensor], batch: _Batch, online_phi=None):
+    def _bootstrap(self, obs: list[torch.Tensor], batch: _Batch, online_head_in=None):
         """The lagged networks at ``obs`` (``s'``, or ``s_{t+k}``): ``phi^-``, ``psi^-``,
         ``Lambda^-`` of every action, ``Q^-(obs, a*)`` and ``a*`` (with ``double_q``, the
-        online networks' choice, from ``online_phi`` when the caller has it)."""
+        online networks' choice, from their heads' input ``online_head_in`` when the
+        caller has it)."""
         op = self.value_operator
-        phi = self._target("encoder_network")(*obs)
+        phi, head_in = op.encode(*obs, encoder=self._target("encoder_network"))
         lead = phi.shape[:-1]
-        psi = op.reshape_head(self._target("psi_network")(phi), "psi_head", lead)
+        psi = op.reshape_head(self._target("psi_network")(head_in), "psi_head", lead)
         lam = None
         if self.has_lambda:
-            lam = op.reshape_head(self._target("lambda_network")(phi), "lambda_head", lead)
+            lam = op.reshape_head(self._target("lambda_network")(head_in), "lambda_head", lead)
         if batch.policy is not None:  # policy k of task k (or policy_of_task), reward row k
             psi = op.select_policy(psi, batch.policy)
             if lam is not None:
@@ -694,10 +693,10 @@ class SecondOrderSFLoss(LossModule):
         q = reward.value(psi, lam, self.beta, task=batch.task)
         best = q.argmax(-1)
         if self.double_q:  # Double DQN: the online networks pick a*, the lagged ones rate it
-            if online_phi is None:
+            if online_head_in is None:
                 with self._online("encoder_network"):
-                    online_phi = op.features(*obs)
-            best = self._online_values(online_phi, batch).argmax(-1)
+                    online_head_in = op.encode(*obs)[1]
+            best = self._online_values(online_head_in, batch).argmax(-1)
         return phi, psi, lam, q.gather(-1, best.unsqueeze(-1)).squeeze(-1), best
 
     def _target_features(self, obs: list[torch.Tensor], batch_ndim: int) -> torch.Tensor:
@@ -706,48 +705,50 @@ class SecondOrderSFLoss(LossModule):
         phi = self._target("encoder_network")(*(o.flatten(0, batch_ndim) for o in obs))
         return phi.reshape(*lead, phi.shape[-1])
 
-    def _online_values(self, phi: torch.Tensor, batch: _Batch) -> torch.Tensor:
-        """Q [*B, A] of each transition's policy from the online heads (no gradient)."""
+    def _online_values(self, head_in: torch.Tensor, batch: _Batch) -> torch.Tensor:
+        """Q [*B, A] of each transition's policy from the online heads (no gradient),
+        given their input (``phi``, or the hidden layer)."""
         op = self.value_operator
         with torch.no_grad():
             with self._online("psi_network"):
-                psi = self._policy(op.successor_features(phi), batch)
+                psi = self._policy(op.successor_features(head_in), batch)
             lam = None
             if self.has_lambda:
                 with self._online("lambda_network"):
-                    lam = self._policy(op.second_moments(phi), batch)
+                    lam = self._policy(op.second_moments(head_in), batch)
             return self.reward_model.value(psi, lam, self.beta, task=batch.task)
 
-    def _psi_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
+    def _psi_loss(self, head_in, batch: _Batch, targets: _Targets, tensordict):
         """``psi(s, a)`` of the action taken and ``loss_psi``."""
         with self._online("psi_network"):
             features = self.value_operator.successor_features
-            psi = self._policy(features(phi, detach=not self.td_trains_encoder), batch)
+            psi = self._policy(features(head_in, detach=not self.td_trains_encoder), batch)
             psi = self._pick(psi, batch.taken)
         err = distance_loss(psi, targets.psi, self.loss_function).mean(-1)
         return psi, self._reduce(err, tensordict, batch)
 
-    def _lambda_loss(self, phi, batch: _Batch, targets: _Targets, tensordict):
+    def _lambda_loss(self, head_in, batch: _Batch, targets: _Targets, tensordict):
         """Packed ``Lambda(s, a)`` and ``loss_lambda``."""
         with self._online("lambda_network"):
             moments = self.value_operator.second_moments
-            lam = self._policy(moments(phi, detach=not self.td_trains_encoder), batch)
+            lam = self._policy(moments(head_in, detach=not self.td_trains_encoder), batch)
             lam = self._pick(lam, batch.taken)
         err = distance_loss(lam, targets.lambda_, self.loss_function).mean(-1)
         return lam, self._reduce(err, tensordict, batch)
 
-    def _q_loss(self, phi, psi, lam, batch: _Batch, targets: _Targets, tensordict):
+    def _q_loss(self, head_in, psi, lam, batch: _Batch, targets: _Targets, tensordict):
         """``loss_q``: TD loss of the implied Q (trains encoder, psi and Lambda heads;
         ``o`` and ``A`` enter as constants)."""
-        if not self.td_trains_encoder:  # psi / lam came from phi.detach(): redo from phi
+        if not self.td_trains_encoder:  # psi / lam came from a detached input: redo
             op = self.value_operator
             with self._online("psi_network"):
                 psi = self._pick(
-                    self._policy(op.successor_features(phi, detach=False), batch), batch.taken
+                    self._policy(op.successor_features(head_in, detach=False), batch),
+                    batch.taken,
                 )
             if self.has_lambda:
                 with self._online("lambda_network"):
-                    lam = op.second_moments(phi, detach=False)
+                    lam = op.second_moments(head_in, detach=False)
                     lam = self._pick(self._policy(lam, batch), batch.taken)
         reward_params = TensorDict.from_module(self.reward_model)
         with reward_params.detach().to_module(self.reward_model):
@@ -872,6 +873,15 @@ def _policy_table(policy_of_task: Sequence[int] | None, op: SFValueOperator) -> 
 
 # what NStepReturns writes beside the observations (q_n_step)
 _N_STEP_ENTRIES = ("reward", "terminated", "steps")
+
+
+def _check_q_td_weight(q_td_weight: float) -> float:
+    """``q_td_weight`` as a float >= 0 (a bool or nan is refused)."""
+    if isinstance(q_td_weight, bool) or not isinstance(q_td_weight, (int, float)):
+        raise TypeError(f"q_td_weight must be a number >= 0, got {q_td_weight!r}")
+    if not q_td_weight >= 0:  # also rejects nan
+        raise ValueError(f"q_td_weight must be a number >= 0, got {q_td_weight}")
+    return float(q_td_weight)
 
 
 def _cat_batch(first: torch.Tensor, second: torch.Tensor, batch_ndim: int) -> torch.Tensor:
