@@ -239,7 +239,9 @@ def test_conv_hidden_is_a_pixel_model_field():
 def test_head_input_is_a_pixel_model_field():
     cfg = TrainConfig()
     cfg.model.head_input = "hidden"
-    with pytest.raises(ConfigError, match="model.head_input must be 'phi' unless env.name is 'doom'"):
+    with pytest.raises(
+        ConfigError, match="model.head_input must be 'phi' unless env.name is 'doom'"
+    ):
         validate(cfg)
     cfg.env.name, cfg.env.num_envs, cfg.env.max_steps = "doom", 4, 300
     cfg.collector.frames_per_batch = 64

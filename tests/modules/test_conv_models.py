@@ -360,9 +360,7 @@ def test_encoder_hidden_layer_is_a_wide_code_before_phi():
 
 def _hidden_reader(seed=0):
     torch.manual_seed(seed)
-    return make_sf_conv(
-        OBS, 4, feature_dim=6, encoder_hidden=24, head_input="hidden", num_hidden=0
-    )
+    return make_sf_conv(OBS, 4, feature_dim=6, encoder_hidden=24, head_input="hidden", num_hidden=0)
 
 
 def test_heads_read_the_hidden_layer():
@@ -398,7 +396,9 @@ def test_hidden_reader_targets_and_gradients():
         psi_l = loss._target("psi_network")(h_l).view(8, 4, 6)
         lam_l = loss._target("lambda_network")(h_l).view(8, 4, packed_size(6))
         _, h_next = op.encoder.encode(data["next", "pixels"])
-        best = op.reward.value(op.psi_head(h_next).view(8, 4, 6), op.lambda_head(h_next).view(8, 4, -1))
+        best = op.reward.value(
+            op.psi_head(h_next).view(8, 4, 6), op.lambda_head(h_next).view(8, 4, -1)
+        )
         best = best.argmax(-1)
         idx, taken = torch.arange(8), data["action"].argmax(-1)
         psi_t = phi_l + 0.9 * psi_l[idx, best]
@@ -424,14 +424,24 @@ def test_hidden_reader_targets_and_gradients():
 
 
 def test_head_input_errors_name_the_field():
-    with pytest.raises(ValueError, match=r"head_input must be one of \('phi', 'hidden'\), got 'wide'"):
+    with pytest.raises(
+        ValueError, match=r"head_input must be one of \('phi', 'hidden'\), got 'wide'"
+    ):
         make_sf_conv(OBS, 4, feature_dim=6, head_input="wide")
-    with pytest.raises(ValueError, match="head_input='hidden' needs an encoder with a hidden_width"):
+    with pytest.raises(
+        ValueError, match="head_input='hidden' needs an encoder with a hidden_width"
+    ):
         sf_operator_from_encoder(
-            torch.nn.Linear(5, 3), None, feature_dim=3, num_actions=2, beta=1.0,
-            hidden_features=6, head_input="hidden",
+            torch.nn.Linear(5, 3),
+            None,
+            feature_dim=3,
+            num_actions=2,
+            beta=1.0,
+            hidden_features=6,
+            head_input="hidden",
         )
     op = make_sf_conv(OBS, 4, feature_dim=6)
     with pytest.raises(ValueError, match=r"needs an encoder with an encode\(\*observations\)"):
-        SFValueOperator(torch.nn.Linear(5, 6), op.psi_head, op.lambda_head, op.reward, 4,
-                        head_input="hidden")
+        SFValueOperator(
+            torch.nn.Linear(5, 6), op.psi_head, op.lambda_head, op.reward, 4, head_input="hidden"
+        )
