@@ -15,7 +15,9 @@ Probes of ``runs/<run>/checkpoint.pt`` (``examples/train_doom.py``):
    action instead of the greedy one with that probability, as in training): the
    goal-reached count and the episodes that ended, the share of each action, and the
    spread of Q over actions and time (a flat Q, the same for every action and state, has
-   learned nothing to act on).
+   learned nothing to act on); and, for the non-goal steps of the episodes that reached the
+   goal and of those that timed out, the mean chosen Q, its lead over the second-best
+   action, its first-order part ``psi^T o`` and the predicted reward ``r(phi(s'))``.
 
     python benchmarks/doom_checkpoint_probe.py runs/doom_cpu_so_seed0/checkpoint.pt
 """
@@ -146,6 +148,9 @@ def main(argv=None) -> dict:
         out["greedy_spawn"], out["greedy_epsilon"] = args.greedy_spawn, args.epsilon
         counts = torch.zeros(len(ACTIONS), dtype=torch.int64)
         values, reached, ended = [], 0, 0
+        # per game, the steps of its current episode; then of each ended one, by outcome
+        episode: list[list[tuple[float, ...]]] = [[] for _ in range(n)]
+        by_outcome: dict[str, list[tuple[float, ...]]] = {"reached": [], "timed_out": []}
         td = env.reset()
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             for _ in range(args.eval_steps):
@@ -155,11 +160,31 @@ def main(argv=None) -> dict:
                     action = torch.randint(len(ACTIONS), (n,), generator=gen)
                     random = torch.nn.functional.one_hot(action, len(ACTIONS)).bool()
                     td["action"] = torch.where(explore[:, None], random, td["action"])
-                counts += torch.bincount(td["action"].long().argmax(-1), minlength=len(ACTIONS))
-                values.append(td["action_value"])
+                chosen = td["action"].long().argmax(-1)
+                counts += torch.bincount(chosen, minlength=len(ACTIONS))
+                q_now = td["action_value"]
+                values.append(q_now)
+                top2 = q_now.topk(2, -1).values
+                first_order = (td["psi"] * model.reward.o).sum(-1)  # psi^T o, per action
                 step, td = env.step_and_maybe_reset(td)
-                reached += int((step["next", "reward"] > 1).sum())
+                reward = step["next", "reward"].reshape(n)
+                r_hat = model.reward(model.features(step["next", "pixels"]), cfg.model.beta)
+                reached += int((reward > 1).sum())
                 ended += int(step["next", "done"].sum())
+                for i in range(n):
+                    if reward[i] <= 1:  # the goal step's own values are not the loop's
+                        q_i = float(q_now[i, chosen[i]])
+                        episode[i].append(
+                            (
+                                q_i,
+                                float(top2[i, 0] - top2[i, 1]),
+                                float(first_order[i, chosen[i]]),
+                                float(r_hat.reshape(n)[i]),
+                            )
+                        )
+                    if bool(step["next", "done"][i]):
+                        by_outcome["reached" if reward[i] > 1 else "timed_out"] += episode[i]
+                        episode[i] = []
         q = torch.stack(values)  # [time, games, actions]
         out["greedy_goals_reached"] = reached
         out["greedy_episodes_ended"] = ended
@@ -171,6 +196,18 @@ def main(argv=None) -> dict:
         out["greedy_q_gap_best_vs_worst"] = round(
             (q.max(-1).values - q.min(-1).values).mean().item(), 3
         )
+        # the non-goal steps of the ended episodes, split by how the episode ended: the
+        # chosen Q, its lead over the second-best action, its first-order part psi^T o,
+        # and the predicted reward r(phi(s')) (true: the step's -0.01)
+        for outcome, steps in by_outcome.items():
+            columns = list(zip(*steps)) if steps else [[] for _ in range(4)]
+            out[f"greedy_{outcome}_steps"] = {
+                "steps": len(steps),
+                **{
+                    name: round(statistics.mean(col), 4) if col else None
+                    for name, col in zip(("q", "q_lead", "psi_o", "r_hat"), columns)
+                },
+            }
     finally:
         env.close()
     print(json.dumps(out))

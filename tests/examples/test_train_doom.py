@@ -70,6 +70,11 @@ def test_train_doom_cpu_preset(tmp_path, train_doom):
         == 20
     )
     assert len(report["greedy_q_mean_per_action"]) == 4
+    # the per-outcome split counts only the steps of ended episodes
+    split = report["greedy_reached_steps"]["steps"] + report["greedy_timed_out_steps"]["steps"]
+    assert split <= 2 * 5 - report["greedy_goals_reached"]
+    if report["greedy_episodes_ended"] == 0:
+        assert split == 0 and report["greedy_timed_out_steps"]["q"] is None
     # the policy near the goal, epsilon-greedy: with epsilon 1 all 4 actions show up in 80
     # steps (missing one has probability ~4 * 0.75^80, about 4e-10)
     probe = _run_bench(
