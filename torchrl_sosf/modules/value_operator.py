@@ -91,8 +91,6 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
         lambda = lambda_head(phi.detach())                 [..., A, z(z+1)/2]  (packed)
         action_value = psi^T o + beta * tr(A Lambda)       [..., A]
 
-    (with ``head_input="hidden"`` the heads read the encoder's layer before ``phi``)
-
     and a :class:`GreedyQValueModule` (TorchRL's ``QValueModule``, one action on
     ties) turns ``action_value`` into::
 
@@ -108,7 +106,9 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
     or wrapped by :class:`~torchrl_sosf.objectives.SecondOrderSFLoss`.
 
     The heads always receive ``phi.detach()``, so no TD loss on ``psi`` or
-    ``Lambda`` can change the encoder (Section 3.2 of the paper).
+    ``Lambda`` can change the encoder (Section 3.2 of the paper). With
+    ``head_input="hidden"`` they read the encoder's layer before ``phi`` instead
+    (detached the same way).
 
     **Several policies** (``num_policies=P``, for transfer by GPI): the heads
     predict the successor features of ``P`` policies at once, policy ``k`` being
