@@ -378,6 +378,11 @@ def test_heads_read_the_hidden_layer():
     torch.testing.assert_close(td["action_value"], op.reward.value(td["psi"], td["lambda"]))
     # the default reads phi: the heads' input width is z
     assert make_sf_conv(OBS, 4, feature_dim=6, encoder_hidden=24).psi_head[0].in_features == 6
+    # without a hidden layer, "hidden" is the flattened convolutions (32 x 9 x 9)
+    flat = make_sf_conv(OBS, 4, feature_dim=6, head_input="hidden", num_hidden=0)
+    assert flat.psi_head[0].in_features == flat.encoder.hidden_width == 32 * 9 * 9
+    phi, hidden = flat.encoder.encode(x)
+    assert hidden.shape == (3, 32 * 9 * 9) and torch.equal(phi, flat.encoder(x))
 
 
 def test_hidden_reader_targets_and_gradients():
