@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Any, cast
 
 import torch
 from tensordict import TensorDictBase
@@ -337,7 +338,7 @@ class SFValueOperator(_OutputSpec, TensorDictModuleBase):
         encoder = self.encoder if encoder is None else encoder
         try:
             if self.head_input == "hidden":
-                phi, head_in = encoder.encode(*observations)
+                phi, head_in = cast(Any, encoder).encode(*observations)  # checked in __init__
             else:
                 phi = head_in = encoder(*observations)
         except RuntimeError as err:
