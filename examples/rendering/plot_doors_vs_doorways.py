@@ -1,6 +1,6 @@
 """doors_vs_doorways.png: goal-reached rates of the DQN control and the SF agent on the
-paper's doors against open doorways (session 12). Reads the DQN logs and the SF runs'
-metrics.csv under docs/results/doom/ and writes docs/results/doom/session12/doors_vs_doorways.png.
+paper's doors against open doorways. Reads the DQN logs and the SF runs'
+metrics.csv under docs/results/doom/ and writes docs/results/doom/open_doorways/doors_vs_doorways.png.
 
     python examples/rendering/plot_doors_vs_doorways.py
 """
@@ -49,11 +49,11 @@ def sf_metrics(path: Path) -> Curve:
 
 def main() -> None:
     runs = [
-        ("DQN, doors (session 11, 40k buffer)", dqn_log(RESULTS / "session11/dqn_n8_gamma099_buf40k.log"), "C0", "--"),
-        ("DQN, doorways (40k buffer)", dqn_log(RESULTS / "session12/dqn_n8_gamma099_buf40k_doorways.log"), "C0", "-"),
-        ("DQN, doorways (15k buffer)", dqn_log(RESULTS / "session12/dqn_n8_gamma099_buf15k_doorways.log"), "C2", "-"),
-        ("SF second-order, doors (session 10, 15k)", sf_metrics(RESULTS / "session10/so_n8_gamma099_seed0/metrics.csv"), "C1", "--"),
-        ("SF second-order, doorways (15k)", sf_metrics(RESULTS / "session12/so_n8_gamma099_doorways_seed0/metrics.csv"), "C1", "-"),
+        ("DQN, doors (40k buffer)", dqn_log(RESULTS / "exploration_replay/dqn_n8_gamma099_buf40k.log"), "C0", "--"),
+        ("DQN, doorways (40k buffer)", dqn_log(RESULTS / "open_doorways/dqn_n8_gamma099_buf40k_doorways.log"), "C0", "-"),
+        ("DQN, doorways (15k buffer)", dqn_log(RESULTS / "open_doorways/dqn_n8_gamma099_buf15k_doorways.log"), "C2", "-"),
+        ("SF second-order, doors (15k buffer)", sf_metrics(RESULTS / "n_step_loss_q/so_n8_gamma099_seed0/metrics.csv"), "C1", "--"),
+        ("SF second-order, doorways (15k buffer)", sf_metrics(RESULTS / "open_doorways/so_n8_gamma099_doorways_seed0/metrics.csv"), "C1", "-"),
     ]  # fmt: skip
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
     for name, (xs, greedy, train), color, style in runs:
@@ -72,7 +72,7 @@ def main() -> None:
         "Doom four rooms, seed 0, loss.n_steps=8, gamma 0.99: the paper's doors against open doorways"
     )
     fig.tight_layout()
-    fig.savefig(RESULTS / "session12/doors_vs_doorways.png", dpi=100)
+    fig.savefig(RESULTS / "open_doorways/doors_vs_doorways.png", dpi=100)
 
 
 if __name__ == "__main__":
