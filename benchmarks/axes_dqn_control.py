@@ -7,7 +7,7 @@ re-targets). Nothing of this project's learning code is used: TorchRL's ``DQNLos
 of 64 ReLU units: 4,740 parameters on the hard R^4 observation, against ~2,100 of the
 paper's Axes SF model), ``EGreedyModule``, a stock ``Collector``, a
 ``TensorDictReplayBuffer`` and ``SoftUpdate`` / ``HardUpdate``. Only the env is the
-project's, built by ``torchrl_sosf.experiments.builders.make_env`` from an ``EnvConfig``, so
+project's, built by ``torchrl_sosf.experiments.builders.make_env`` from an ``AxesEnvConfig``, so
 the observation is the one the SF runs see (``env.observation=paper``, as
 ``examples/paper_configs/reproduce/preset/full.yaml``):
 
@@ -63,7 +63,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 from torchrl_sosf._validation import is_int
 from torchrl_sosf.envs.axes import GOAL_SETS, OBSERVATIONS, VARIANTS
 from torchrl_sosf.experiments.builders import make_env
-from torchrl_sosf.experiments.config import EnvConfig
+from torchrl_sosf.experiments.config import AxesEnvConfig
 
 # benchmarks/ is no package: _common is found there, also when this file is loaded by path
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -78,9 +78,7 @@ def make_axes_env(
     variant: str, goals: str, observation: str, num_envs: int, seed: int, max_steps: int = 25
 ) -> EnvBase:
     """The Axes env of an SF run with these settings (``builders.make_env``)."""
-    cfg = EnvConfig(
-        name="axes", variant=variant, goals=goals, observation=observation, max_steps=max_steps
-    )
+    cfg = AxesEnvConfig(variant=variant, goals=goals, observation=observation, max_steps=max_steps)
     return make_env(cfg, num_envs=num_envs, seed=seed)
 
 

@@ -33,12 +33,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # inherited by the worker process
 import torch  # noqa: E402
 
 from torchrl_sosf.experiments import builders  # noqa: E402
-from torchrl_sosf.experiments.config import TrainConfig  # noqa: E402
+from torchrl_sosf.experiments.config import TrainConfig, env_config  # noqa: E402
 
 
 def _config(env: str, backend: str, workers: int) -> TrainConfig:
-    cfg = TrainConfig()
-    cfg.env.name = env
+    cfg = TrainConfig(env=env_config(env))
     if env == "axes":
         cfg.env.num_envs, cfg.collector.frames_per_batch = 64, 1024
     else:  # Doom: two games in all (one per worker with 2 workers), uint8 pixels

@@ -35,7 +35,7 @@ from torchrl.objectives import DQNLoss, SoftUpdate
 
 from torchrl_sosf.envs.reacher import ReacherEnv
 from torchrl_sosf.experiments import builders
-from torchrl_sosf.experiments.config import EnvConfig
+from torchrl_sosf.experiments.config import ReacherEnvConfig
 
 # benchmarks/ is no package: _common is found there, also when this file is loaded by path
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -45,8 +45,7 @@ from _common import add_seed, make_parser  # noqa: E402
 def make_env(args, batch, seed, goals="train") -> ReacherEnv:
     """The ``ReacherEnv`` of an SF run with these settings (``builders.make_env``; plain, as
     ``max_restarts=0``: no ``RestartingEnv`` around it)."""
-    cfg = EnvConfig(
-        name="reacher",
+    cfg = ReacherEnvConfig(
         variant=args.variant,
         goals=goals,
         max_steps=args.max_steps,

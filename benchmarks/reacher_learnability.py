@@ -25,7 +25,7 @@ from torchrl.objectives import DQNLoss, SoftUpdate
 
 from torchrl_sosf.envs.reacher import ReacherEnv
 from torchrl_sosf.experiments import builders
-from torchrl_sosf.experiments.config import TrainConfig
+from torchrl_sosf.experiments.config import TrainConfig, env_config
 from torchrl_sosf.experiments.episodes import EpisodeReturns
 
 # benchmarks/ is no package: _common is found there, also when this file is loaded by path
@@ -64,8 +64,8 @@ def make_learner(kind: str, env: ReacherEnv):
         loss.make_value_estimator(gamma=0.99)
         return model, loss, SoftUpdate(loss, tau=0.01)
     # the Reacher preset's second-order model (examples/configs/env/reacher.yaml)
-    cfg = OmegaConf.structured(TrainConfig)
-    for key, value in [("env.name", "reacher"), ("model.z_factor", 2), ("model.num_hidden", 1)]:
+    cfg = OmegaConf.structured(TrainConfig(env=env_config("reacher")))
+    for key, value in [("model.z_factor", 2), ("model.num_hidden", 1)]:
         OmegaConf.update(cfg, key, value)
     cfg = OmegaConf.to_object(cfg)
     model = builders.make_model(cfg, env)

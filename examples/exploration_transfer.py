@@ -83,9 +83,9 @@ def env_settings(env: str) -> dict[str, Any]:
 
     path = CONFIGS / "env" / f"{env}.yaml"
     group = OmegaConf.to_container(OmegaConf.load(path))
+    group.pop("defaults", None)  # Hydra's defaults list (the schema; reacher: loss=paper)
     if not path.read_text().startswith("# @package _global_"):
         group = {"env": group}  # the group's own package
-    group.pop("defaults", None)  # Hydra's defaults list (env=reacher: loss=paper), no setting
     return {k: v for k, v in flatten_config(group).items() if k not in OWN_KEYS}
 
 
@@ -117,10 +117,9 @@ ConfigStore.instance().store(name="exploration_transfer_schema", node=Exploratio
 
 
 def _config(ec: ExplorationTransferConfig, seed: int, out: Path, extra: dict[str, Any]):
-    from torchrl_sosf.experiments.config import TrainConfig
+    from torchrl_sosf.experiments.config import TrainConfig, env_config
 
-    cfg = OmegaConf.structured(TrainConfig)
-    cfg.env.name, cfg.env.variant = ec.env, ec.variant
+    cfg = OmegaConf.structured(TrainConfig(env=env_config(ec.env, variant=ec.variant)))
     cfg.seed = seed
     cfg.logger.backend = "none"
     cfg.progress = ec.progress

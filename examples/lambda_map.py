@@ -124,11 +124,10 @@ def evaluate_grid(checkpoint: str, grid_cells: int):
     import torch
 
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.config import TrainConfig
-    from torchrl_sosf.experiments.loop import load_checkpoint
+    from torchrl_sosf.experiments.loop import load_checkpoint, to_config
 
     state = load_checkpoint(checkpoint)
-    cfg = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), state["config"]))
+    cfg = to_config(state["config"])
     cfg.env.random_region = None  # the grid is built by hand; the dynamics do not matter
     env = builders.make_env(cfg.env, num_envs=1, seed=0)
     model = builders.make_model(cfg, env)

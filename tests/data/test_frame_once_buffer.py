@@ -347,10 +347,10 @@ def doom_cache(monkeypatch, tmp_path):
 
 
 def _doom_cfg(frame_once: bool, size: int):
-    from torchrl_sosf.experiments.config import BufferConfig, EnvConfig, TrainConfig
+    from torchrl_sosf.experiments.config import BufferConfig, DoomEnvConfig, TrainConfig
 
     cfg = TrainConfig(
-        env=EnvConfig(name="doom", num_envs=2, max_steps=60, terminal_frame="black"),
+        env=DoomEnvConfig(num_envs=2, max_steps=60, terminal_frame="black"),
         buffer=BufferConfig(size=size, terminal_fraction=0.125, frame_once=frame_once),
     )
     cfg.model.reconstruct = "newest"

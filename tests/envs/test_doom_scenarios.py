@@ -469,11 +469,10 @@ def test_train_doom_bad_scenario_keys(tmp_path, train_doom):
 
 def test_builder_passes_the_scenario(tmp_path):
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.config import EnvConfig
+    from torchrl_sosf.experiments.config import DoomEnvConfig
 
     wad = custom_wad(tmp_path / "b.wad")
-    cfg = EnvConfig(
-        name="doom",
+    cfg = DoomEnvConfig(
         num_envs=1,
         max_steps=7,
         scenario=str(wad),
@@ -518,9 +517,9 @@ def test_a_new_builtin_scenario_is_one_registry_entry(small_rooms, tmp_path):
 
     from torchrl_sosf.envs.doom import generate_four_rooms_wad
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig, validate
+    from torchrl_sosf.experiments.config import ConfigError, DoomEnvConfig, TrainConfig, validate
 
-    cfg = EnvConfig(name="doom", num_envs=1, max_steps=7, scenario="small_rooms", door_mode="open")
+    cfg = DoomEnvConfig(num_envs=1, max_steps=7, scenario="small_rooms", door_mode="open")
     validate(TrainConfig(env=cfg))
     wad = str(tmp_path / "none.wad")
     for bad, message in (

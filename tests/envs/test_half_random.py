@@ -15,10 +15,10 @@ import pytest
 import torch
 
 from torchrl_sosf.experiments import builders
-from torchrl_sosf.experiments.config import EnvConfig
+from torchrl_sosf.experiments.config import AxesEnvConfig
 
 
-def _rollout(cfg: EnvConfig, steps: int = 40):
+def _rollout(cfg: AxesEnvConfig, steps: int = 40):
     env = builders.make_env(cfg, num_envs=1024, seed=3)
     torch.manual_seed(4)  # random actions (rollout without a policy) use the global generator
     r = env.rollout(steps, break_when_any_done=False)
@@ -34,7 +34,7 @@ def _rollout(cfg: EnvConfig, steps: int = 40):
 @pytest.mark.parametrize("prob", [0.5, 0.2])
 def test_config_half_random_flips_only_for_positive_x(prob):
     env, flipped, column = _rollout(
-        EnvConfig(variant="hard", random_region="x>0", random_prob=prob)
+        AxesEnvConfig(variant="hard", random_region="x>0", random_prob=prob)
     )
     assert env.random_region == "x>0" and env.random_prob == prob
     expected = 0.75 * prob
@@ -52,6 +52,6 @@ def test_config_half_random_flips_only_for_positive_x(prob):
 
 
 def test_config_default_is_deterministic():
-    env, flipped, column = _rollout(EnvConfig(variant="hard"))
+    env, flipped, column = _rollout(AxesEnvConfig(variant="hard"))
     assert env.random_region is None
     assert (column > 0).sum() > 10_000 and not flipped.any()

@@ -611,10 +611,16 @@ def test_puck_stays_parked(lean_step):
 
 def test_config_fields_reach_the_env_and_are_validated():
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig, validate
+    from torchrl_sosf.experiments.config import (
+        ConfigError,
+        ReacherEnvConfig,
+        TrainConfig,
+        env_config,
+        validate,
+    )
 
-    cfg = EnvConfig(
-        name="reacher", num_envs=2, action_repeat=3, observation_norm="centred", observe_mocap=True
+    cfg = ReacherEnvConfig(
+        num_envs=2, action_repeat=3, observation_norm="centred", observe_mocap=True
     )
     validate(TrainConfig(env=cfg))
     env = builders.make_env(cfg, seed=0)
@@ -631,13 +637,14 @@ def test_config_fields_reach_the_env_and_are_validated():
         ("observation_norm", "z", r"env.observation_norm must be one of \('none', 'centred'\)"),
         ("observe_mocap", "yes", r"env.observe_mocap must be true or false"),
     ):
-        bad = EnvConfig(name="reacher", **{field: value})
+        bad = ReacherEnvConfig(**{field: value})
         with pytest.raises(ConfigError, match=match):
             validate(TrainConfig(env=bad))
     with pytest.raises(
-        ConfigError, match=r"env.action_repeat must be 1 unless env.name is 'reacher'"
+        ConfigError,
+        match=r"env.action_repeat is an option of env.name='reacher', not of env.name='axes'",
     ):
-        validate(TrainConfig(env=EnvConfig(name="axes", action_repeat=3)))
+        env_config("axes", action_repeat=3)
 
 
 def _load_benchmark(name: str):

@@ -241,10 +241,10 @@ def test_builder_makes_stack_env(monkeypatch, tmp_path):
     from torchrl_sosf.envs import RestartingEnv
     from torchrl_sosf.envs.doom import DoomStackEnv
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.config import EnvConfig
+    from torchrl_sosf.experiments.config import DoomEnvConfig
 
     monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
-    env = builders.make_env(EnvConfig(name="doom", num_envs=1, max_steps=7), seed=3)
+    env = builders.make_env(DoomEnvConfig(num_envs=1, max_steps=7), seed=3)
     try:
         # the game runs inside a RestartingEnv (a crashed ViZDoom process is rebuilt)
         assert isinstance(env, RestartingEnv) and isinstance(env.base_env, DoomStackEnv)
@@ -258,11 +258,11 @@ def test_builder_makes_stack_env(monkeypatch, tmp_path):
 def test_builder_passes_the_terminal_frame(monkeypatch, tmp_path):
     """env.terminal_frame reaches every game of the batched env (and its default is last)."""
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.config import EnvConfig
+    from torchrl_sosf.experiments.config import DoomEnvConfig
 
     monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
-    assert EnvConfig().terminal_frame == "last"
-    env = builders.make_env(EnvConfig(name="doom", num_envs=2, terminal_frame="black"), seed=3)
+    assert DoomEnvConfig().terminal_frame == "last"
+    env = builders.make_env(DoomEnvConfig(num_envs=2, terminal_frame="black"), seed=3)
     try:
         assert [g.terminal_frame for g in env.base_env.games] == ["black", "black"]
     finally:
@@ -276,24 +276,24 @@ def test_builder_passes_the_door_mode(monkeypatch, tmp_path):
     from torchrl_sosf.experiments import builders
     from torchrl_sosf.experiments.config import (
         ConfigError,
-        EnvConfig,
+        DoomEnvConfig,
         TrainConfig,
         _settings,
         validate,
     )
 
     monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
-    assert EnvConfig().door_mode == "raise"
+    assert DoomEnvConfig().door_mode == "raise"
     assert _settings(TrainConfig)["env.door_mode"].choices == DOOR_MODES  # one list of modes
-    env = builders.make_env(EnvConfig(name="doom", num_envs=2, door_mode="none"), seed=3)
+    env = builders.make_env(DoomEnvConfig(num_envs=2, door_mode="none"), seed=3)
     try:
         assert [g.layout.door_mode for g in env.base_env.games] == ["none", "none"]
     finally:
         env.close()
-    cfg = TrainConfig(env=EnvConfig(name="doom", door_mode="none", scenario="my_map.wad"))
+    cfg = TrainConfig(env=DoomEnvConfig(door_mode="none", scenario="my_map.wad"))
     with pytest.raises(ConfigError, match="env.door_mode must be 'raise' unless env.scenario"):
         validate(cfg)
-    cfg = TrainConfig(env=EnvConfig(name="doom", door_mode="slide"))
+    cfg = TrainConfig(env=DoomEnvConfig(door_mode="slide"))
     with pytest.raises(ConfigError, match="env.door_mode must be one of"):
         validate(cfg)
 
@@ -426,10 +426,10 @@ def test_builder_batches_games_in_one_env(monkeypatch, tmp_path):
     from torchrl_sosf.envs import RestartingEnv
     from torchrl_sosf.envs.doom import DoomBatchEnv, DoomStackEnv
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.config import EnvConfig
+    from torchrl_sosf.experiments.config import DoomEnvConfig
 
     monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
-    env = builders.make_env(EnvConfig(name="doom", num_envs=2, max_steps=7), seed=3)
+    env = builders.make_env(DoomEnvConfig(num_envs=2, max_steps=7), seed=3)
     single = DoomStackEnv(seed=4, max_steps=7, pixels_dtype=torch.uint8)
     try:
         assert isinstance(env, RestartingEnv) and isinstance(env.base_env, DoomBatchEnv)
@@ -445,10 +445,15 @@ def test_spawn_curriculum_config_and_builder(monkeypatch, tmp_path):
     """env.goal_distance_start / goal_distance_frames: validated, and applied to the
     training env's games by builders.apply_spawn_curriculum as frames go by."""
     from torchrl_sosf.experiments import builders
-    from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig, validate
+    from torchrl_sosf.experiments.config import (
+        ConfigError,
+        DoomEnvConfig,
+        TrainConfig,
+        validate,
+    )
 
     def cfg(**env):
-        return TrainConfig(env=EnvConfig(name="doom", num_envs=1, max_steps=7, **env))
+        return TrainConfig(env=DoomEnvConfig(num_envs=1, max_steps=7, **env))
 
     validate(cfg(goal_distance_start=200.0, goal_distance_frames=1000))
     for env, field in (
@@ -463,7 +468,7 @@ def test_spawn_curriculum_config_and_builder(monkeypatch, tmp_path):
         with pytest.raises(ConfigError, match=field):
             validate(cfg(**env))
     monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
-    c = EnvConfig(name="doom", num_envs=2, max_steps=7, goal_distance_start=200.0)
+    c = DoomEnvConfig(num_envs=2, max_steps=7, goal_distance_start=200.0)
     c.goal_distance_frames = 1000
     env = builders.make_env(c, seed=0)
     try:

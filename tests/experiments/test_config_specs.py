@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 
 from torchrl_sosf.envs import AxesEnv, axes
 from torchrl_sosf.experiments.config import (
+    ENV_CONFIGS,
     ConfigError,
     Setting,
     TrainConfig,
@@ -40,6 +41,12 @@ def _leaves(d: dict, prefix: str = "") -> list[str]:
     for k, v in d.items():
         out += _leaves(v, f"{prefix}{k}.") if isinstance(v, dict) else [prefix + k]
     return out
+
+
+def _config_for(path: str) -> TrainConfig:
+    """The default config whose env section holds ``path`` (an env's own field: that env)."""
+    owner = SPECS[path].only_env if path.startswith("env.") else None
+    return TrainConfig(env=ENV_CONFIGS[owner]()) if owner else TrainConfig()
 
 
 def _set(cfg: Any, path: str, value: Any) -> None:
@@ -97,13 +104,17 @@ def _edge_values(spec: Setting) -> list[Any]:
 
 def test_every_field_is_declared_once_with_a_setting():
     # settings() walks the dataclasses: every leaf of the config has exactly one declaration
-    assert sorted(SPECS) == sorted(_leaves(as_dict(TrainConfig())))
+    # (each env's section has its own fields: the union over the envs)
+    leaves = {
+        leaf for cls in ENV_CONFIGS.values() for leaf in _leaves(as_dict(TrainConfig(env=cls())))
+    }
+    assert sorted(SPECS) == sorted(leaves)
     assert len(SPECS) >= 60
     for path, spec in SPECS.items():
         # a list-valued field (env.spawn_regions) is checked by its own `accept`
         assert spec.type in (int, float, str, bool) or spec.accept is not None, path
         assert spec.doc and spec.describe(), path
-        default = as_dict(TrainConfig())
+        default = as_dict(_config_for(path))
         for part in path.split("."):
             default = default[part]
         assert spec.allows(default), f"{path}: the default {default!r} is refused"
@@ -134,7 +145,7 @@ def test_validate_refuses_a_bad_value_of_every_field(path):
     bad = _bad_values(spec)
     assert bad, path
     for value in bad:
-        cfg = TrainConfig()
+        cfg = _config_for(path)
         _set(cfg, path, value)
         with pytest.raises(ConfigError) as err:
             validate(cfg)
@@ -214,8 +225,8 @@ def _changed(value: Any) -> Any:
 
 @pytest.mark.parametrize("path", sorted(SPECS))
 def test_check_resumable_follows_the_declarations(path, tmp_path):
-    saved = as_dict(TrainConfig())
-    cfg = TrainConfig()
+    saved = as_dict(_config_for(path))
+    cfg = _config_for(path)
     old = saved
     for part in path.split("."):
         old = old[part]

@@ -18,13 +18,20 @@ from pathlib import Path
 
 import pytest
 
-from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
+from torchrl_sosf.experiments.config import ConfigError, DoomEnvConfig, TrainConfig, validate
 
 ROOT = Path(__file__).resolve().parents[2]
 
 # (script, overrides, text the error must contain: the field)
 BAD = [
     ("train.py", "collector.backend=mpi", "collector.backend must be one of"),
+    # another env's option (each env has its own section)
+    (
+        "train.py",
+        "env.door_mode=none",
+        "env.door_mode is an option of env=doom, not of this run's env=axes",
+    ),
+    ("train.py", "env=reacher env.observation=paper", "env.observation is an option of env=axes"),
     ("train.py", "collector.num_workers=0", "collector.num_workers must be a positive integer"),
     ("train.py", "collector.num_workers=two", "collector.num_workers"),
     (
@@ -139,7 +146,7 @@ def test_bad_override_fails_naming_the_field(outcomes, i):
     ],
 )
 def test_validate_checks_the_run_control_fields(path, value, message):
-    cfg = TrainConfig()
+    cfg = TrainConfig(env=DoomEnvConfig()) if path == "env.parallel" else TrainConfig()
     section, _, name = path.rpartition(".")
     setattr(getattr(cfg, section) if section else cfg, name, value)
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -212,8 +219,7 @@ def test_q_td_weight_must_be_non_negative():
     ],
 )
 def test_doom_threads_are_a_count_of_at_most_the_games(threads, message):
-    cfg = TrainConfig()
-    cfg.env.name, cfg.env.num_envs, cfg.env.max_steps = "doom", 4, 300
+    cfg = TrainConfig(env=DoomEnvConfig(num_envs=4, max_steps=300))
     cfg.collector.frames_per_batch = 64
     validate(cfg)  # the default, 0: one thread per game
     cfg.env.threads = 4
@@ -228,7 +234,7 @@ def test_conv_hidden_is_a_pixel_model_field():
     cfg.model.conv_hidden = 256
     with pytest.raises(ConfigError, match="model.conv_hidden must be 0 unless env.name is 'doom'"):
         validate(cfg)
-    cfg.env.name, cfg.env.num_envs, cfg.env.max_steps = "doom", 4, 300
+    cfg.env = DoomEnvConfig(num_envs=4, max_steps=300)
     cfg.collector.frames_per_batch = 64
     validate(cfg)
     cfg.model.conv_hidden_activation = "cube"
@@ -243,7 +249,7 @@ def test_head_input_is_a_pixel_model_field():
         ConfigError, match="model.head_input must be 'phi' unless env.name is 'doom'"
     ):
         validate(cfg)
-    cfg.env.name, cfg.env.num_envs, cfg.env.max_steps = "doom", 4, 300
+    cfg.env = DoomEnvConfig(num_envs=4, max_steps=300)
     cfg.collector.frames_per_batch = 64
     validate(cfg)
     cfg.model.head_input = "trunk"

@@ -199,7 +199,8 @@ def test_reacher_preset_trains_the_env_reacher_setting():
     for key in ("env.name", "env.variant", "env.goals"):  # set per run by reproduce.py
         env_group.pop(key)
     # its defaults list picks loss=paper, which the preset's `loss: paper` matches
-    assert env_group.pop("defaults") == [{"override /loss": "paper"}]
+    # (after the section's schema)
+    assert env_group.pop("defaults") == ["reacher_schema@env", {"override /loss": "paper"}]
     assert preset["loss"] == "paper"
     assert env_group, "env/reacher.yaml has no settings left to compare"
     assert {k: preset["overrides"].get(k) for k in env_group} == env_group

@@ -17,7 +17,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 import torchrl_sosf.modules.exploration as exploration_module
 from torchrl_sosf.envs import AxesEnv
 from torchrl_sosf.experiments import builders
-from torchrl_sosf.experiments.config import ConfigError, TrainConfig, validate
+from torchrl_sosf.experiments.config import ConfigError, ReacherEnvConfig, TrainConfig, validate
 from torchrl_sosf.modules import (
     LambdaNoiseExploration,
     SecondOrderReward,
@@ -406,10 +406,12 @@ def test_config_validation(path, value, allowed):
 
 
 def test_config_random_region_only_on_axes():
+    cfg = TrainConfig(env=ReacherEnvConfig())
+    with pytest.raises(ConfigError, match=r"env\.random_region is an option of env.name='axes'"):
+        cfg.env.random_region = "x>0"
     cfg = TrainConfig()
-    cfg.env.name, cfg.env.random_region = "reacher", "x>0"
-    with pytest.raises(ConfigError, match=r"env\.random_region must be null unless"):
-        validate(cfg)
+    cfg.env.random_region = "x>0"
+    validate(cfg)  # half-random Axes
 
 
 @pytest.mark.parametrize(

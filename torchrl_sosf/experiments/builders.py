@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
 import torch
 from tensordict.nn import TensorDictSequential
@@ -15,7 +17,15 @@ from torchrl.objectives import HardUpdate, SoftUpdate
 from torchrl.record.loggers import Logger, get_logger
 
 from torchrl_sosf.data import FrameOnceReplayBuffer, NStepReturns, RareEventSampler
-from torchrl_sosf.experiments.config import ConfigError, EnvConfig, TrainConfig
+from torchrl_sosf.experiments.config import (
+    AxesEnvConfig,
+    ConfigError,
+    DoomEnvConfig,
+    EnvConfig,
+    ReacherEnvConfig,
+    TrainConfig,
+    env_section,
+)
 from torchrl_sosf.experiments.update import Updater
 from torchrl_sosf.modules import (
     GPIPolicy,
@@ -72,54 +82,51 @@ def make_env(
     """The environment named by ``cfg.name``, batched over ``num_envs`` copies.
 
     Examples:
-        >>> env = make_env(EnvConfig(num_envs=4), seed=0)
+        >>> env = make_env(AxesEnvConfig(num_envs=4), seed=0)
         >>> type(env).__name__, env.batch_size
         ('AxesEnv', torch.Size([4]))
-        >>> env = make_env(EnvConfig(variant="easy"), num_envs=2, seed=0)
+        >>> env = make_env(AxesEnvConfig(variant="easy"), num_envs=2, seed=0)
         >>> env.rollout(3, break_when_any_done=False).shape  # [envs, time]
         torch.Size([2, 3])
     """
+    cfg = env_section(cfg)
     num_envs = cfg.num_envs if num_envs is None else num_envs
-    if cfg.name in ("axes", "reacher"):
-        # natively batched envs with the same signature; Reacher needs its extra
+    if isinstance(cfg, (AxesEnvConfig, ReacherEnvConfig)):
+        # natively batched envs, built from their section's fields; Reacher needs its extra
         import functools
 
         from torchrl_sosf import envs
 
-        env_cls = envs.AxesEnv if cfg.name == "axes" else envs.ReacherEnv
-        # half-random Axes (Section 4.5); validate() rejects random_region elsewhere
-        extra = (
-            {}
-            if cfg.random_region is None
-            else {
-                "random_region": cfg.random_region,
-                "random_prob": cfg.random_prob,
-            }
-        )
-        if cfg.name == "axes":
-            extra = dict(extra, observation=cfg.observation, arena_scale=cfg.arena_scale)
-        if cfg.name == "reacher":
-            extra = {
-                "action_repeat": cfg.action_repeat,
-                "action_scale": cfg.action_scale,
-                "observation_norm": cfg.observation_norm,
-                "observe_mocap": cfg.observe_mocap,
-            }
+        env_cls = envs.AxesEnv if isinstance(cfg, AxesEnvConfig) else envs.ReacherEnv
         factory = functools.partial(
             env_cls,
-            **extra,
+            **constructor_kwargs(cfg, env_cls),
             batch_size=(num_envs,),
-            variant=cfg.variant,
-            goals=cfg.goals,
-            max_steps=cfg.max_steps,
             seed=seed,
             device=device,
         )
         # Axes is pure torch and cannot crash; MuJoCo can
         return factory() if cfg.name == "axes" else _restarting(cfg, factory)
-    if cfg.name == "doom":
+    if isinstance(cfg, DoomEnvConfig):
         return _make_doom(cfg, num_envs=num_envs, seed=seed, device=device)
     raise ConfigError(f"env.name must be one of ('axes', 'reacher', 'doom') here, got {cfg.name!r}")
+
+
+def constructor_kwargs(cfg: EnvConfig, env_cls: type) -> dict[str, Any]:
+    """The fields of an env section that ``env_cls.__init__`` takes, by name
+    (``variant``, ``max_steps``, an env's own options); the others configure the run
+    around the env (``num_envs``, ``max_restarts``, ...).
+
+    Examples:
+        >>> from torchrl_sosf.envs import AxesEnv
+        >>> sorted(constructor_kwargs(AxesEnvConfig(observation="paper"), AxesEnv))
+        ['arena_scale', 'goals', 'max_steps', 'observation', 'random_prob', 'random_region', 'variant']
+    """
+    import inspect
+
+    # __init__'s: the class's own signature is EnvBase's metaclass's (*args, **kwargs)
+    takes = inspect.signature(env_cls.__init__).parameters  # type: ignore[misc]
+    return {f.name: getattr(cfg, f.name) for f in fields(cfg) if f.name in takes}
 
 
 def _restarting(cfg: EnvConfig, factory) -> EnvBase:
@@ -131,7 +138,30 @@ def _restarting(cfg: EnvConfig, factory) -> EnvBase:
     return RestartingEnv(factory, max_restarts=cfg.max_restarts, step_timeout=cfg.step_timeout)
 
 
-def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> EnvBase:
+def doom_env_kwargs(cfg: DoomEnvConfig) -> dict[str, Any]:
+    """The fields of the Doom section that are :class:`~torchrl_sosf.envs.doom.DoomEnv`
+    arguments of the same name (the scenario options; docs/envs/doom.md, "Bring your own
+    map"), as ``DoomEnv`` takes them. The rest of the section runs the games
+    (``parallel``, ``threads``, ``max_steps``), picks the map (``scenario``, and
+    ``door_mode`` for a built-in layout) or drives the spawn curriculum.
+
+    Examples:
+        >>> kwargs = doom_env_kwargs(DoomEnvConfig(spawn_regions=[[0, 0, 64, 64]]))
+        >>> kwargs["spawn_regions"], kwargs["terminal_frame"], "door_mode" in kwargs
+        ([(0.0, 0.0, 64.0, 64.0)], 'last', False)
+    """
+    from torchrl_sosf.envs.doom import DoomEnv
+
+    out = constructor_kwargs(cfg, DoomEnv)
+    out.pop("scenario")  # make_doom_env's first argument
+    if out.get("spawn_regions") is not None:  # tuples of floats, as DoomEnv checks them
+        out["spawn_regions"] = [tuple(map(float, r)) for r in out["spawn_regions"]]
+    for key in ("goal_item_radius", "min_goal_distance"):
+        out[key] = float(out[key])
+    return out
+
+
+def _make_doom(cfg: DoomEnvConfig, *, num_envs: int, seed: int | None, device) -> EnvBase:
     """``make_doom_env`` (uint8 pixels ``(12, 84, 84)``, ``max_steps`` per episode).
 
     One env is returned as is; ``num_envs > 1`` games run in one
@@ -148,21 +178,7 @@ def _make_doom(cfg: EnvConfig, *, num_envs: int, seed: int | None, device) -> En
 
     from torchrl_sosf.envs.doom import SCENARIOS, DoomBatchEnv, make_doom_env
 
-    regions = cfg.spawn_regions
-    scenario = dict(  # the scenario options (docs/envs/doom.md, "Bring your own map")
-        map_name=cfg.map_name,
-        goal=cfg.goal,
-        goal_reward=cfg.goal_reward,
-        agent_spawn=cfg.agent_spawn,
-        goal_spawn=cfg.goal_spawn,
-        spawn_regions=None if regions is None else [tuple(map(float, r)) for r in regions],
-        goal_item=cfg.goal_item,
-        goal_item_radius=float(cfg.goal_item_radius),
-        min_goal_distance=float(cfg.min_goal_distance),
-        goal_distance_metric=cfg.goal_distance_metric,
-        remove_map_pickups=cfg.remove_map_pickups,
-        terminal_frame=cfg.terminal_frame,
-    )
+    scenario = doom_env_kwargs(cfg)
     builtin = SCENARIOS.get(cfg.scenario)
     if builtin is not None:  # a generated map: its layout, with the config's options
         scenario["layout"] = builtin.layout(**{k: getattr(cfg, k) for k in builtin.options})
@@ -204,7 +220,7 @@ NEWEST_FRAME_KEY = "pixels_newest"
 """The reconstruction target of ``model.reconstruct=newest`` (written on sampling)."""
 
 
-def spawn_curriculum_limit(cfg: EnvConfig, frames: int, full: float) -> float | None:
+def spawn_curriculum_limit(cfg: DoomEnvConfig, frames: int, full: float) -> float | None:
     """The goal's spawn-distance limit at ``frames`` (``None``: no limit).
 
     ``env.goal_distance_start`` at frame 0, growing linearly to ``full`` (the map's
@@ -212,10 +228,10 @@ def spawn_curriculum_limit(cfg: EnvConfig, frames: int, full: float) -> float | 
     a curriculum, ``None``.
 
     Examples:
-        >>> cfg = EnvConfig(name="doom", goal_distance_start=200.0, goal_distance_frames=1000)
+        >>> cfg = DoomEnvConfig(goal_distance_start=200.0, goal_distance_frames=1000)
         >>> [spawn_curriculum_limit(cfg, f, full=1200.0) for f in (0, 500, 1000)]
         [200.0, 700.0, None]
-        >>> spawn_curriculum_limit(EnvConfig(name="doom"), 0, full=1200.0) is None
+        >>> spawn_curriculum_limit(DoomEnvConfig(), 0, full=1200.0) is None
         True
     """
     start, span = cfg.goal_distance_start, cfg.goal_distance_frames
@@ -231,10 +247,10 @@ def apply_spawn_curriculum(cfg: EnvConfig, env: EnvBase | None, frames: int) -> 
     exit are the goal, ``preset=cpu`` then trains as it is). Returns the limit.
 
     Examples:
-        >>> apply_spawn_curriculum(EnvConfig(), None, 0) is None  # Axes: nothing to do
+        >>> apply_spawn_curriculum(AxesEnvConfig(), None, 0) is None  # Axes: nothing to do
         True
     """
-    if cfg.name != "doom" or cfg.goal_distance_start is None or env is None:
+    if not isinstance(cfg, DoomEnvConfig) or cfg.goal_distance_start is None or env is None:
         return None
     game = getattr(env, "base_env", env)  # inside a RestartingEnv (a new one after a restart)
     first = game.games[0] if hasattr(game, "games") else game
@@ -688,7 +704,7 @@ def make_collector(
     ``postproc`` (e.g. :func:`make_n_step_returns`'s) runs on each collected batch.
 
     Examples:
-        >>> cfg = TrainConfig(env=EnvConfig(num_envs=4))
+        >>> cfg = TrainConfig(env=AxesEnvConfig(num_envs=4))
         >>> cfg.collector.frames_per_batch = 16  # 4 steps of each of the 4 envs
         >>> env = make_env(cfg.env, seed=0)
         >>> policy, _ = make_exploration(cfg, make_model(cfg, env))

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from torchrl_sosf.experiments.checkpoint import CheckpointError, DiskSpaceError
-from torchrl_sosf.experiments.config import ConfigError, TrainConfig, settings
+from torchrl_sosf.experiments.config import ENV_CONFIGS, ConfigError, TrainConfig, settings
 from torchrl_sosf.experiments.guards import RunInterrupted, RunLog, display_path, say
 from torchrl_sosf.experiments.loop import NonFiniteError, run, to_config
 
@@ -107,6 +107,29 @@ def _config_groups(config_dir: Path, config_name: str | None = None) -> tuple[st
     return tuple(sorted((stored | folders) - {"hydra"}))
 
 
+def _selected_env(config_dir: Path, script: str | None, overrides: list[Any]) -> str:
+    """The env whose section a command line composes: its ``env=NAME``, else the ``env``
+    entry of the script's defaults list (``<script name>.yaml``), else Axes; an env
+    option that is no env name is read for its ``name``."""
+    from omegaconf import OmegaConf
+
+    option = next(
+        (o.value() for o in overrides if o.key_or_group == "env" and not o.is_sweep_override()),
+        None,
+    )
+    primary = config_dir / f"{Path(script).stem}.yaml" if script else None
+    if option is None and primary is not None and primary.is_file():
+        for entry in OmegaConf.load(primary).get("defaults", []):
+            if not isinstance(entry, str) and "env" in entry:
+                option = entry["env"]
+    if option in ENV_CONFIGS or option is None:
+        return option or "axes"
+    file = config_dir / "env" / f"{option}.yaml"
+    loaded: Any = OmegaConf.load(file) if file.is_file() else {}
+    name = (loaded.get("env") or {}).get("name") if "env" in loaded else loaded.get("name")
+    return name if name in ENV_CONFIGS else "axes"
+
+
 def _schema_keys(node: Any, prefix: str = "") -> list[str]:
     out = []
     for key, value in node.items():
@@ -141,7 +164,7 @@ def check_overrides(schema: type, config_dir: str | Path, argv: list[str] | None
         >>> check_overrides(TrainConfig, "examples/configs", ["train.py", "env.variant=easy"])
         >>> with contextlib.redirect_stderr(sys.stdout):
         ...     try:
-        ...         check_overrides(TrainConfig, "examples/configs", ["train.py", "env.scenari=x"])
+        ...         check_overrides(TrainConfig, "examples/configs", ["train_doom.py", "env.scenari=x"])
         ...     except SystemExit as exit:
         ...         print("exit status", exit.code)  # doctest: +ELLIPSIS
         error: unknown key 'env.scenari': did you mean env.scenario? (the keys of env: ...)
@@ -162,9 +185,14 @@ def check_overrides(schema: type, config_dir: str | Path, argv: list[str] | None
     config_dir = Path(config_dir)
     script = list(sys.argv if argv is None else argv)[:1]
     groups = _config_groups(config_dir, Path(script[0]).stem if script else None)
-    node = OmegaConf.structured(schema)
-    known = _schema_keys(OmegaConf.to_container(node))
     specs = settings(TrainConfig) if schema is TrainConfig else {}
+    env_name = None
+    if schema is TrainConfig:  # the env section the command line picks: its fields only
+        env_name = _selected_env(config_dir, script[0] if script else None, overrides)
+        node = OmegaConf.structured(TrainConfig(env=ENV_CONFIGS[env_name]()))
+    else:
+        node = OmegaConf.structured(schema)
+    known = _schema_keys(OmegaConf.to_container(node))
     for override in overrides:
         key = override.key_or_group
         if (
@@ -186,6 +214,12 @@ def check_overrides(schema: type, config_dir: str | Path, argv: list[str] | None
         try:
             OmegaConf.update(node, key, value, merge=True)
         except (ConfigAttributeError, ConfigKeyError):
+            owner = specs[key].only_env if key.startswith("env.") and key in specs else None
+            if owner is not None:  # another env's option
+                _error(
+                    f"{key} is an option of env={owner}, not of this run's env={env_name} "
+                    f"(choose the env with env={owner})"
+                )
             _error(_unknown_key(key, known, added=False, groups=groups))
         except ValidationError as err:
             if key not in specs:  # another schema (ReproduceConfig): OmegaConf's first line

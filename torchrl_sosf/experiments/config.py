@@ -50,6 +50,13 @@ __all__ = [
     "setting",
     "settings",
     "EnvConfig",
+    "AxesEnvConfig",
+    "ReacherEnvConfig",
+    "DoomEnvConfig",
+    "ENV_CONFIGS",
+    "env_config",
+    "env_section",
+    "own_env_fields",
     "ModelConfig",
     "LossConfig",
     "OptimConfig",
@@ -289,17 +296,24 @@ def _is_device(value: Any) -> bool:
 
 @dataclass
 class EnvConfig:
-    """Which environment, and how many copies run side by side.
+    """The fields every environment has: which one, its goals, how many copies run side by
+    side, and the simulator's fault tolerance.
+
+    Each environment's own options live in its subclass (:class:`AxesEnvConfig`,
+    :class:`ReacherEnvConfig`, :class:`DoomEnvConfig`, by name in :data:`ENV_CONFIGS`),
+    so a run's config lists only its env's fields. A config file picks the class with
+    its env group (``env=doom`` on the command line); :func:`env_config` builds one by
+    name.
 
     Examples:
-        >>> cfg = EnvConfig(variant="easy", num_envs=8)
-        >>> cfg.name, cfg.goals, cfg.max_steps
-        ('axes', 'train', 25)
-        >>> validate(TrainConfig(env=EnvConfig(name="reacher", random_region="x>0")))
+        >>> cfg = env_config("axes", variant="easy", num_envs=8)
+        >>> type(cfg).__name__, cfg.goals, cfg.max_steps, cfg.observation
+        ('AxesEnvConfig', 'train', 25, 'contextual')
+        >>> env_config("reacher", random_region="x>0")
         Traceback (most recent call last):
         ...
-        torchrl_sosf.experiments.config.ConfigError: env.random_region must be null unless
-        env.name is 'axes' (half-random Axes), got 'x>0'
+        torchrl_sosf.experiments.config.ConfigError: env.random_region is an option of
+        env.name='axes', not of env.name='reacher'
     """
 
     name: str = setting("axes", "the environment", choices=ENV_NAMES)
@@ -309,35 +323,6 @@ class EnvConfig:
     )
     num_envs: int = setting(64, "batch size of the (natively batched) env", low=1)
     max_steps: int = setting(25, "episode time limit (Axes: 25, Reacher: 150)", low=1)
-    parallel: bool = setting(
-        False, "doom with num_envs > 1: ParallelEnv (one process each) instead of DoomBatchEnv"
-    )
-    threads: int = setting(
-        0,
-        "doom with num_envs > 1: games of DoomBatchEnv played at once, by this many threads "
-        "(0: one per game, at most the CPUs the process may use; 1: one after the other; "
-        "an evaluation env of fewer games uses one per game)",
-        low=0,
-        only_env="doom",
-    )
-    random_region: Optional[str] = setting(
-        None, "Axes only: the half-random region (Section 4.5)", choices=RANDOM_REGIONS
-    )
-    random_prob: float = setting(
-        0.5, "probability that an action in the random region is replaced", low=0, high=1
-    )
-    observation: str = setting(
-        "contextual",
-        "Axes observation layout: paper (easy R^8) or contextual (easy R^13); hard is R^4",
-        choices=OBSERVATIONS,
-        only_env="axes",
-    )
-    arena_scale: Optional[float] = setting(
-        DEFAULT_ARENA_SCALE,
-        "Axes arena half-width in units of goal_radius (walls; null: unbounded lattice)",
-        low=1,
-        only_env="axes",
-    )
     # fault tolerance (torchrl_sosf.envs.RestartingEnv): rebuild a crashed / hung simulator
     max_restarts: int = setting(
         100,
@@ -354,50 +339,129 @@ class EnvConfig:
         unit="seconds",
         resumable=True,
     )
-    # Doom only (DoomEnv's arguments, docs/envs/doom.md "Bring your own map")
-    scenario: str = setting(
-        "four_rooms", "Doom scenario: four_rooms or a path to a .wad", only_env="doom"
+
+
+    def __setattr__(self, key: str, value: Any) -> None:
+        # another env's field set on this section would be ignored: refuse it by name
+        if key not in self.__dataclass_fields__:
+            _refuse_foreign_env_field(key, getattr(self, "name", None))
+        object.__setattr__(self, key, value)
+
+@dataclass
+class AxesEnvConfig(EnvConfig):
+    """Axes (Appendix C.1): the observation layout, the arena and the half-random region.
+
+    Examples:
+        >>> AxesEnvConfig(variant="easy", observation="paper").observation
+        'paper'
+    """
+
+    random_region: Optional[str] = setting(
+        None, "Axes only: the half-random region (Section 4.5)", choices=RANDOM_REGIONS
     )
-    map_name: str = setting("MAP01", "Doom map (lump name) inside the scenario", only_env="doom")
+    random_prob: float = setting(
+        0.5, "probability that an action in the random region is replaced", low=0, high=1
+    )
+    observation: str = setting(
+        "contextual",
+        "Axes observation layout: paper (easy R^8) or contextual (easy R^13); hard is R^4",
+        choices=OBSERVATIONS,
+    )
+    arena_scale: Optional[float] = setting(
+        DEFAULT_ARENA_SCALE,
+        "Axes arena half-width in units of goal_radius (walls; null: unbounded lattice)",
+        low=1,
+    )
+
+
+@dataclass
+class ReacherEnvConfig(EnvConfig):
+    """Reacher (Appendix C.2, ``ReacherEnv``): the action's size and repeat, the observation.
+
+    The defaults are the paper-literal env; ``env=reacher`` (examples/configs/env/reacher.yaml)
+    sets the learnable one (3 / centred / true).
+
+    Examples:
+        >>> ReacherEnvConfig(action_repeat=3).name
+        'reacher'
+    """
+
+    name: str = setting("reacher", "the environment", choices=ENV_NAMES)
+    action_repeat: int = setting(1, "Reacher: Metaworld steps per env step", low=1)
+    action_scale: float = setting(
+        0.01,
+        "Reacher: mocap metres per step and unit of action",
+        low=0,
+        low_open=True,
+    )
+    observation_norm: str = setting(
+        "none",
+        "Reacher: none, or centred positions and scaled distances",
+        choices=OBSERVATION_NORMS,
+    )
+    observe_mocap: bool = setting(
+        False,
+        "Reacher: append the hidden mocap target's offset from the hand",
+    )
+
+
+@dataclass
+class DoomEnvConfig(EnvConfig):
+    """Doom (Appendix C.3): how the games run, and the scenario: ``DoomEnv``'s arguments
+    (:func:`doom_env_kwargs`; docs/envs/doom.md, "Bring your own map") and the spawn
+    curriculum (``builders.apply_spawn_curriculum``; the training env only).
+
+    Examples:
+        >>> cfg = DoomEnvConfig(door_mode="none", num_envs=4)
+        >>> cfg.name, cfg.scenario, cfg.door_mode
+        ('doom', 'four_rooms', 'none')
+    """
+
+    name: str = setting("doom", "the environment", choices=ENV_NAMES)
+    parallel: bool = setting(
+        False, "doom with num_envs > 1: ParallelEnv (one process each) instead of DoomBatchEnv"
+    )
+    threads: int = setting(
+        0,
+        "doom with num_envs > 1: games of DoomBatchEnv played at once, by this many threads "
+        "(0: one per game, at most the CPUs the process may use; 1: one after the other; "
+        "an evaluation env of fewer games uses one per game)",
+        low=0,
+    )
+    scenario: str = setting("four_rooms", "Doom scenario: four_rooms or a path to a .wad")
+    map_name: str = setting("MAP01", "Doom map (lump name) inside the scenario")
     goal: str = setting(
         "exit",
         "Doom goal: exit, item, or variable:NAME (e.g. variable:AMMO2)",
         allowed="one of 'exit', 'item', 'variable:NAME' (e.g. 'variable:AMMO2')",
         accept=_is_doom_goal,
-        only_env="doom",
     )
     goal_reward: str = setting(
         "fixed",
         "Doom goal reward: fixed (+50) or delta (the goal variable's change)",
         choices=("fixed", "delta"),
-        only_env="doom",
     )
     agent_spawn: Optional[str] = setting(
         None,
         "Doom agent spawn: random | map | null (random if spawn regions are known)",
         choices=(None, "random", "map"),
-        only_env="doom",
     )
     goal_spawn: Optional[str] = setting(
         None,
         "Doom goal spawn: random | map | null (random for four_rooms, else map)",
         choices=(None, "random", "map"),
-        only_env="doom",
     )
     spawn_regions: Optional[list[Any]] = setting(
         None,
         "Doom spawn rectangles [[x0, y0, x1, y1], ...] in map units",
         allowed="null or a non-empty list of [x0, y0, x1, y1] rectangles",
         accept=_is_spawn_regions,
-        only_env="doom",
     )
-    goal_item: str = setting(
-        "SOSFGoal", "Doom actor class summoned by goal_spawn=random", only_env="doom"
-    )
+    goal_item: str = setting("SOSFGoal", "Doom actor class summoned by goal_spawn=random")
     goal_item_radius: float = setting(
-        20.0, "Doom goal item radius (map units)", low=0, low_open=True, only_env="doom"
+        20.0, "Doom goal item radius (map units)", low=0, low_open=True
     )
-    # Doom spawn curriculum (builders.apply_spawn_curriculum; training env only, not eval)
+    # the spawn curriculum (builders.apply_spawn_curriculum; training env only, not eval)
     goal_distance_start: Optional[float] = setting(
         None,
         "Doom spawn curriculum: the goal spawns at most this far (map units) from the agent "
@@ -405,64 +469,144 @@ class EnvConfig:
         "(null: no curriculum, the paper's spawns)",
         low=0,
         low_open=True,
-        only_env="doom",
     )
     goal_distance_frames: int = setting(
         0,
         "Doom spawn curriculum: frames until the goal may spawn anywhere again (with "
         "goal_distance_start)",
         low=0,
-        only_env="doom",
     )
     goal_distance_metric: str = setting(
         "euclidean",
         "Doom: what the goal's spawn distances measure: euclidean (a straight line, through "
         "walls) or path (walking through the doors; four_rooms only)",
         choices=GOAL_DISTANCE_METRICS,
-        only_env="doom",
     )
     door_mode: str = setting(
         "raise",
         "Doom four_rooms: raise (the paper's doors: USE opens one, it closes again), open "
         "(stays open once used) or none (open doorways: a control, not the paper's task)",
         choices=DOOR_MODES,
-        only_env="doom",
     )
     min_goal_distance: float = setting(
-        128.0, "Doom: least agent-goal distance at spawn (map units)", low=0, only_env="doom"
+        128.0, "Doom: least agent-goal distance at spawn (map units)", low=0
     )
-    remove_map_pickups: bool = setting(
-        False, "Doom, goal_spawn=random: drop the map's own pickups", only_env="doom"
-    )
+    remove_map_pickups: bool = setting(False, "Doom, goal_spawn=random: drop the map's own pickups")
     terminal_frame: str = setting(
         "last",
         "Doom: the screen of the terminal state (goal reached): last (the frame before, "
         "as the engine left it) or black (an all-zero frame: the end is unmistakable)",
         choices=("last", "black"),
-        only_env="doom",
     )
-    # Reacher only (ReacherEnv; defaults: the paper-literal env, env=reacher sets 3 / centred / true)
-    action_repeat: int = setting(
-        1, "Reacher: Metaworld steps per env step", low=1, only_env="reacher"
-    )
-    action_scale: float = setting(
-        0.01,
-        "Reacher: mocap metres per step and unit of action",
-        low=0,
-        low_open=True,
-        only_env="reacher",
-    )
-    observation_norm: str = setting(
-        "none",
-        "Reacher: none, or centred positions and scaled distances",
-        choices=OBSERVATION_NORMS,
-        only_env="reacher",
-    )
-    observe_mocap: bool = setting(
-        False,
-        "Reacher: append the hidden mocap target's offset from the hand",
-        only_env="reacher",
-    )
+
+
+# env.name -> its config class
+ENV_CONFIGS: dict[str, type[EnvConfig]] = {
+    "axes": AxesEnvConfig,
+    "reacher": ReacherEnvConfig,
+    "doom": DoomEnvConfig,
+}
+
+
+def _env_class(name: Any) -> type[EnvConfig]:
+    if name not in ENV_CONFIGS:
+        raise ConfigError(f"env.name must be one of {ENV_NAMES}, got {name!r}")
+    return ENV_CONFIGS[name]
+
+
+def env_config(name: str = "axes", /, **values: Any) -> EnvConfig:
+    """The config of env ``name`` (its :data:`ENV_CONFIGS` class) with ``values`` set.
+
+    Raises:
+        ConfigError: an unknown ``name``, or a field of another env (naming the env it
+            belongs to).
+
+    Examples:
+        >>> env_config("doom", num_envs=2, door_mode="none").door_mode
+        'none'
+        >>> env_config("atari")
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: env.name must be one of ('axes',
+        'reacher', 'doom'), got 'atari'
+    """
+    cls = _env_class(name)
+    if values.get("name", name) != name:
+        raise ConfigError(f"env.name is {name!r} here, got {values['name']!r}")
+    own = {f.name for f in fields(cls)}
+    for key in values:
+        if key not in own:
+            _refuse_foreign_env_field(key, name)
+    return cls(**{**values, "name": name})
+
+
+def env_section(cfg: EnvConfig) -> EnvConfig:
+    """``cfg`` as its env's class: a bare :class:`EnvConfig` (the common fields) gets its
+    env's own fields at their defaults; an env's class is returned as it is.
+
+    Examples:
+        >>> type(env_section(EnvConfig(name="doom", num_envs=2))).__name__
+        'DoomEnvConfig'
+    """
+    if type(cfg) is not EnvConfig:
+        return cfg
+    return env_config(cfg.name, **{f.name: getattr(cfg, f.name) for f in fields(EnvConfig)})
+
+
+def _env_field_owner(key: str) -> str | None:
+    """The env whose config declares ``key`` (``None``: none does)."""
+    return next((n for n, c in ENV_CONFIGS.items() if key in {f.name for f in fields(c)}), None)
+
+
+def _refuse_foreign_env_field(key: str, name: Any) -> None:
+    owner = _env_field_owner(key)
+    if owner is None:
+        own = _env_fields(name) if name in ENV_CONFIGS else [f.name for f in fields(EnvConfig)]
+        raise ConfigError(f"env.{key} is no env field (env.name={name!r} has {', '.join(own)})")
+    raise ConfigError(f"env.{key} is an option of env.name={owner!r}, not of env.name={name!r}")
+
+
+def _env_fields(name: Any) -> list[str]:
+    return [f.name for f in fields(_env_class(name))]
+
+
+def own_env_fields(env: dict[str, Any]) -> dict[str, Any]:
+    """An env section (a plain dict, as a config file or a checkpoint holds it) reduced to
+    the fields of its env, ``env["name"]`` (default ``"axes"``).
+
+    Configs written before each env had its own class listed every env's fields: a field
+    of another env at its default is dropped; set to anything else, it is refused.
+
+    Raises:
+        ConfigError: a field of another env that is not at its default, or an unknown
+            ``name``.
+
+    Examples:
+        >>> own_env_fields({"name": "doom", "door_mode": "none", "observation": "contextual"})
+        {'name': 'doom', 'door_mode': 'none'}
+        >>> own_env_fields({"name": "doom", "observation": "paper"})
+        Traceback (most recent call last):
+        ...
+        torchrl_sosf.experiments.config.ConfigError: env.observation is an option of
+        env.name='axes', not of env.name='doom'
+    """
+    name = env.get("name", "axes")
+    own = set(_env_fields(name))
+    out: dict[str, Any] = {}
+    for key, value in env.items():
+        if key in own:
+            out[key] = value
+            continue
+        owner = _env_field_owner(key)
+        default = None if owner is None else _field_default(ENV_CONFIGS[owner], key)
+        if owner is None or value != default:
+            _refuse_foreign_env_field(key, name)
+    return out
+
+
+def _field_default(cls: type, key: str) -> Any:
+    f = next(f for f in fields(cls) if f.name == key)
+    return f.default
 
 
 @dataclass
@@ -926,7 +1070,7 @@ class TrainConfig:
         multiple of env.num_envs (100), got 256
     """
 
-    env: EnvConfig = field(default_factory=EnvConfig)
+    env: EnvConfig = field(default_factory=AxesEnvConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
@@ -1004,6 +1148,13 @@ def _settings(cls: type) -> dict[str, Setting]:
     out: dict[str, Setting] = {}
     for f in fields(cls):
         hint = hints[f.name]
+        if hint is EnvConfig:  # the common fields, then each env's own (only_env: its name)
+            section = dict(_settings(EnvConfig))
+            for name, env_cls in ENV_CONFIGS.items():
+                for k, v in _settings(env_cls).items():
+                    section.setdefault(k, dataclasses.replace(v, only_env=name))
+            out.update({f"{f.name}.{k}": v for k, v in section.items()})
+            continue
         if is_dataclass(hint):
             out.update({f"{f.name}.{k}": v for k, v in _settings(hint).items()})
             continue
@@ -1049,21 +1200,29 @@ def validate(cfg: Any) -> None:
     def fail(path: str, allowed: str) -> None:
         raise ConfigError(f"{path} must be {allowed}, got {_get(cfg, path)!r}")
 
+    if isinstance(cfg, TrainConfig) and type(cfg.env) is EnvConfig:  # the common fields only
+        if not _settings(TrainConfig)["env.name"].allows(cfg.env.name):
+            fail("env.name", _settings(TrainConfig)["env.name"].describe())
+        cfg = dataclasses.replace(cfg, env=env_section(cfg.env))  # its env's defaults added
+    env_name = _get(cfg, "env.name")
     for path, spec in _settings(TrainConfig).items():
+        if path.startswith("env.") and spec.only_env not in (None, env_name):
+            continue  # another env's field: not in this env's section
         if not spec.allows(_get(cfg, path)):
             fail(path, spec.describe())
+        if path == "env.name":
+            _check_env_section(cfg, fail)
 
     # constraints between fields, section by section
-    env_name = _get(cfg, "env.name")
     _check_schedules(cfg, fail)
     _check_env_fields(cfg, fail, env_name)
     _check_loss_fields(cfg, fail, env_name)
     _check_budget(cfg, fail)
-    _check_doors(cfg, fail)
     _check_collector(cfg, fail)
     if _get(cfg, "mode") == "transfer" and not _get(cfg, "transfer.checkpoint"):
         fail("transfer.checkpoint", "the path of a training checkpoint when mode=transfer")
     if env_name == "doom":
+        _check_doom_runs(cfg, fail)
         _check_doom_env(cfg, fail)
 
 
@@ -1076,11 +1235,29 @@ def _check_schedules(cfg: Any, fail: Callable[[str, str], None]) -> None:
             fail(f"exploration.{name}_end", f"<= exploration.{name}_init (it only decays)")
 
 
+def _check_env_section(cfg: Any, fail: Callable[[str, str], None]) -> None:
+    """The env section is the class of its ``env.name`` (``env=doom``, not ``env.name=doom``
+    on an Axes section)."""
+    from omegaconf import DictConfig, OmegaConf
+
+    env = _get(cfg, "env")
+    kind = OmegaConf.get_type(env) if isinstance(env, DictConfig) else type(env)
+    want = ENV_CONFIGS[_get(cfg, "env.name")]
+    if is_dataclass(kind) and kind is not want:
+        section = next((n for n, c in ENV_CONFIGS.items() if c is kind), None)
+        fail(
+            "env.name",
+            f"{section!r} (the section is an {kind.__name__}; pick another env with its "
+            f"section: env={_get(cfg, 'env.name')} on the command line, {want.__name__} in "
+            "Python)",
+        )
+
+
 def _check_env_fields(cfg: Any, fail: Callable[[str, str], None], env_name: str) -> None:
-    """Env fields that belong to another env."""
-    if _get(cfg, "env.random_region") is not None and _get(cfg, "env.name") != "axes":
-        fail("env.random_region", "null unless env.name is 'axes' (half-random Axes)")
+    """Model and buffer fields that belong to another env."""
     for path, spec in _settings(TrainConfig).items():
+        if path.startswith("env."):
+            continue  # a section holds only its env's fields
         if spec.only_env not in (None, env_name) and _get(cfg, path) != spec.default:
             fail(path, f"{spec.default!r} unless env.name is {spec.only_env!r}")
 
@@ -1131,13 +1308,13 @@ def _check_budget(cfg: Any, fail: Callable[[str, str], None]) -> None:
             "collector.frames_per_batch",
             f"a multiple of env.num_envs ({_get(cfg, 'env.num_envs')})",
         )
+
+
+def _check_doom_runs(cfg: Any, fail: Callable[[str, str], None]) -> None:
+    """How the Doom games run, the doors, the spawn curriculum."""
     if _get(cfg, "env.threads") > _get(cfg, "env.num_envs"):
         fail("env.threads", f"<= env.num_envs ({_get(cfg, 'env.num_envs')}; 0: one per game)")
-
-
-def _check_doors(cfg: Any, fail: Callable[[str, str], None]) -> None:
-    """``env.door_mode`` only on a scenario that has doors to change."""
-    if _get(cfg, "env.door_mode") != "raise":
+    if _get(cfg, "env.door_mode") != "raise":  # only on a scenario that has doors to change
         from torchrl_sosf.envs.doom.scenario import SCENARIOS  # the built-in maps, no engine
 
         takes = [name for name, s in SCENARIOS.items() if "door_mode" in s.options]
@@ -1147,12 +1324,6 @@ def _check_doors(cfg: Any, fail: Callable[[str, str], None]) -> None:
                 f"'raise' unless env.scenario is {' or '.join(map(repr, takes))} (the "
                 "generated map)",
             )
-
-
-def _check_collector(cfg: Any, fail: Callable[[str, str], None]) -> None:
-    """The spawn curriculum and the collector backend."""
-    backend = _get(cfg, "collector.backend")
-    workers = _get(cfg, "collector.num_workers")
     if _get(cfg, "env.goal_distance_start") is None:
         if _get(cfg, "env.goal_distance_frames") != 0:
             fail("env.goal_distance_frames", "0 unless env.goal_distance_start is set")
@@ -1161,12 +1332,18 @@ def _check_collector(cfg: Any, fail: Callable[[str, str], None]) -> None:
             fail("env.goal_distance_frames", ">= 1 with env.goal_distance_start (the curriculum)")
         if _get(cfg, "env.goal_distance_start") < _get(cfg, "env.min_goal_distance"):
             fail("env.goal_distance_start", ">= env.min_goal_distance")
-        if backend != "single" or _get(cfg, "env.parallel"):
+        if _get(cfg, "collector.backend") != "single" or _get(cfg, "env.parallel"):
             fail(
                 "env.goal_distance_start",
                 "null with collector.backend != 'single' or env.parallel=true (the "
                 "curriculum sets the training env in this process)",
             )
+
+
+def _check_collector(cfg: Any, fail: Callable[[str, str], None]) -> None:
+    """The collector backend and its workers."""
+    backend = _get(cfg, "collector.backend")
+    workers = _get(cfg, "collector.num_workers")
     if backend != "single":
         if _get(cfg, "env.num_envs") % workers:
             fail(
@@ -1303,7 +1480,8 @@ def check_resumable(saved_config: dict, cfg: Any, where: Any) -> None:
     specs = _settings(TrainConfig)
     resumable = {path for path, spec in specs.items() if spec.resumable}
     new = flatten_config(as_dict(cfg))
-    old = flatten_config(saved_config)
+    # a config written before the env sections lists every env's fields
+    old = flatten_config({**saved_config, "env": own_env_fields(saved_config.get("env", {}))})
     for key in sorted(set(new) | set(old)):
         if key not in old and key in specs and new.get(key) == specs[key].default:
             continue  # a field added since the checkpoint was written, at its default
@@ -1351,19 +1529,25 @@ def register_loss_setups() -> None:
 
 
 def register_configs() -> None:
-    """Registers :class:`TrainConfig` with Hydra's ConfigStore as ``train_schema``.
+    """Registers :class:`TrainConfig` with Hydra's ConfigStore as ``train_schema``, and
+    each env's section as ``env/<name>_schema`` (an env group file starts from it:
+    ``defaults: [doom_schema, _self_]``).
+
+    The schema's env section is the common :class:`EnvConfig`; the env group turns it
+    into the env's own class, so a run's config lists that env's fields only.
 
     Examples:
         >>> from hydra.core.config_store import ConfigStore
         >>> register_configs()
         >>> "train_schema.yaml" in ConfigStore.instance().list("")
         True
-        >>> sorted(ConfigStore.instance().list("model"))
-        ['model_schema.yaml']
+        >>> sorted(ConfigStore.instance().list("env"))
+        ['axes_schema.yaml', 'doom_schema.yaml', 'reacher_schema.yaml']
     """
     from hydra.core.config_store import ConfigStore
 
     cs = ConfigStore.instance()
-    cs.store(name="train_schema", node=TrainConfig)
+    cs.store(name="train_schema", node=TrainConfig(env=EnvConfig()))
     cs.store(group="model", name="model_schema", node=ModelConfig)
-    cs.store(group="env", name="env_schema", node=EnvConfig)
+    for name, cls in ENV_CONFIGS.items():
+        cs.store(group="env", name=f"{name}_schema", node=cls)

@@ -35,7 +35,7 @@ from torchrl_sosf._compat import anneal
 from torchrl_sosf.envs.restart import RESTART_KEY
 from torchrl_sosf.experiments import builders
 from torchrl_sosf.experiments.checkpoint import RunCheckpoint, load_checkpoint, save_checkpoint
-from torchrl_sosf.experiments.config import TrainConfig, as_dict, settings
+from torchrl_sosf.experiments.config import TrainConfig, as_dict
 from torchrl_sosf.experiments.episodes import EpisodeReturns
 from torchrl_sosf.experiments.guards import (
     DiskEstimate,
@@ -198,10 +198,10 @@ def run(cfg: TrainConfig | Any) -> RunResult:
 
         >>> import json, tempfile
         >>> from torchrl_sosf.experiments.config import (
-        ...     BufferConfig, CollectorConfig, EnvConfig, EvalConfig, LoggerConfig, OptimConfig,
+        ...     AxesEnvConfig, BufferConfig, CollectorConfig, EvalConfig, LoggerConfig, OptimConfig,
         ... )
         >>> cfg = TrainConfig(
-        ...     env=EnvConfig(num_envs=8),
+        ...     env=AxesEnvConfig(num_envs=8),
         ...     collector=CollectorConfig(
         ...         total_frames=2048, frames_per_batch=256, init_random_frames=512
         ...     ),
@@ -614,7 +614,6 @@ def _finish(cfg, output_dir: Path, state: RunState, num_parameters: int, wall_ti
         eval_goal_reached=state.eval_goal,
         score_steps=len(state.window),
     )
-    specs = settings()
     summary = {
         "score_reward_per_step_last_window": result.score,
         "metric_window": cfg.metric_window,
@@ -632,12 +631,7 @@ def _finish(cfg, output_dir: Path, state: RunState, num_parameters: int, wall_ti
         "wall_time_s": wall_time,
         "seed": cfg.seed,
         "mode": cfg.mode,
-        # the env's own fields (an Axes run lists no Doom or Reacher option)
-        "env": {
-            k: v
-            for k, v in as_dict(cfg.env).items()
-            if specs[f"env.{k}"].only_env in (None, cfg.env.name)
-        },
+        "env": as_dict(cfg.env),  # its env's own fields (an Axes run lists no Doom option)
         "model": as_dict(cfg.model),
     }
     (output_dir / "summary.json").write_text(json.dumps(summary, indent=2))

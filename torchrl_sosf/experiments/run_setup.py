@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from omegaconf import OmegaConf
 
@@ -35,10 +35,14 @@ from torchrl_sosf.experiments.checkpoint import (
     load_run_checkpoint,
 )
 from torchrl_sosf.experiments.config import (
+    AxesEnvConfig,
     ConfigError,
     ModelConfig,
     TrainConfig,
     check_resumable,
+    env_config,
+    env_section,
+    own_env_fields,
     validate,
 )
 from torchrl_sosf.experiments.guards import RUN_FILES, display_path, holds_run, is_new_folder, say
@@ -90,18 +94,31 @@ class RunSetup:
 
 def to_config(cfg: Any) -> TrainConfig:
     """A :class:`TrainConfig` from a ``TrainConfig``, an OmegaConf config or a plain dict
-    (e.g. a checkpoint's ``"config"``), merged over the defaults.
+    (e.g. a checkpoint's ``"config"``), merged over the defaults; its env section is the
+    class of its ``env.name`` (:func:`~torchrl_sosf.experiments.config.own_env_fields`
+    upgrades a config that lists every env's fields).
 
     Examples:
         >>> cfg = to_config({"seed": 3, "env": {"variant": "easy"}})
         >>> type(cfg).__name__, cfg.seed, cfg.env.variant, cfg.env.name
         ('TrainConfig', 3, 'easy', 'axes')
+        >>> type(to_config({"env": {"name": "doom", "door_mode": "none"}}).env).__name__
+        'DoomEnvConfig'
         >>> to_config(cfg) is cfg
         True
     """
     if isinstance(cfg, TrainConfig):
+        cfg.env = env_section(cfg.env)  # a bare EnvConfig: its env's class
         return cfg
-    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(TrainConfig), cfg))
+    tree: dict[str, Any] = (
+        cast(dict, OmegaConf.to_container(cfg, resolve=True))
+        if OmegaConf.is_config(cfg)
+        else dict(cfg)
+    )
+    env = dict(tree.get("env") or {})
+    tree["env"] = own_env_fields(env)  # a config written before the env sections: upgraded
+    schema = TrainConfig(env=env_config(env.get("name", "axes")))
+    return OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(schema), tree))
 
 
 def prepare_run(cfg: TrainConfig | Any) -> RunSetup:
@@ -290,8 +307,8 @@ def apply_transfer_source(cfg: TrainConfig) -> dict[str, Any] | None:
         )
     cfg.model = ModelConfig(**config["model"])
     cfg.env.variant = config["env"]["variant"]
-    # the model's input layout (Axes); checkpoints from before the option: contextual
-    cfg.env.observation = config["env"].get("observation", "contextual")
+    if isinstance(cfg.env, AxesEnvConfig):  # the model's input layout (older: contextual)
+        cfg.env.observation = config["env"].get("observation", "contextual")
     return trained
 
 

@@ -35,9 +35,11 @@ from tqdm.auto import tqdm
 from torchrl_sosf.envs.axes import VARIANTS
 from torchrl_sosf.experiments.config import (
     LOSS_SETUPS,
+    AxesEnvConfig,
     ConfigError,
     TrainConfig,
     as_dict,
+    env_config,
     loss_setup,
 )
 
@@ -122,8 +124,7 @@ def _base_config(
 ) -> TrainConfig:
     from omegaconf import OmegaConf
 
-    cfg = OmegaConf.structured(TrainConfig)
-    cfg.env.name = rc.environment
+    cfg = OmegaConf.structured(TrainConfig(env=env_config(rc.environment)))
     cfg.env.variant = variant
     for k, v in MODELS[model].items():
         cfg.model[k] = v
@@ -179,8 +180,8 @@ def _reused_chain(rc: ReproduceConfig, variant, model, seed, root: Path) -> list
         if not _same_setup(run_dir, cfg):  # trained with another loss set-up: run it again
             return None
         cfg.model = ModelConfig(**summary["model"])  # what the run used
-        # an Axes option: summary.json lists only the fields of its env
-        cfg.env.observation = summary["env"].get("observation", cfg.env.observation)
+        if isinstance(cfg.env, AxesEnvConfig):  # an Axes option
+            cfg.env.observation = summary["env"].get("observation", cfg.env.observation)
         if phase == "transfer":
             cfg.mode, cfg.env.goals = "transfer", "test"
         rows.append(

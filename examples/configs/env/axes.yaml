@@ -1,4 +1,7 @@
 # Axes (Appendix C.1), natively batched. variant: easy | hard; goals: train | test.
+defaults:
+  - axes_schema  # the axes section's fields (torchrl_sosf.experiments.config.AxesEnvConfig)
+  - _self_
 name: axes
 variant: hard
 goals: train

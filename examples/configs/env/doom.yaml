@@ -2,6 +2,9 @@
 # RGB frames, 4 actions, action repeat 5, -0.01 per step, +50 at the goal.
 # num_envs > 1: one DoomBatchEnv (the games stepped in one _step; parallel: true -> a
 # ParallelEnv, one process per game).
+defaults:
+  - doom_schema  # the doom section's fields (torchrl_sosf.experiments.config.DoomEnvConfig)
+  - _self_
 name: doom
 variant: hard  # unused by Doom (kept for run names)
 goals: train  # unused: Doom has no train / test split (Section 4.2)

@@ -1,5 +1,6 @@
 # @package _global_
 defaults:
+  - reacher_schema@env  # the reacher section's fields (torchrl_sosf.experiments.config.ReacherEnvConfig)
   # the paper's losses: the learnable Reacher is measured with them (loss=sf_dqn is not yet)
   - override /loss: paper
 # Reacher (Appendix C.2, D.2): Sawyer end-effector to a 3-D goal, 9 discrete actions,
