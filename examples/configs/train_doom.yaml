@@ -21,3 +21,18 @@ hydra:
     dir: runs/${now:%Y%m%d-%H%M%S}_train_doom_${model.name}_z${model.feature_dim}_seed${seed}
   job:
     chdir: false
+  # --help lists this script's groups only (Hydra's own lists every folder and schema node)
+  help:
+    template: |-
+      ${hydra.help.header}
+      == Configuration groups ==
+      Compose your configuration from those groups (group=option)
+
+      ${sosf_config_groups:train_doom}
+
+      == Config ==
+      Override anything in the config (foo.bar=value)
+
+      $CONFIG
+
+      ${hydra.help.footer}

@@ -157,3 +157,29 @@ def test_transfer_default_breaks_the_rank_one_init():
     loss = builders.make_loss(cfg, builders.make_model(cfg, env))
     a = loss.reward_model.matrix()
     assert torch.linalg.matrix_rank(a) > 1
+
+
+@pytest.mark.parametrize(
+    "script, groups",
+    [
+        ("train.py", {"env", "loss", "model"}),
+        ("train_doom.py", {"env", "model", "preset"}),
+        ("transfer.py", {"env", "loss", "model"}),
+    ],
+)
+def test_help_lists_the_scripts_own_groups_without_schema_nodes(script, groups):
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / script), "--help"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    listing = out.stdout.split("(group=option)", 1)[1].split("== Config ==", 1)[0]
+    listed = {line.split(":")[0] for line in listing.strip().splitlines()}
+    assert listed == groups, listing
+    assert "_schema" not in listing and "env: axes, doom, reacher" in listing

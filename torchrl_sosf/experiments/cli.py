@@ -23,6 +23,7 @@ __all__ = [
     "check_cli_config",
     "resume_command",
     "compose_config",
+    "config_groups_help",
 ]
 
 # user errors: one `error: ...` line, exit status 2
@@ -128,6 +129,44 @@ def _selected_env(config_dir: Path, script: str | None, overrides: list[Any]) ->
     loaded: Any = OmegaConf.load(file) if file.is_file() else {}
     name = (loaded.get("env") or {}).get("name") if "env" in loaded else loaded.get("name")
     return name if name in ENV_CONFIGS else "axes"
+
+
+def config_groups_help(config_dir: str | Path, config_name: str) -> str:
+    """The "Configuration groups" lines of a script's ``--help``: the groups its defaults
+    list picks (``train.py`` has no ``preset``, ``train_doom.py`` has one) and their
+    options, without the schema nodes (``env/doom_schema`` is what ``env=doom`` starts
+    from, not an option). The scripts' help templates read it through the
+    ``sosf_config_groups`` resolver.
+
+    Examples:
+        >>> print(config_groups_help("examples/configs", "train_doom"))  # doctest: +ELLIPSIS
+        env: axes, doom, reacher
+        loss: paper, sf_dqn
+        model: doom_cpu_linear, ...
+        preset: cpu, paper
+    """
+    config_dir = Path(config_dir)
+    lines = []
+    for group in _config_groups(config_dir, config_name):
+        options = _group_options(config_dir, group)
+        if options:
+            lines.append(f"{group}: {', '.join(options)}")
+    return "\n".join(lines)
+
+
+def _config_groups_of_script(config_name: str) -> str:
+    # the training scripts keep their configs in configs/ beside them (examples/)
+    return config_groups_help(Path(sys.argv[0]).resolve().parent / "configs", config_name)
+
+
+def _register_help_resolver() -> None:
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("sosf_config_groups"):
+        OmegaConf.register_new_resolver("sosf_config_groups", _config_groups_of_script)
+
+
+_register_help_resolver()
 
 
 def _schema_keys(node: Any, prefix: str = "") -> list[str]:

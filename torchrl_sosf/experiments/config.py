@@ -340,12 +340,12 @@ class EnvConfig:
         resumable=True,
     )
 
-
     def __setattr__(self, key: str, value: Any) -> None:
         # another env's field set on this section would be ignored: refuse it by name
         if key not in self.__dataclass_fields__:
             _refuse_foreign_env_field(key, getattr(self, "name", None))
         object.__setattr__(self, key, value)
+
 
 @dataclass
 class AxesEnvConfig(EnvConfig):
