@@ -382,3 +382,24 @@ def test_reduce_loss_and_priority_weight_are_losses_reduction_and_weights():
     torch.testing.assert_close(reduce_loss(loss, per_sample, td), torch.tensor(12.0))
     loss.reduction = "none"
     torch.testing.assert_close(reduce_loss(loss, per_sample, td), per_sample)
+
+
+def test_metaworld_shims_fix_the_task_and_move_the_goal():
+    pytest.importorskip("metaworld")
+    import numpy as np
+    from metaworld.envs.sawyer_reach_v3 import SawyerReachEnvV3
+
+    env = SawyerReachEnvV3()
+    with pytest.raises(Exception):  # without a task, Metaworld refuses to reset
+        env.reset()
+    puck, goal = np.array([0.0, 0.6, 0.02]), np.array([0.1, 0.8, 0.2])
+    _compat.metaworld_fix_task(env, np.concatenate([puck, goal]))
+    for _ in range(2):  # frozen: every reset keeps the goal, and observes it
+        obs, _ = env.reset()
+        assert np.allclose(env._target_pos, goal) and np.allclose(obs[-3:], goal)
+    other = np.array([-0.1, 0.7, 0.25])
+    _compat.metaworld_set_goal(env, other)
+    assert np.allclose(env._get_obs()[-3:], other)  # the env now observes the new goal
+    # the previous observation the next step stacks: the state now, without the goal
+    assert np.allclose(env._prev_obs, env._get_curr_obs_combined_no_goal())
+    env.close()

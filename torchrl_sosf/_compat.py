@@ -29,7 +29,12 @@ breakage into one failing test that names the internal:
   the filled rows of a replay buffer);
 * :func:`reduce_loss` / :func:`priority_weight` - ``LossModule._reduce_loss`` and
   ``LossModule._maybe_get_priority_weight`` (the losses reduce and weight per-sample
-  losses exactly as TorchRL's own losses do).
+  losses exactly as TorchRL's own losses do);
+* :func:`metaworld_fix_task` / :func:`metaworld_set_goal` - Metaworld's
+  ``SawyerReachEnvV3`` task state (``_last_rand_vec``, ``_freeze_rand_vec``,
+  ``_set_task_called``, ``_partially_observable``; ``_target_pos``, ``_prev_obs``,
+  ``_get_curr_obs_combined_no_goal``): the Reacher env fixes the goal itself, without
+  Metaworld's benchmark task objects.
 
 Not listed: overriding or calling the hooks TorchRL documents for subclasses
 (``EnvBase._reset`` / ``_step`` / ``_set_seed``, ``Transform._apply_transform`` / ``_call``
@@ -71,6 +76,8 @@ __all__ = [
     "tensor_storage_init",
     "reduce_loss",
     "priority_weight",
+    "metaworld_fix_task",
+    "metaworld_set_goal",
 ]
 
 _EnvType = TypeVar("_EnvType", bound=type)
@@ -460,3 +467,41 @@ def priority_weight(loss: LossModule, tensordict: TensorDictBase) -> torch.Tenso
         [1.0, 1.0]
     """
     return loss._maybe_get_priority_weight(tensordict)
+
+
+def metaworld_fix_task(env: Any, rand_vec: np.ndarray) -> None:
+    """Fixes a Metaworld env's task without its benchmark objects: the object and goal
+    positions ``rand_vec`` (``_last_rand_vec``, frozen: every reset keeps them), the task
+    marked set (``_set_task_called``: reset refuses to run otherwise) and the goal in the
+    observation (``_partially_observable = False``).
+
+    Examples:
+        >>> from metaworld.envs.sawyer_reach_v3 import SawyerReachEnvV3
+        >>> env = SawyerReachEnvV3()
+        >>> metaworld_fix_task(env, np.array([0.0, 0.6, 0.02, 0.1, 0.8, 0.2]))
+        >>> env.reset()[0][-3:].round(2).tolist()  # the goal, observed
+        [0.1, 0.8, 0.2]
+        >>> env.close()
+    """
+    env._last_rand_vec = rand_vec
+    env._freeze_rand_vec = True
+    env._set_task_called = True
+    env._partially_observable = False
+
+
+def metaworld_set_goal(env: Any, goal: np.ndarray) -> None:
+    """Moves a Metaworld env's goal to ``goal`` (``_target_pos``) and refreshes the
+    previous observation its next step stacks (``_prev_obs``), as its own reset does.
+
+    Examples:
+        >>> from metaworld.envs.sawyer_reach_v3 import SawyerReachEnvV3
+        >>> env = SawyerReachEnvV3()
+        >>> metaworld_fix_task(env, np.array([0.0, 0.6, 0.02, 0.1, 0.8, 0.2]))
+        >>> _ = env.reset()
+        >>> metaworld_set_goal(env, np.array([-0.1, 0.7, 0.25]))
+        >>> env._get_obs()[-3:].round(2).tolist()
+        [-0.1, 0.7, 0.25]
+        >>> env.close()
+    """
+    env._target_pos = goal
+    env._prev_obs = env._get_curr_obs_combined_no_goal()

@@ -465,6 +465,17 @@ class AxesEnv(EnvBase):
         rng.manual_seed(_splitmix64(int(seed)))
         self.rng = rng
 
+    def observe(self, position: torch.Tensor, goal_id: torch.Tensor) -> torch.Tensor:
+        """The observation of the agent at ``position`` ``[*B, 2]`` with goal ``goal_id``
+        ``[*B]``: what a step to there would return (to probe a model at chosen cells).
+
+        Examples:
+            >>> env = AxesEnv(batch_size=(1,), variant="hard")
+            >>> env.observe(torch.tensor([[1.0, 2.0]]), torch.tensor([0])).shape
+            torch.Size([1, 4])
+        """
+        return self._observation(position, goal_id)[0]
+
     # --------------------------------------------------------------- dynamics
     def _observation(
         self, position: torch.Tensor, goal_id: torch.Tensor

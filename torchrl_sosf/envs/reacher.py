@@ -45,7 +45,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import EnvBase
 
-from torchrl_sosf._compat import new_tensordict
+from torchrl_sosf._compat import metaworld_fix_task, metaworld_set_goal, new_tensordict
 from torchrl_sosf._validation import check_batch_size, check_choice, is_number
 from torchrl_sosf.envs.axes import GOAL_SETS, VARIANTS
 from torchrl_sosf.envs.complete_output import CompleteOutputMixin
@@ -162,10 +162,7 @@ def make_metaworld_reach_env(goal: np.ndarray | None = None, inert_puck: bool = 
         model.geom_conaffinity[gid] = 0
         model.geom_rgba[gid, 3] = 0.0
     model.site_rgba[model.site("goal").id, 3] = 0.0
-    env._last_rand_vec = np.concatenate([_PUCK_PARK, goal])
-    env._freeze_rand_vec = True
-    env._set_task_called = True
-    env._partially_observable = False
+    metaworld_fix_task(env, np.concatenate([_PUCK_PARK, goal]))
     env.max_path_length = 2**62
     env.reset()
     if inert_puck:
@@ -501,8 +498,7 @@ class ReacherEnv(CompleteOutputMixin, EnvBase):
                 e = self._envs[i]
                 mujoco.mj_forward(self._model, d)
                 e.curr_path_length = 0
-                e._target_pos = self._goals_np[g].copy()
-                e._prev_obs = e._get_curr_obs_combined_no_goal()
+                metaworld_set_goal(e, self._goals_np[g].copy())
         obs, dist = self._observe()
         return self._make_td(
             obs, dist, np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), with_reward=False

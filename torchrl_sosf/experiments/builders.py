@@ -89,7 +89,8 @@ def make_env(
         >>> env.rollout(3, break_when_any_done=False).shape  # [envs, time]
         torch.Size([2, 3])
     """
-    cfg = env_section(cfg)
+    if type(cfg) is EnvConfig:  # the common fields only: its env's class, with its defaults
+        cfg = env_section(cfg)
     num_envs = cfg.num_envs if num_envs is None else num_envs
     if isinstance(cfg, (AxesEnvConfig, ReacherEnvConfig)):
         # natively batched envs, built from their section's fields; Reacher needs its extra

@@ -37,6 +37,7 @@ from torchrl_sosf.experiments.checkpoint import (
 from torchrl_sosf.experiments.config import (
     AxesEnvConfig,
     ConfigError,
+    EnvConfig,
     ModelConfig,
     TrainConfig,
     check_resumable,
@@ -108,7 +109,8 @@ def to_config(cfg: Any) -> TrainConfig:
         True
     """
     if isinstance(cfg, TrainConfig):
-        cfg.env = env_section(cfg.env)  # a bare EnvConfig: its env's class
+        if type(cfg.env) is EnvConfig:  # the common fields only: its env's class
+            cfg.env = env_section(cfg.env)
         return cfg
     tree: dict[str, Any] = (
         cast(dict, OmegaConf.to_container(cfg, resolve=True))

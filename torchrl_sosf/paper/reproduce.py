@@ -300,8 +300,7 @@ def _start_abs_q(cfg: TrainConfig, checkpoint: Path) -> float:
         td = env.reset(goal_id=g)
         for c in cells:
             td["position"] = (c * env.step_size).unsqueeze(0)
-            obs, _ = env._observation(td["position"], td["goal_id"])
-            td["observation"] = obs
+            td["observation"] = env.observe(td["position"], td["goal_id"])
             values.append(actor(td.clone())["action_value"].abs().max().item())
     env.close()
     return statistics.fmean(values)
