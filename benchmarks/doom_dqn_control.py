@@ -184,6 +184,16 @@ def main(argv=None) -> list[dict]:
     )
     p.add_argument("--net", default="sf", choices=tuple(NETS))
     p.add_argument(
+        "--final-eval-steps",
+        type=int,
+        default=0,
+        help="after training, play the greedy policy this many steps per game on the full "
+        "task with each --final-eval-seeds (as doom_checkpoint_probe.py --greedy-spawn full "
+        "--eval-steps N plays an SF checkpoint); 0: no final evaluation",
+    )
+    p.add_argument("--final-eval-seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--final-eval-games", type=int, default=4)
+    p.add_argument(
         "overrides", nargs="*", help="dotted config overrides, e.g. collector.total_frames=50000"
     )
     args = p.parse_args(argv)
@@ -301,8 +311,41 @@ def main(argv=None) -> list[dict]:
     collector.shutdown()
     env.close()
     eval_env.close()
-    print("summary " + json.dumps({**history[-1], "settings": settings}), flush=True)
+    final = {}
+    if args.final_eval_steps > 0:
+        final = final_greedy(
+            actor, cfg, args.final_eval_steps, args.final_eval_seeds, args.final_eval_games
+        )
+        print("final_eval " + json.dumps(final), flush=True)
+    print("summary " + json.dumps({**history[-1], **final, "settings": settings}), flush=True)
     return history
+
+
+@torch.no_grad()
+def final_greedy(actor, cfg, steps: int, seeds: list[int], games: int) -> dict:
+    """The greedy policy on the full task (no spawn curriculum): ``games`` games played
+    ``steps`` steps with each env seed; goals reached and episodes ended, per seed and in
+    all (the episodes ``doom_checkpoint_probe.py`` counts for an SF checkpoint)."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    per_seed = []
+    for seed in seeds:
+        env = builders.make_env(cfg.env, num_envs=games, seed=seed)
+        try:
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                rollout = env.rollout(steps, policy=actor, break_when_any_done=False)
+        finally:
+            env.close()
+        reached = int((rollout["next", "reward"] > 1).sum())
+        ended = int(rollout["next", "done"].sum())
+        per_seed.append({"seed": seed, "reached": reached, "ended": ended})
+    reached, ended = sum(r["reached"] for r in per_seed), sum(r["ended"] for r in per_seed)
+    return {
+        "final_greedy_reached": reached,
+        "final_greedy_ended": ended,
+        "final_greedy_rate": round(reached / ended, 3) if ended else None,
+        "final_greedy_per_seed": per_seed,
+    }
 
 
 if __name__ == "__main__":

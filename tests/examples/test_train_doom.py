@@ -399,6 +399,13 @@ def test_doom_dqn_control_runs(tmp_path):
     """The stock-DQN control trains and evaluates on the preset=cpu env and budget."""
     out = _run_bench(
         "doom_dqn_control.py",
+        "--final-eval-steps=21",  # 3 episodes of 7 steps per game, at least
+        "--final-eval-games=2",
+        "--final-eval-seeds",
+        "0",
+        "1",
+        "--",
+        "env.max_steps=7",
         "collector.total_frames=384",
         "collector.init_random_frames=256",
         "eval.interval_frames=192",
@@ -419,6 +426,11 @@ def test_doom_dqn_control_runs(tmp_path):
     # updates from the batch that reaches 256 frames on: 3 batches x 12; evaluations at 192, 384
     assert summary["frames"] == 384 and summary["updates"] == 36
     assert sum(line.startswith("frames ") for line in lines) == 2
+    # the final greedy evaluation: 2 games x 2 seeds, each ending >= 3 episodes in 21 steps
+    per_seed = summary["final_greedy_per_seed"]
+    assert [r["seed"] for r in per_seed] == [0, 1] and all(r["ended"] >= 6 for r in per_seed)
+    assert summary["final_greedy_ended"] == sum(r["ended"] for r in per_seed)
+    assert 0 <= summary["final_greedy_reached"] <= summary["final_greedy_ended"]
 
 
 def test_builder_batches_games_in_one_env(monkeypatch, tmp_path):
