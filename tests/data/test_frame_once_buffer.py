@@ -346,7 +346,7 @@ def doom_cache(monkeypatch, tmp_path):
     monkeypatch.setenv("TORCHRL_SOSF_DOOM_CACHE", str(tmp_path / "doom_cache"))
 
 
-def _doom_cfg(frame_once: bool, size: int):
+def _doom_cfg(frame_once: bool, size: int, sf_n_step: bool = False):
     from torchrl_sosf.experiments.config import BufferConfig, DoomEnvConfig, TrainConfig
 
     cfg = TrainConfig(
@@ -355,6 +355,7 @@ def _doom_cfg(frame_once: bool, size: int):
     )
     cfg.model.reconstruct = "newest"
     cfg.loss.n_steps = 3
+    cfg.loss.sf_n_step = sf_n_step
     cfg.optim.batch_size = 32
     return cfg
 
@@ -386,6 +387,39 @@ def test_doom_builder_buffers_sample_the_same(doom_cache):
     # every frame once: one per stored transition, one per episode (60 steps), and at
     # most a batch (100) written before the oldest stored transition that it still needs
     assert once.frames_stored <= 250 + 250 // 60 + 2 + 100
+
+
+def test_doom_builder_buffers_sample_the_same_sf_n_step_window(doom_cache):
+    """``loss.sf_n_step`` on Doom: the window's stacks ``s_{t+1..t+n}`` of
+    ``NStepReturns(path=True)`` are frame ids in the frame-once buffer and come back as
+    the plain buffer's stacks (float, ``[batch, n, 12, 84, 84]``), with no frame more."""
+    from torchrl_sosf.experiments import builders
+    from torchrl_sosf.experiments.config import ConfigError, validate
+
+    validate(_doom_cfg(True, 250, sf_n_step=True))
+    with pytest.raises(ConfigError, match="loss.sf_n_step must be false on Doom unless buffer"):
+        validate(_doom_cfg(False, 250, sf_n_step=True))
+    stacks = builders.make_replay_buffer(_doom_cfg(False, 250, sf_n_step=True))
+    once = builders.make_replay_buffer(_doom_cfg(True, 250, sf_n_step=True))
+    plain = builders.make_replay_buffer(_doom_cfg(True, 250))  # no window
+    env = builders.make_env(_doom_cfg(True, 250).env, seed=0)
+    try:
+        n_step = NStepReturns(3, 0.99, observation_keys=["pixels"], path=True)
+        for data in batches(env, 100, 400, postproc=n_step):
+            stacks.extend(data.reshape(-1))
+            once.extend(data.reshape(-1))
+            plain.extend(data.exclude(("n_step", "path")).reshape(-1))
+            assert_same(stacks, once, draws=2, batch_size=32)
+    finally:
+        env.close()
+    batch = once.sample()
+    path = batch["n_step", "path", "pixels"]
+    assert path.dtype == torch.float32 and path.shape == (32, 3, 12, 84, 84)
+    # the window's last stack that the return reaches is s_{t+k}: the n-step stack itself
+    k = batch["n_step", "steps"].reshape(-1)
+    last = path[torch.arange(32), k - 1]
+    assert torch.equal(last, batch["n_step", "pixels"])
+    assert once.frames_stored == plain.frames_stored  # the window adds ids, not frames
 
 
 @pytest.mark.slow

@@ -428,6 +428,46 @@ def test_hidden_reader_targets_and_gradients():
     assert reaches("loss_reward", enc.fc) and reaches("loss_reconstruction", enc.fc)
 
 
+def test_n_step_sf_targets_from_pixel_windows():
+    """sf_n_step on a pixel model: psi's target sums phi^- of the window's stacks
+    s_{t+1..t+k} (weights gamma^j, j < k) and bootstraps gamma^k psi^-(s_{t+k}, a*) through
+    the lagged hidden layer; Lambda's likewise with phi phi^T (a window cut short at k = 2)."""
+    op = _hidden_reader(seed=1)
+    gamma, n = 0.9, 3
+    loss = SecondOrderSFLoss(op, gamma=gamma, q_td_weight=1.0, q_n_step=True, sf_n_step=True)
+    data = _pixel_batch(batch=4)
+    path = torch.rand(4, n, *OBS)
+    steps = torch.tensor([3, 3, 2, 1]).view(4, 1)
+    data["n_step"] = TensorDict(
+        {
+            "pixels": path[torch.arange(4), steps.view(-1) - 1],
+            "reward": torch.full((4, 1), -0.02),
+            "terminated": torch.zeros(4, 1, dtype=torch.bool),
+            "steps": steps,
+            "path": {"pixels": path},
+        },
+        [4],
+    )
+    out = loss(data)
+    with torch.no_grad():
+        enc_l = loss._target("encoder_network")
+        phi_path = enc_l(path.flatten(0, 1)).view(4, n, 6)
+        _, h_k = enc_l.encode(data["n_step", "pixels"])
+        psi_k = loss._target("psi_network")(h_k).view(4, 4, 6)
+        lam_k = loss._target("lambda_network")(h_k).view(4, 4, packed_size(6))
+        q_k = op.reward.value(psi_k, lam_k)
+        best = q_k.argmax(-1)
+        idx, taken = torch.arange(4), data["action"].argmax(-1)
+        w = torch.where(torch.arange(n)[None] < steps, gamma ** torch.arange(n)[None], 0.0)
+        psi_t = (w[..., None] * phi_path).sum(1) + gamma**steps * psi_k[idx, best]
+        lam_t = (w[..., None] * packed_outer(phi_path)).sum(1) + gamma**steps * lam_k[idx, best]
+        _, h = op.encoder.encode(data["pixels"])
+        psi = op.psi_head(h).view(4, 4, 6)[idx, taken]
+        lam = op.lambda_head(h).view(4, 4, -1)[idx, taken]
+    torch.testing.assert_close(out["loss_psi"], (psi - psi_t).pow(2).mean())
+    torch.testing.assert_close(out["loss_lambda"], (lam - lam_t).pow(2).mean())
+
+
 def test_head_input_errors_name_the_field():
     with pytest.raises(
         ValueError, match=r"head_input must be one of \('phi', 'hidden'\), got 'wide'"

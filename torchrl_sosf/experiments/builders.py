@@ -799,8 +799,11 @@ def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer
     # does not load next to torch 2.13.
     # Doom: store uint8 pixels without the policy outputs, sample float pixels
     newest = NEWEST_FRAME_KEY if cfg.model.reconstruct == "newest" else None
-    # (and the n-step observations of loss.n_steps > 1)
-    pixels = ["pixels"] + ([("n_step", "pixels")] if cfg.loss.n_steps > 1 else [])
+    # (and the n-step observations of loss.n_steps > 1, the window's with loss.sf_n_step)
+    n_step_keys = [("n_step", "pixels")] if cfg.loss.n_steps > 1 else []
+    if cfg.loss.n_steps > 1 and cfg.loss.sf_n_step:
+        n_step_keys.append(("n_step", "path", "pixels"))
+    pixels = ["pixels", *n_step_keys]
     transform = PixelReplayTransform(pixels, newest_key=newest) if cfg.env.name == "doom" else None
     # buffer.terminal_fraction: a share of each batch among the terminated transitions
     # (Doom: the goal), drawn by RareEventSampler; 0 keeps torchrl's uniform sampler
@@ -813,7 +816,8 @@ def make_replay_buffer(cfg: TrainConfig, device="cpu") -> TensorDictReplayBuffer
         transform=transform,
     )
     if cfg.buffer.frame_once:  # the n-step s_{t+k} is s' of transition t + k - 1
-        shifted = {("n_step", "pixels"): ("n_step", "steps")} if cfg.loss.n_steps > 1 else {}
+        # (the window's s_{t+j+1}: s' of transition t + min(j, k - 1))
+        shifted = {key: ("n_step", "steps") for key in n_step_keys}
         return FrameOnceReplayBuffer(**parts, shifted_keys=shifted)
     return TensorDictReplayBuffer(**parts)
 

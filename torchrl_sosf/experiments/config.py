@@ -754,7 +754,7 @@ class LossConfig:
     sf_n_step: bool = setting(
         False,
         "n-step psi / Lambda targets over loss.n_steps steps (the cumulants of the whole "
-        "window; vector observations only; not the paper's: one-step)",
+        "window; Doom: with buffer.frame_once; not the paper's: one-step)",
     )
     lagged_reward: bool = setting(
         False,
@@ -1285,8 +1285,12 @@ def _check_loss_fields(cfg: Any, fail: Callable[[str, str], None], env_name: str
     if _get(cfg, "loss.sf_n_step"):
         if _get(cfg, "loss.n_steps") == 1:
             fail("loss.sf_n_step", "false unless loss.n_steps > 1 (the window's length)")
-        if env_name == "doom":  # NStepReturns(path=True) keeps n_steps stacks per transition
-            fail("loss.sf_n_step", "false on Doom (the pixel path would hold n_steps stacks)")
+        if env_name == "doom" and not _get(cfg, "buffer.frame_once"):
+            fail(  # NStepReturns(path=True) holds n_steps stacks per transition
+                "loss.sf_n_step",
+                "false on Doom unless buffer.frame_once=true (the window's stacks are then "
+                "frame ids of frames stored once, not n_steps stacks per transition)",
+            )
 
 
 def _check_budget(cfg: Any, fail: Callable[[str, str], None]) -> None:
