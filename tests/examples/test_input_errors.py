@@ -177,9 +177,11 @@ def test_each_scripts_help_lists_only_the_groups_it_accepts():
         block = stdout.split("== Configuration groups ==")[1].split("== Config ==")[0]
         lines = [line for line in block.splitlines()[1:] if ": " in line]  # "group: options"
         groups[script] = {line.split(": ")[0]: line.split(": ")[1] for line in lines}
-    # Hydra lists every folder of examples/configs, preset/ (train_doom.yaml's) included;
-    # train.py refuses preset=... in one line (BAD: "unknown key 'preset'")
-    assert sorted(groups["train"]) == ["env", "loss", "model", "preset"]
+    # each script's own groups (cli.config_groups_help): not train_doom.yaml's preset/ for
+    # train.py (which refuses preset=... in one line, BAD: "unknown key 'preset'"), and
+    # no schema node as an option
+    assert sorted(groups["train"]) == ["env", "loss", "model"]
+    assert groups["train"]["env"] == "axes, doom, reacher"
     assert groups["train"]["loss"] == "paper, sf_dqn"  # config.LOSS_SETUPS
     assert sorted(groups["train_doom"]) == ["env", "model", "preset"]
     assert groups["train_doom"]["preset"] == "cpu, paper"  # examples/configs/preset/*.yaml
