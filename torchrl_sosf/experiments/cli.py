@@ -84,19 +84,27 @@ def _group_options(config_dir: Path, group: str) -> list[str]:
     return sorted(n for n in names if not n.endswith("_schema"))
 
 
+def _defaults_list(config_dir: Path, config_name: str | None) -> list[Any] | None:
+    """The defaults list of ``config_dir/<config_name>.yaml`` (``None``: no such file)."""
+    from omegaconf import OmegaConf
+
+    primary = config_dir / f"{config_name}.yaml"
+    if config_name is None or not primary.is_file():
+        return None
+    return list(OmegaConf.load(primary).get("defaults", []))
+
+
 def _config_groups(config_dir: Path, config_name: str | None = None) -> tuple[str, ...]:
     """The config groups a script's overrides may choose (``env=doom``, ``preset=cpu``): the
     ConfigStore's and the folders of ``config_dir``; of the folders only those the defaults
     list of ``config_dir/<config_name>.yaml`` picks when there is that file (the ``preset``
     folder is ``train_doom.yaml``'s, not ``train.yaml``'s)."""
     from hydra.core.config_store import ConfigStore
-    from omegaconf import OmegaConf
 
     stored = {n for n in ConfigStore.instance().list("") if not n.endswith(".yaml")}
     folders = {p.name for p in config_dir.iterdir() if p.is_dir()} if config_dir.is_dir() else set()
-    primary = config_dir / f"{config_name}.yaml"
-    if config_name is not None and primary.is_file():
-        entries = OmegaConf.load(primary).get("defaults", [])
+    entries = _defaults_list(config_dir, config_name)
+    if entries is not None:
         # {"env": "doom"}, {"override hydra/job_logging": "none"}, {"x@pkg": ...}
         picked = {
             str(key).split()[-1].split("@")[0]
@@ -118,9 +126,8 @@ def _selected_env(config_dir: Path, script: str | None, overrides: list[Any]) ->
         (o.value() for o in overrides if o.key_or_group == "env" and not o.is_sweep_override()),
         None,
     )
-    primary = config_dir / f"{Path(script).stem}.yaml" if script else None
-    if option is None and primary is not None and primary.is_file():
-        for entry in OmegaConf.load(primary).get("defaults", []):
+    if option is None:
+        for entry in _defaults_list(config_dir, Path(script).stem if script else None) or []:
             if not isinstance(entry, str) and "env" in entry:
                 option = entry["env"]
     if option in ENV_CONFIGS or option is None:

@@ -598,15 +598,10 @@ def own_env_fields(env: dict[str, Any]) -> dict[str, Any]:
             out[key] = value
             continue
         owner = _env_field_owner(key)
-        default = None if owner is None else _field_default(ENV_CONFIGS[owner], key)
+        default = None if owner is None else _settings(ENV_CONFIGS[owner])[key].default
         if owner is None or value != default:
             _refuse_foreign_env_field(key, name)
     return out
-
-
-def _field_default(cls: type, key: str) -> Any:
-    f = next(f for f in fields(cls) if f.name == key)
-    return f.default
 
 
 @dataclass
