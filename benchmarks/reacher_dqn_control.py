@@ -12,10 +12,17 @@ are CLI arguments, so the paper-literal env and the learnable preset can be comp
     MUJOCO_GL=egl python benchmarks/reacher_dqn_control.py
 
 Every ``--eval-every`` frames it prints the GREEDY policy's goal-reached rate (an episode reaches
-its goal when it terminates within ``max_steps``) and return per episode, on the train goals:
-``reset``, from the reset state (one episode per train goal: the env is deterministic), and
-``nudged``, from starts moved by 1-5 uniform random actions (counted in the episode's steps).
-The last line is a summary: frames, wall, greedy goal-reached rates, returns.
+its goal when it terminates within ``max_steps``) and return per episode, on the goals it trains
+on (``--goals train``, or the transfer test goals with ``--goals test``: the from-scratch control
+of ``examples/transfer_benchmark.py preset=reacher``): ``reset``, from the reset state (one
+episode per goal: the env is deterministic), and ``nudged``, from starts moved by 1-5 uniform
+random actions (counted in the episode's steps). The last line is a summary: frames, wall,
+greedy goal-reached rates, returns.
+
+    # the DQN from scratch on the test goals, at the transfer benchmark's settings
+    MUJOCO_GL=egl python benchmarks/reacher_dqn_control.py --goals test --action-repeat 3 \
+        --observation-norm centred --observe-mocap --frames 200000 --eval-every 10000 \
+        --init-random-frames 1024 --anneal-frames 50000
 """
 
 from __future__ import annotations
@@ -91,6 +98,7 @@ def greedy_eval(actor, env: ReacherEnv, goal_ids: torch.Tensor, nudges: torch.Te
 def main(argv=None):
     p = make_parser(__doc__)
     p.add_argument("--variant", default="hard", choices=("easy", "hard"))
+    p.add_argument("--goals", default="train", choices=("train", "test"))
     p.add_argument("--max-steps", type=int, default=150)
     p.add_argument("--action-repeat", type=int, default=1)
     p.add_argument("--action-scale", type=float, default=0.01)
@@ -107,20 +115,27 @@ def main(argv=None):
     p.add_argument("--hidden", type=int, default=128)
     p.add_argument("--eps-end", type=float, default=0.05)
     p.add_argument("--anneal-frac", type=float, default=0.5)
+    p.add_argument(
+        "--anneal-frames", type=int, default=None, help="epsilon's annealing (over --anneal-frac)"
+    )
     p.add_argument("--init-random-frames", type=int, default=5_000)
     p.add_argument("--eval-every", type=int, default=25_000)
     p.add_argument("--nudged-episodes", type=int, default=32)
     add_seed(p, 0)
     args = p.parse_args(argv)
+    if args.anneal_frames is not None and args.anneal_frames < 1:
+        p.error(f"--anneal-frames must be >= 1 frame, got {args.anneal_frames}")
     torch.manual_seed(args.seed)
     torch.set_num_threads(1)
 
-    env = make_env(args, args.num_envs, args.seed)
-    train_ids = torch.tensor(ReacherEnv.train_goal_ids)
+    env = make_env(args, args.num_envs, args.seed, args.goals)
+    goal_ids = torch.tensor(
+        ReacherEnv.train_goal_ids if args.goals == "train" else ReacherEnv.test_goal_ids
+    )
     k = args.nudged_episodes
-    eval_reset = make_env(args, len(train_ids), args.seed + 1000)
-    eval_nudged = make_env(args, k, args.seed + 2000)
-    nudged_goals = train_ids.repeat((k + len(train_ids) - 1) // len(train_ids))[:k]
+    eval_reset = make_env(args, len(goal_ids), args.seed + 1000, args.goals)
+    eval_nudged = make_env(args, k, args.seed + 2000, args.goals)
+    nudged_goals = goal_ids.repeat((k + len(goal_ids) - 1) // len(goal_ids))[:k]
     nudges = torch.randint(1, 6, (k,), generator=torch.Generator().manual_seed(args.seed))
 
     obs_dim = env.observation_spec["observation"].shape[-1]
@@ -132,7 +147,7 @@ def main(argv=None):
         env.action_spec,
         eps_init=1.0,
         eps_end=args.eps_end,
-        annealing_num_steps=int(args.frames * args.anneal_frac),
+        annealing_num_steps=args.anneal_frames or int(args.frames * args.anneal_frac),
     )
     policy = TensorDictSequential(actor, explore)
     loss_fn = DQNLoss(actor, delay_value=True)
@@ -179,7 +194,8 @@ def main(argv=None):
                 updater.step()
         if frames >= next_eval or frames >= args.frames:
             next_eval += args.eval_every
-            r_reset, g_reset = greedy_eval(actor, eval_reset, train_ids, torch.zeros(4), 0)
+            zeros = torch.zeros(len(goal_ids))
+            r_reset, g_reset = greedy_eval(actor, eval_reset, goal_ids, zeros, 0)
             r_nudge, g_nudge = greedy_eval(actor, eval_nudged, nudged_goals, nudges, args.seed)
             last = slice(-100, None)
             tr_ret = sum(ep_returns[last]) / max(len(ep_returns[last]), 1)

@@ -4,6 +4,8 @@ beside training from scratch on them (the SF model and a stock TorchRL DQN).
     python examples/transfer_benchmark.py                    # Axes, 3 seeds -> runs/transfer_benchmark_axes
     python examples/transfer_benchmark.py preset=axes_fast   # a small smoke run
     python examples/transfer_benchmark.py preset=reacher     # Reacher (no DQN control)
+    python examples/transfer_benchmark.py preset=reacher_utd4   # 4x updates per frame, transfer and scratch
+    python examples/transfer_benchmark.py preset=reacher +transfer_overrides.exploration.eps_init=0.2
     python examples/transfer_benchmark.py variants=[hard] seeds=[0] modes=[sf,finetune]
     python examples/transfer_benchmark.py output_dir=docs/results/transfer/axes   # the committed table
 

@@ -678,13 +678,36 @@ def test_control_greedy_eval_counts_reached_goals():
     assert rate == 1.0
 
 
-def test_control_script_runs():
+@pytest.mark.parametrize("goals", ["train", "test"])
+def test_control_script_runs(goals):
     history = _load_control().main(
         "--frames 2048 --eval-every 1024 --init-random-frames 512 --nudged-episodes 4 "
-        "--frames-per-batch 256 --action-repeat 3 --observe-mocap --observation-norm centred".split()
+        "--frames-per-batch 256 --action-repeat 3 --observe-mocap --observation-norm centred "
+        f"--goals {goals} --anneal-frames 1024".split()
     )
     assert [h["frames"] for h in history] == [1024, 2048]
     assert all(0.0 <= h["greedy_reached_nudged"] <= 1.0 for h in history)
+    assert history[-1]["eps"] == 0.05  # annealed over --anneal-frames, not half of --frames
+
+
+def test_control_refuses_an_empty_annealing(capsys):
+    with pytest.raises(SystemExit):
+        _load_control().main(["--anneal-frames", "0"])
+    assert "--anneal-frames must be >= 1 frame, got 0" in capsys.readouterr().err
+
+
+def test_control_trains_on_the_goal_set_it_is_given():
+    import argparse
+
+    control = _load_control()
+    args = argparse.Namespace(
+        variant="hard", max_steps=3, action_repeat=1, action_scale=0.01,
+        observation_norm="none", observe_mocap=False,
+    )  # fmt: skip
+    for goals, ids in (("train", TRAIN_GOAL_IDS), ("test", ReacherEnv.test_goal_ids)):
+        env = control.make_env(args, 4, 0, goals)
+        drawn = env.rollout(12, break_when_any_done=False)["next", "goal_id"].unique().tolist()
+        assert set(drawn) <= set(ids), (goals, drawn)
 
 
 def _load_reward_fit():

@@ -9,6 +9,7 @@ import pytest
 from torchrl_sosf.experiments.config import ConfigError
 from torchrl_sosf.paper.transfer_benchmark import (
     TransferBenchmarkConfig,
+    _config,
     eval_curve,
     transfer_benchmark,
 )
@@ -88,6 +89,11 @@ def test_a_multitask_source_transfers_with_every_mode(tmp_path):
         ("environment", "doom", r"environment must be one of \('axes', 'reacher'\)"),
         ("threshold", 1.5, r"threshold must be a goal-reached rate in \(0, 1\]"),
         ("runs", "again", r"runs must be one of \('train', 'reuse'\)"),
+        (
+            "transfer_overrides",
+            {"optim.learning_rate": 1e-3},
+            r"transfer_overrides: 'optim.learning_rate' is not a config field",
+        ),
     ],
 )
 def test_bad_settings_are_named(tmp_path, field, value, message):
@@ -98,3 +104,59 @@ def test_bad_settings_are_named(tmp_path, field, value, message):
 def test_the_dqn_control_is_axes_only(tmp_path):
     with pytest.raises(ConfigError, match="dqn_control=true runs benchmarks/axes_dqn_control.py"):
         transfer_benchmark(_tiny(tmp_path, environment="reacher", dqn_control=True))
+
+
+def test_transfer_overrides_set_the_transfer_runs_only(tmp_path):
+    tc = _tiny(
+        tmp_path,  # dotted keys (YAML) and nested ones (the command line's form) alike
+        transfer_overrides={"exploration.eps_init": 0.2, "optim": {"updates_per_batch": 8}},
+        scratch_overrides={"hard": {"optim.updates_per_batch": 4}},
+    )
+    runs = {
+        arm: _config(tc, "hard", "second_order", 0, arm, tmp_path)
+        for arm in ("train", "reward", "sf", "finetune", "scratch")
+    }
+    epsilon = {arm: cfg.exploration.eps_init for arm, cfg in runs.items()}
+    updates = {arm: cfg.optim.updates_per_batch for arm, cfg in runs.items()}
+    # the source and the from-scratch control explore from 1, as a new agent must
+    assert epsilon == {"train": 1.0, "reward": 0.2, "sf": 0.2, "finetune": 0.2, "scratch": 1.0}
+    assert updates == {"train": 2, "reward": 8, "sf": 8, "finetune": 8, "scratch": 4}
+    assert all(runs[arm].transfer.mode == arm for arm in ("reward", "sf", "finetune"))
+
+
+def test_every_preset_composes_and_reacher_utd4_compares_equal_updates_per_frame(tmp_path):
+    """The presets of examples/transfer_benchmark.py validate; preset=reacher_utd4 reuses
+    preset=reacher's source runs and gives its transfer runs and its from-scratch control
+    the same updates per frame."""
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+    from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
+
+    from torchrl_sosf.paper.transfer_benchmark import _validate
+
+    ConfigStore.instance().store(name="transfer_benchmark_schema", node=TransferBenchmarkConfig)
+    configs = Path(__file__).parents[2] / "examples" / "paper_configs" / "transfer_benchmark"
+    presets = sorted(p.stem for p in (configs / "preset").glob("*.yaml"))
+    assert {"axes_fast", "reacher", "reacher_utd4"} <= set(presets)
+    composed = {}
+    with initialize_config_dir(str(configs), version_base="1.3"):
+        for preset in presets:
+            tc = OmegaConf.to_object(compose("config", overrides=[f"preset={preset}"]))
+            _validate(tc)
+            assert tc.output_dir.startswith("runs/"), (preset, tc.output_dir)
+            composed[preset] = tc
+    base, fast = composed["reacher"], composed["reacher_utd4"]
+    source = ("train_frames", "train_annealing_frames", "loss", "overrides", "variant_overrides")
+    assert all(getattr(base, k) == getattr(fast, k) for k in source)
+    for variant in ("easy", "hard"):
+        runs = {
+            arm: _config(fast, variant, "second_order", 0, arm, tmp_path)
+            for arm in ("train", "finetune", "scratch")
+        }
+        assert runs["train"] == _config(base, variant, "second_order", 0, "train", tmp_path)
+        assert runs["finetune"].optim.updates_per_batch == 4 * runs["train"].optim.updates_per_batch
+        assert runs["scratch"].optim.updates_per_batch == runs["finetune"].optim.updates_per_batch
+        assert runs["finetune"].exploration.eps_init == 0.2
+        assert runs["scratch"].exploration.eps_init == 1.0

@@ -37,7 +37,14 @@ from typing import Any
 import torch
 
 from torchrl_sosf.envs.axes import VARIANTS
-from torchrl_sosf.experiments.config import TRANSFER_MODES, ConfigError, TrainConfig, as_dict
+from torchrl_sosf.experiments.config import (
+    TRANSFER_MODES,
+    ConfigError,
+    TrainConfig,
+    as_dict,
+    flatten_config,
+    settings,
+)
 from torchrl_sosf.paper.reproduce import (
     MODEL_LABELS,
     MODELS,
@@ -91,6 +98,10 @@ class TransferBenchmarkConfig:
     variant_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     # the from-scratch SF control's own, per variant (easy: one head per goal id, 8)
     scratch_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # every transfer run's own (not the source's, not from scratch'), e.g. a lower
+    # exploration.eps_init: a transferred policy already acts. Dotted keys (YAML) or nested
+    # ones (the command line: +transfer_overrides.exploration.eps_init=0.2)
+    transfer_overrides: dict[str, Any] = field(default_factory=dict)
     progress: bool = False
     # "reuse": a run whose folder holds a finished run of the same config is read back;
     # any other run folder under output_dir/runs is removed and run again ("train": all)
@@ -114,6 +125,17 @@ def _validate(tc: TransferBenchmarkConfig) -> None:
         raise ConfigError("seeds must be a non-empty list of ints, got []")
     if tc.runs not in RUN_MODES:
         raise ConfigError(f"runs must be one of {RUN_MODES}, got {tc.runs!r}")
+    fields = settings()
+    named = [("transfer_overrides", tc.transfer_overrides)] + [
+        (f"scratch_overrides.{v}", o) for v, o in tc.scratch_overrides.items()
+    ]
+    for where, overrides in named:
+        for key in flatten_config(overrides):
+            if key not in fields:
+                raise ConfigError(
+                    f"{where}: {key!r} is not a config field (the fields: python "
+                    "examples/train.py --cfg job)"
+                )
     if not 0 < tc.threshold <= 1:
         raise ConfigError(f"threshold must be a goal-reached rate in (0, 1], got {tc.threshold}")
     for name in ("train_frames", "transfer_frames", "scratch_frames", "eval_interval"):
@@ -141,8 +163,6 @@ def _reproduce_config(tc: TransferBenchmarkConfig) -> ReproduceConfig:
 def _config(tc: TransferBenchmarkConfig, variant, model, seed, arm: str, root: Path):
     """The :class:`TrainConfig` of one run: ``arm`` is ``train`` (the source), a transfer
     mode or ``scratch``."""
-    from omegaconf import OmegaConf
-
     name = {"train": "train", SCRATCH: SCRATCH}.get(arm, f"transfer_{arm}")
     out = root / "runs" / f"{variant}_{model}_seed{seed}_{name}"
     cfg = _base_config(_reproduce_config(tc), variant, model, seed, out)
@@ -157,17 +177,24 @@ def _config(tc: TransferBenchmarkConfig, variant, model, seed, arm: str, root: P
     cfg.collector.init_random_frames = tc.init_random_frames
     if arm == SCRATCH:
         cfg.collector.total_frames = tc.scratch_frames
-        structured = OmegaConf.structured(cfg)
-        for key, value in tc.scratch_overrides.get(variant, {}).items():
-            OmegaConf.update(structured, key, value, merge=False)
-        return OmegaConf.to_object(structured)
+        return _override(cfg, tc.scratch_overrides.get(variant, {}))
     cfg.mode = "transfer"
     cfg.transfer.mode = arm
     cfg.transfer.checkpoint = str(
         root / "runs" / f"{variant}_{model}_seed{seed}_train" / "checkpoint.pt"
     )
     cfg.collector.total_frames = tc.transfer_frames
-    return cfg
+    return _override(cfg, tc.transfer_overrides)
+
+
+def _override(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
+    """``cfg`` with the dotted ``overrides`` set (their keys checked by :func:`_validate`)."""
+    from omegaconf import OmegaConf
+
+    structured = OmegaConf.structured(cfg)
+    for key, value in flatten_config(overrides).items():
+        OmegaConf.update(structured, key, value, merge=False)
+    return OmegaConf.to_object(structured)
 
 
 # fields that do not change what a run computes
@@ -178,8 +205,6 @@ def _same_config(run_dir: Path, cfg: TrainConfig) -> bool:
     """Whether ``run_dir``'s run was made with ``cfg`` (every field but where it wrote and
     how it reported; a field its config.yaml lacks counts as its default)."""
     from omegaconf import OmegaConf
-
-    from torchrl_sosf.experiments.config import flatten_config, settings
 
     saved = flatten_config(OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml")))
     wanted = flatten_config(as_dict(cfg))
@@ -397,6 +422,10 @@ ARM_LABELS = {
 }
 
 
+def _inline(overrides: dict[str, Any]) -> str:
+    return ", ".join(f"`{k}={v}`" for k, v in flatten_config(overrides).items())
+
+
 def _fmt_frames(values: list[int | None], total: int) -> str:
     reached = [v for v in values if v is not None]
     if not reached:
@@ -423,8 +452,17 @@ def _table(tc: TransferBenchmarkConfig, rows, elapsed: float) -> list[str]:
         f"both reached {thr}). "
         f"Final: the last evaluation's greedy goal-reached per seed and mean return per episode. "
         f"Transfer runs: {tc.transfer_frames:,} frames; from scratch: {tc.scratch_frames:,}; "
-        f"epsilon 1 -> eps_end over {tc.annealing_frames:,} frames in both; learning set-up "
-        f"loss={tc.loss}.",
+        f"epsilon 1 -> eps_end over {tc.annealing_frames:,} frames in both (unless set below); "
+        f"learning set-up "
+        f"loss={tc.loss}."
+        + (
+            f" Transfer runs' own settings: {_inline(tc.transfer_overrides)}."
+            if tc.transfer_overrides
+            else ""
+        )
+        + "".join(
+            f" From scratch on {v}: {_inline(o)}." for v, o in tc.scratch_overrides.items() if o
+        ),
         "",
         f"| variant | model | arm | frames to {thr} (mean, range) | seeds reaching {thr} | "
         "ratio to scratch | final greedy goal-reached | mean of the last 3 evaluations | "
