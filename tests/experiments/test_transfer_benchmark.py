@@ -10,6 +10,7 @@ from torchrl_sosf.experiments.config import ConfigError
 from torchrl_sosf.paper.transfer_benchmark import (
     TransferBenchmarkConfig,
     _config,
+    _table,
     eval_curve,
     transfer_benchmark,
 )
@@ -122,6 +123,13 @@ def test_transfer_overrides_set_the_transfer_runs_only(tmp_path):
     assert epsilon == {"train": 1.0, "reward": 0.2, "sf": 0.2, "finetune": 0.2, "scratch": 1.0}
     assert updates == {"train": 2, "reward": 8, "sf": 8, "finetune": 8, "scratch": 4}
     assert all(runs[arm].transfer.mode == arm for arm in ("reward", "sf", "finetune"))
+    tc.scratch_overrides["easy"] = {"model.num_policies": 8}  # a variant this run skips
+    header = _table(tc, [], 0.0)[2]
+    assert "Transfer runs' own settings: `exploration.eps_init=0.2`, " in header
+    assert (
+        "`optim.updates_per_batch=8`. From scratch on hard: `optim.updates_per_batch=4`." in header
+    )
+    assert "easy" not in header
 
 
 def test_every_preset_composes_and_reacher_utd4_compares_equal_updates_per_frame(tmp_path):

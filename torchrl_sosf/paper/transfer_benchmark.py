@@ -461,7 +461,9 @@ def _table(tc: TransferBenchmarkConfig, rows, elapsed: float) -> list[str]:
             else ""
         )
         + "".join(
-            f" From scratch on {v}: {_inline(o)}." for v, o in tc.scratch_overrides.items() if o
+            f" From scratch on {v}: {_inline(o)}."
+            for v, o in tc.scratch_overrides.items()
+            if o and v in tc.variants
         ),
         "",
         f"| variant | model | arm | frames to {thr} (mean, range) | seeds reaching {thr} | "
