@@ -98,7 +98,7 @@ class TransferBenchmarkConfig:
     variant_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
     # the from-scratch SF control's own, per variant (easy: one head per goal id, 8)
     scratch_overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
-    # every transfer run's own (not the source's, not from scratch'), e.g. a lower
+    # the transfer runs' own (not the source's, not the from-scratch control's), e.g. a lower
     # exploration.eps_init: a transferred policy already acts. Dotted keys (YAML) or nested
     # ones (the command line: +transfer_overrides.exploration.eps_init=0.2)
     transfer_overrides: dict[str, Any] = field(default_factory=dict)
@@ -188,7 +188,7 @@ def _config(tc: TransferBenchmarkConfig, variant, model, seed, arm: str, root: P
 
 
 def _override(cfg: TrainConfig, overrides: dict[str, Any]) -> TrainConfig:
-    """``cfg`` with the dotted ``overrides`` set (their keys checked by :func:`_validate`)."""
+    """``cfg`` with ``overrides`` set (dotted or nested keys, checked by :func:`_validate`)."""
     from omegaconf import OmegaConf
 
     structured = OmegaConf.structured(cfg)
@@ -453,8 +453,7 @@ def _table(tc: TransferBenchmarkConfig, rows, elapsed: float) -> list[str]:
         f"Final: the last evaluation's greedy goal-reached per seed and mean return per episode. "
         f"Transfer runs: {tc.transfer_frames:,} frames; from scratch: {tc.scratch_frames:,}; "
         f"epsilon 1 -> eps_end over {tc.annealing_frames:,} frames in both (unless set below); "
-        f"learning set-up "
-        f"loss={tc.loss}."
+        f"learning set-up loss={tc.loss}."
         + (
             f" Transfer runs' own settings: {_inline(tc.transfer_overrides)}."
             if tc.transfer_overrides
