@@ -65,6 +65,11 @@ def make_env(args, batch, seed, goals="train") -> ReacherEnv:
     return builders.make_env(cfg, num_envs=batch, seed=seed)
 
 
+def goal_ids(goals: str) -> torch.Tensor:
+    """The ids of ReacherEnv's ``"train"`` or ``"test"`` goal set."""
+    return torch.tensor(ReacherEnv.train_goal_ids if goals == "train" else ReacherEnv.test_goal_ids)
+
+
 @torch.no_grad()
 def greedy_eval(actor, env: ReacherEnv, goal_ids: torch.Tensor, nudges: torch.Tensor, seed: int):
     """Goal-reached rate and mean return per episode of ``actor`` (greedy), one episode per element.
@@ -129,13 +134,11 @@ def main(argv=None):
     torch.set_num_threads(1)
 
     env = make_env(args, args.num_envs, args.seed, args.goals)
-    goal_ids = torch.tensor(
-        ReacherEnv.train_goal_ids if args.goals == "train" else ReacherEnv.test_goal_ids
-    )
+    ids = goal_ids(args.goals)
     k = args.nudged_episodes
-    eval_reset = make_env(args, len(goal_ids), args.seed + 1000, args.goals)
+    eval_reset = make_env(args, len(ids), args.seed + 1000, args.goals)
     eval_nudged = make_env(args, k, args.seed + 2000, args.goals)
-    nudged_goals = goal_ids.repeat((k + len(goal_ids) - 1) // len(goal_ids))[:k]
+    nudged_goals = ids.repeat((k + len(ids) - 1) // len(ids))[:k]
     nudges = torch.randint(1, 6, (k,), generator=torch.Generator().manual_seed(args.seed))
 
     obs_dim = env.observation_spec["observation"].shape[-1]
@@ -194,8 +197,8 @@ def main(argv=None):
                 updater.step()
         if frames >= next_eval or frames >= args.frames:
             next_eval += args.eval_every
-            zeros = torch.zeros(len(goal_ids))
-            r_reset, g_reset = greedy_eval(actor, eval_reset, goal_ids, zeros, 0)
+            zeros = torch.zeros(len(ids))
+            r_reset, g_reset = greedy_eval(actor, eval_reset, ids, zeros, 0)
             r_nudge, g_nudge = greedy_eval(actor, eval_nudged, nudged_goals, nudges, args.seed)
             last = slice(-100, None)
             tr_ret = sum(ep_returns[last]) / max(len(ep_returns[last]), 1)

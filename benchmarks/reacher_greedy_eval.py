@@ -42,7 +42,6 @@ def main(argv=None):
 
     import torch
 
-    from torchrl_sosf.envs.reacher import ReacherEnv
     from torchrl_sosf.experiments import builders
     from torchrl_sosf.experiments.checkpoint import load_checkpoint
     from torchrl_sosf.experiments.loop import to_config
@@ -63,14 +62,12 @@ def main(argv=None):
     model = builders.make_model(cfg, env(1, 0))
     model.load_state_dict(state["model"])
     model.eval()
-    if args.goals == "train":
-        ids = torch.tensor(ReacherEnv.train_goal_ids)
-    else:
-        ids = torch.tensor(ReacherEnv.test_goal_ids)
+    control = _control()
+    ids = control.goal_ids(args.goals)
     k = args.nudged_episodes
     nudged_goals = ids.repeat((k + len(ids) - 1) // len(ids))[:k]
     nudges = torch.randint(1, 6, (k,), generator=torch.Generator().manual_seed(args.seed))
-    greedy_eval = _control().greedy_eval
+    greedy_eval = control.greedy_eval
     r_reset, g_reset = greedy_eval(model, env(len(ids), 1000), ids, torch.zeros(len(ids)), 0)
     r_nudge, g_nudge = greedy_eval(model, env(k, 2000), nudged_goals, nudges, args.seed)
     out = {
