@@ -4,6 +4,7 @@ uninterrupted one."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
 import random
@@ -77,7 +78,9 @@ def _rows(path: Path) -> list[dict]:
     if not path.is_file():
         return []
     with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+        text = f.read()
+    # polled while the run writes: a line without its newline is still being written
+    rows = list(csv.DictReader(io.StringIO(text[: text.rfind("\n") + 1])))
     for r in rows:
         r.pop("train/fps")  # wall-clock: the one column that cannot match
     return rows
