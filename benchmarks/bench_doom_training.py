@@ -14,6 +14,8 @@ checkpoint before the end):
 * ``sf``: ``examples/train_doom.py preset=cpu`` (the second-order SF agent, its loss,
   buffer and loop);
 * ``sf_linear``: the same with ``model=doom_cpu_linear`` (beta = 0);
+* ``sf_subpixel``: the same with ``model.subpixel_decoder=true`` (the decoder's
+  transposed convolutions as convolutions + pixel shuffle; equal to float rounding);
 * ``dqn``: ``benchmarks/doom_dqn_control.py`` (TorchRL's ``DQNLoss`` on the same env,
   frames, updates per batch, batch size and buffer): the reference.
 
@@ -43,7 +45,13 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import LoadAverage, add_repeats, add_seed, make_parser  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-VARIANTS = ("sf", "sf_linear", "dqn")
+# the SF variants' overrides of preset=cpu; dqn is the control's own script
+SF_VARIANTS = {
+    "sf": [],
+    "sf_linear": ["model=doom_cpu_linear"],
+    "sf_subpixel": ["model.subpixel_decoder=true"],
+}
+VARIANTS = (*SF_VARIANTS, "dqn")
 TARGET = 0.8  # the Doom-speed issue: SF frames/s >= 0.8x the DQN control's
 
 
@@ -52,12 +60,11 @@ def _command(variant: str, overrides: list[str], seed: int, out: Path) -> list[s
         script = ROOT / "benchmarks" / "doom_dqn_control.py"
         return [sys.executable, str(script), "--seed", str(seed), *overrides]
     script = ROOT / "examples" / "train_doom.py"
-    model = ["model=doom_cpu_linear"] if variant == "sf_linear" else []
     return [
         sys.executable,
         str(script),
         "preset=cpu",
-        *model,
+        *SF_VARIANTS[variant],
         f"seed={seed}",
         "progress=false",
         f"output_dir={out}",

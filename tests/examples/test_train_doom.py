@@ -356,13 +356,15 @@ def test_bench_doom_training_runs(tmp_path):
     out = _run_bench(
         "bench_doom_training.py",
         *("--frames", "256", "--init-frames", "128", "--repeats", "1"),
+        *("--variants", "sf", "sf_subpixel", "dqn"),
         *("--override", "env.num_envs=2", "eval.num_envs=2", "eval.steps=20", "buffer.size=512"),
         tmp_path=tmp_path,
     )
     assert "Doom training benchmark: preset=cpu, 256 frames per run (128 random first)" in out
-    rows = [line for line in out.splitlines() if line.startswith(("| sf |", "| dqn |"))]
-    assert len(rows) == 2 and rows[1].endswith("| 1.00x (1.00-1.00) |")
-    assert "sf / dqn: " in out and "target >= 0.8x" in out
+    rows = [line for line in out.splitlines() if line.startswith(("| sf", "| dqn |"))]
+    assert [r.split(" |")[0] for r in rows] == ["| sf", "| sf_subpixel", "| dqn"]
+    assert rows[-1].endswith("| 1.00x (1.00-1.00) |")
+    assert "sf / dqn: " in out and "sf_subpixel / dqn: " in out and "target >= 0.8x" in out
 
 
 @pytest.mark.slow

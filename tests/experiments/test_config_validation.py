@@ -71,6 +71,8 @@ BAD = [
     ("train.py", "loss.reward_weight=-1", "loss.reward_weight must be a number >= 0"),
     ("train.py", "loss.reconstruction_weight=-0.5", "loss.reconstruction_weight must be a"),
     ("train.py", "loss.reward_scale=0", "loss.reward_scale must be a number > 0"),
+    ("train.py", "loss.sf_td_weight=-1", "loss.sf_td_weight must be a number >= 0"),
+    ("train.py", "loss=paper loss.sf_td_weight=0", "loss.sf_td_weight must be > 0 unless loss.q"),
     ("train.py", "loss.sf_n_step=true", "loss.sf_n_step must be false unless loss.n_steps > 1"),
     (
         "train.py",

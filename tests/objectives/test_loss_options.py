@@ -222,6 +222,35 @@ def test_loss_weights_scale_their_losses_only():
     assert zero["loss_reconstruction"].item() == 0.0
 
 
+def test_sf_td_weight_scales_the_psi_and_lambda_losses_only():
+    op = model()
+    data = batch()
+    ref = SecondOrderSFLoss(op, q_td_weight=1.0)(data.clone())
+    out = SecondOrderSFLoss(op, q_td_weight=1.0, sf_td_weight=0.25)(data.clone())
+    for key in ("loss_psi", "loss_lambda"):
+        torch.testing.assert_close(out[key], 0.25 * ref[key])
+    for key in ("loss_q", "loss_reward", "loss_reconstruction"):
+        torch.testing.assert_close(out[key], ref[key])
+
+
+def test_sf_td_weight_zero_leaves_the_heads_to_loss_q():
+    """At 0 the heads' gradient is loss_q's alone (the factored-DQN control)."""
+    data = batch()
+
+    def head_grads(sf_td_weight: float, keys: tuple[str, ...]) -> list[torch.Tensor]:
+        op = model()  # seeded: the same initial weights each call
+        loss = SecondOrderSFLoss(op, q_td_weight=1.0, sf_td_weight=sf_td_weight)
+        out = loss(data.clone())
+        sum(out[k] for k in keys).backward()
+        return [p.grad.clone() for p in (*op.psi_head.parameters(), *op.lambda_head.parameters())]
+
+    control = head_grads(0.0, ("loss_psi", "loss_lambda", "loss_q"))
+    q_only = head_grads(1.0, ("loss_q",))
+    for got, want in zip(control, q_only, strict=True):
+        torch.testing.assert_close(got, want)
+    assert any(g.abs().sum() > 0 for g in control)
+
+
 # -- a frozen encoder (transfer.mode=sf) ------------------------------------------------
 def test_a_frozen_encoder_leaves_the_features_and_their_losses_alone():
     """freeze_encoder: the TD and reward losses equal the unfrozen loss's (same forward),
@@ -259,6 +288,8 @@ def test_a_frozen_encoder_leaves_the_features_and_their_losses_alone():
         ({"reconstruction_weight": -0.5}, "reconstruction_weight must be a finite number >= 0"),
         ({"reward_weight": float("nan")}, "reward_weight must be a finite number >= 0"),
         ({"lagged_reward": "yes"}, "lagged_reward must be a bool"),
+        ({"sf_td_weight": -1.0}, "sf_td_weight must be a finite number >= 0"),
+        ({"sf_td_weight": 0.0}, "sf_td_weight=0 needs q_td_weight > 0"),
     ],
 )
 def test_bad_options_name_the_argument(kwargs, message):

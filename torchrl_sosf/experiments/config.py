@@ -674,6 +674,13 @@ class ModelConfig:
         "pixel (Doom) model: convolutions in the channels-last memory format (faster on "
         "CPU; equal to float rounding, not bit for bit)",
     )
+    subpixel_decoder: bool = setting(
+        False,
+        "pixel (Doom) model: the decoder's transposed convolutions as stride-1 "
+        "convolutions + pixel shuffle where the kernel is a multiple of the stride "
+        "(the same parameters; equal to float rounding, not bit for bit)",
+        only_env="doom",
+    )
     conv_hidden: int = setting(
         0,
         "pixel (Doom) model: width of a hidden layer between the convolutions and phi "
@@ -706,7 +713,7 @@ class LossConfig:
         LossConfig(gamma=0.99, loss_function='l2', terminal='stop', td_trains_encoder=False,
                    q_td_weight=0.0, double_q=False, n_steps=1, sf_n_step=False,
                    lagged_reward=False, reward_scale=1.0, reconstruction_weight=1.0,
-                   reward_weight=1.0, reconstruction_batch=0)
+                   reward_weight=1.0, sf_td_weight=1.0, reconstruction_batch=0)
         >>> validate(TrainConfig(loss=LossConfig(loss_function="huber")))
         Traceback (most recent call last):
         ...
@@ -761,6 +768,12 @@ class LossConfig:
     )
     reconstruction_weight: float = setting(1.0, "factor on loss_reconstruction", low=0)
     reward_weight: float = setting(1.0, "factor on loss_reward", low=0)
+    sf_td_weight: float = setting(
+        1.0,
+        "factor on loss_psi and loss_lambda (0: the heads learn from loss_q alone, a "
+        "control that is no longer SF; needs loss.q_td_weight > 0)",
+        low=0,
+    )
     reconstruction_batch: int = setting(
         0,
         "decode only this many transitions of each batch for loss_reconstruction (a cheaper "
@@ -1268,6 +1281,10 @@ def _check_loss_fields(cfg: Any, fail: Callable[[str, str], None], env_name: str
             "loss.q_td_weight",
             "0 unless optim.update_scheme is 'joint' (train.py: loss=paper sets it to 0)",
         )
+    if _get(cfg, "loss.sf_td_weight") == 0 and _get(cfg, "loss.q_td_weight") == 0:
+        fail(  # nothing would train the psi / Lambda heads
+            "loss.sf_td_weight", "> 0 unless loss.q_td_weight > 0 (loss_q then trains the heads)"
+        )
     if _get(cfg, "loss.n_steps") > 1:
         if _get(cfg, "loss.q_td_weight") == 0 and not _get(cfg, "loss.sf_n_step"):
             fail(
@@ -1499,7 +1516,7 @@ def as_dict(cfg: Any) -> dict:
         {'gamma': 0.99, 'loss_function': 'l2', 'terminal': 'stop', 'td_trains_encoder': False,
          'q_td_weight': 0.0, 'double_q': False, 'n_steps': 1, 'sf_n_step': False,
          'lagged_reward': False, 'reward_scale': 1.0, 'reconstruction_weight': 1.0,
-         'reward_weight': 1.0, 'reconstruction_batch': 0}
+         'reward_weight': 1.0, 'sf_td_weight': 1.0, 'reconstruction_batch': 0}
         >>> d = as_dict(TrainConfig())
         >>> d["env"]["num_envs"], d["optim"]["lr"]
         (64, 0.001)

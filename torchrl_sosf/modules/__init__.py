@@ -33,6 +33,7 @@ from torchrl_sosf.modules.packed import (
     unpack_symmetric,
 )
 from torchrl_sosf.modules.reward import SecondOrderReward
+from torchrl_sosf.modules.subpixel import SubPixelConvTranspose2d
 from torchrl_sosf.modules.value_operator import GreedyQValueModule, SFValueOperator
 
 __all__ = [
@@ -46,6 +47,7 @@ __all__ = [
     "make_sf_conv",
     "PixelEncoder",
     "PixelDecoder",
+    "SubPixelConvTranspose2d",
     "PixelReplayTransform",
     "parameter_breakdown",
     "mlp_head",

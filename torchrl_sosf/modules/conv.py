@@ -45,6 +45,7 @@ from torchrl_sosf._validation import check_choice, check_int, check_ints
 from torchrl_sosf.modules.feature_norm import FeatureNorm
 from torchrl_sosf.modules.keys import SFKeys
 from torchrl_sosf.modules.models import _activation, sf_operator_from_encoder
+from torchrl_sosf.modules.subpixel import SubPixelConvTranspose2d
 from torchrl_sosf.modules.value_operator import SFValueOperator
 
 __all__ = [
@@ -245,6 +246,10 @@ class PixelDecoder(nn.Module):
             :class:`PixelEncoder`). Default ``False``.
         out_channels: channels of the output (``None``: ``C``, the whole stack; ``3``:
             one RGB frame, as the paper's last decoder layer). Default ``None``.
+        subpixel: compute each transposed convolution whose kernel is a multiple of its
+            stride as a stride-1 convolution and a pixel shuffle
+            (:class:`~torchrl_sosf.modules.subpixel.SubPixelConvTranspose2d`: the same
+            parameters, equal to float rounding; faster on CPU). Default ``False``.
 
     Examples:
         >>> dec = PixelDecoder((12, 84, 84), 32, in_channels=32, layers=((16, 4), (3, 8)),
@@ -266,9 +271,13 @@ class PixelDecoder(nn.Module):
         padding: Sequence[int] | int = 0,
         channels_last: bool = False,
         out_channels: int | None = None,
+        subpixel: bool = False,
     ) -> None:
         super().__init__()
         self.channels_last = _check_bool("channels_last", channels_last)
+        deconv = (
+            SubPixelConvTranspose2d if _check_bool("subpixel", subpixel) else nn.ConvTranspose2d
+        )
         observation_shape = check_ints(
             "observation_shape", observation_shape, 3, minimum=1, what=_CHW
         )
@@ -307,9 +316,7 @@ class PixelDecoder(nn.Module):
             last = i == n - 1
             out = out_ch if last else out
             blocks.append(
-                nn.ConvTranspose2d(
-                    channels, out, kernel, stride, padding=pad, output_padding=pads_out[i]
-                )
+                deconv(channels, out, kernel, stride, padding=pad, output_padding=pads_out[i])
             )
             if not last:
                 blocks.append(nn.ReLU())
@@ -355,6 +362,7 @@ def make_sf_conv(
     channels_last: bool = False,
     reconstruct: str = "stack",
     head_input: str = "phi",
+    subpixel_decoder: bool = False,
 ) -> SFValueOperator:
     """The paper's pixel SF model for Doom (Appendix D.3).
 
@@ -396,6 +404,10 @@ def make_sf_conv(
             paper's) or ``"hidden"``, the encoder's layer before ``phi`` (the
             ``encoder_hidden`` layer, the flattened convolutions without one); see
             :class:`~torchrl_sosf.modules.SFValueOperator`.
+        subpixel_decoder: the decoder's transposed convolutions as stride-1
+            convolutions and pixel shuffles where their kernel is a multiple of their
+            stride (:class:`PixelDecoder`'s ``subpixel``; equal to float rounding).
+            Default ``False``.
 
     Examples:
         >>> op = make_sf_conv(feature_dim=16, z_factor=1)
@@ -436,6 +448,7 @@ def make_sf_conv(
             padding=p["decoder_padding"] if decoder_padding is None else decoder_padding,
             channels_last=channels_last,
             out_channels=FRAME_CHANNELS if reconstruct == "newest" else None,
+            subpixel=subpixel_decoder,
         )
     return sf_operator_from_encoder(
         encoder,

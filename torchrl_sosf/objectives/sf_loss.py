@@ -204,6 +204,12 @@ class SecondOrderSFLoss(LossModule):
             Defaults to ``1.0`` (Eq. 9).
         reward_weight (float): factor ``>= 0`` on ``loss_reward``. Defaults to
             ``1.0`` (Eq. 9).
+        sf_td_weight (float): factor ``>= 0`` on ``loss_psi`` and ``loss_lambda``.
+            ``0`` leaves the heads to ``loss_q`` alone (needs ``q_td_weight > 0``): a
+            DQN whose Q layer is factored as ``psi^T o + beta tr(A Lambda)``, a control
+            that separates the SF TD losses from the factored read-out; its psi and
+            Lambda are then no longer successor features, so it does not transfer.
+            Defaults to ``1.0`` (the paper's).
         reconstruction_batch (int, optional): decode only the first this many
             transitions of each batch (its order is the sampler's random one) for
             ``loss_reconstruction``, a subsample estimate of the same mean: the decoder's
@@ -328,6 +334,7 @@ class SecondOrderSFLoss(LossModule):
         reward_scale: float = 1.0,
         reconstruction_weight: float = 1.0,
         reward_weight: float = 1.0,
+        sf_td_weight: float = 1.0,
         reconstruction_batch: int | None = None,
         freeze_encoder: bool = False,
         policy_of_task: Sequence[int] | None = None,
@@ -379,6 +386,12 @@ class SecondOrderSFLoss(LossModule):
             "reconstruction_weight", reconstruction_weight, minimum=0
         )
         self.reward_weight = check_number("reward_weight", reward_weight, minimum=0)
+        self.sf_td_weight = check_number("sf_td_weight", sf_td_weight, minimum=0)
+        if self.sf_td_weight == 0 and self.q_td_weight == 0:
+            raise ValueError(
+                "sf_td_weight=0 needs q_td_weight > 0: without loss_psi / loss_lambda only "
+                "loss_q trains the psi and Lambda heads"
+            )
         _check_reconstruction_batch(reconstruction_batch, reduction)
         self.reconstruction_batch = reconstruction_batch
 
@@ -551,6 +564,10 @@ class SecondOrderSFLoss(LossModule):
         lam = None
         if self.has_lambda:
             lam, out["loss_lambda"] = self._lambda_loss(head_in, batch, targets, tensordict)
+        if self.sf_td_weight != 1.0:
+            for key in ("loss_psi", "loss_lambda"):
+                if key in out:
+                    out[key] = self.sf_td_weight * out[key]
         reward_pred, out["loss_reward"] = self._reward_loss(phi_next, batch, tensordict)
         if self.reward_weight != 1.0:
             out["loss_reward"] = self.reward_weight * out["loss_reward"]
