@@ -33,8 +33,7 @@ class SubPixelConvTranspose2d(nn.ConvTranspose2d):
 
     Examples:
         >>> import torch
-        >>> torch.manual_seed(0) is not None
-        True
+        >>> _ = torch.manual_seed(0)
         >>> layer = SubPixelConvTranspose2d(16, 3, 8, stride=4)
         >>> layer.subpixel
         True
