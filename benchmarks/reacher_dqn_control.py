@@ -70,6 +70,13 @@ def goal_ids(goals: str) -> torch.Tensor:
     return torch.tensor(ReacherEnv.train_goal_ids if goals == "train" else ReacherEnv.test_goal_ids)
 
 
+def nudged_episodes(ids: torch.Tensor, k: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The nudged evaluation's ``k`` goals (``ids`` cycled) and nudges (1-5 random steps)."""
+    goals = ids.repeat((k + len(ids) - 1) // len(ids))[:k]
+    nudges = torch.randint(1, 6, (k,), generator=torch.Generator().manual_seed(seed))
+    return goals, nudges
+
+
 @torch.no_grad()
 def greedy_eval(actor, env: ReacherEnv, goal_ids: torch.Tensor, nudges: torch.Tensor, seed: int):
     """Goal-reached rate and mean return per episode of ``actor`` (greedy), one episode per element.
@@ -138,8 +145,7 @@ def main(argv=None):
     k = args.nudged_episodes
     eval_reset = make_env(args, len(ids), args.seed + 1000, args.goals)
     eval_nudged = make_env(args, k, args.seed + 2000, args.goals)
-    nudged_goals = ids.repeat((k + len(ids) - 1) // len(ids))[:k]
-    nudges = torch.randint(1, 6, (k,), generator=torch.Generator().manual_seed(args.seed))
+    nudged_goals, nudges = nudged_episodes(ids, k, args.seed)
 
     obs_dim = env.observation_spec["observation"].shape[-1]
     num_actions = env.action_spec.shape[-1]

@@ -65,8 +65,7 @@ def main(argv=None):
     control = _control()
     ids = control.goal_ids(args.goals)
     k = args.nudged_episodes
-    nudged_goals = ids.repeat((k + len(ids) - 1) // len(ids))[:k]
-    nudges = torch.randint(1, 6, (k,), generator=torch.Generator().manual_seed(args.seed))
+    nudged_goals, nudges = control.nudged_episodes(ids, k, args.seed)
     greedy_eval = control.greedy_eval
     r_reset, g_reset = greedy_eval(model, env(len(ids), 1000), ids, torch.zeros(len(ids)), 0)
     r_nudge, g_nudge = greedy_eval(model, env(k, 2000), nudged_goals, nudges, args.seed)

@@ -366,8 +366,15 @@ class SecondOrderSFLoss(LossModule):
             freeze_encoder=freeze_encoder,
         )
         self.q_td_weight = _check_q_td_weight(q_td_weight)
+        self.sf_td_weight = check_number("sf_td_weight", sf_td_weight, minimum=0)
         _check_combinations(
-            q_n_step, sf_n_step, self.q_td_weight, terminal, freeze_encoder, td_trains_encoder
+            q_n_step,
+            sf_n_step,
+            self.q_td_weight,
+            self.sf_td_weight,
+            terminal,
+            freeze_encoder,
+            td_trains_encoder,
         )
         self.td_trains_encoder = td_trains_encoder
         self.double_q = double_q
@@ -386,12 +393,6 @@ class SecondOrderSFLoss(LossModule):
             "reconstruction_weight", reconstruction_weight, minimum=0
         )
         self.reward_weight = check_number("reward_weight", reward_weight, minimum=0)
-        self.sf_td_weight = check_number("sf_td_weight", sf_td_weight, minimum=0)
-        if self.sf_td_weight == 0 and self.q_td_weight == 0:
-            raise ValueError(
-                "sf_td_weight=0 needs q_td_weight > 0: without loss_psi / loss_lambda only "
-                "loss_q trains the psi and Lambda heads"
-            )
         _check_reconstruction_batch(reconstruction_batch, reduction)
         self.reconstruction_batch = reconstruction_batch
 
@@ -829,6 +830,7 @@ def _check_combinations(
     q_n_step: bool,
     sf_n_step: bool,
     q_td_weight: float,
+    sf_td_weight: float,
     terminal: str,
     freeze_encoder: bool,
     td_trains_encoder: bool,
@@ -836,6 +838,11 @@ def _check_combinations(
     """The options of :class:`SecondOrderSFLoss` that do not go together."""
     if q_n_step and q_td_weight == 0:
         raise ValueError("q_n_step=True needs q_td_weight > 0: only loss_q uses the n-step returns")
+    if sf_td_weight == 0 and q_td_weight == 0:
+        raise ValueError(
+            "sf_td_weight=0 needs q_td_weight > 0: without loss_psi / loss_lambda only "
+            "loss_q trains the psi and Lambda heads"
+        )
     for name, flag, what in (
         ("q_n_step", q_n_step, "reward"),
         ("sf_n_step", sf_n_step, "cumulant"),
